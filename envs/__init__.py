@@ -1,0 +1,1 @@
+"""cvtgym environments. ``envs.physics`` is the numpy-only powertrain core."""

@@ -1,0 +1,166 @@
+"""Drive cycles: the named registry, a validated CSV loader and a seeded synthetic generator.
+
+Cycles are 1 Hz speed traces (km/h in the files, m/s inside). Provenance of every shipped
+file: envs/data/SOURCES.md. Names are case-insensitive; ``-``, ``_`` and spaces are ignored.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .units import KMH_TO_MPS
+
+Array = NDArray[np.float64]
+
+CYCLE_FILES: dict[str, str] = {
+    "ECE": "cycle_ece15_advisor.csv",
+    "EUDC": "cycle_eudc_advisor.csv",
+    "NEDC": "cycle_nedc_advisor.csv",
+    "NEDC-R83-MANUAL": "cycle_nedc_r83_manual_jrc.csv",
+    "NEDC-R83-AUTOMATIC": "cycle_nedc_r83_automatic_jrc.csv",
+    "WLTC": "cycle_wltc_class3b.csv",
+    "UDDS": "cycle_udds.csv",
+    "FTP-75": "cycle_ftp75.csv",
+    "HWFET": "cycle_hwfet.csv",
+    "US06": "cycle_us06.csv",
+    "ARTEMIS-URBAN": "cycle_artemis_urban.csv",
+    "ARTEMIS-RURAL": "cycle_artemis_rural.csv",
+    "ARTEMIS-MOTORWAY-130": "cycle_artemis_motorway_130.csv",
+    "ARTEMIS-MOTORWAY-150": "cycle_artemis_motorway_150.csv",
+    "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
+}
+MAX_SPEED_KMH = 250.0
+
+
+def _key(name: str) -> str:
+    return "".join(ch for ch in name.upper() if ch.isalnum())
+
+
+_BY_KEY = {_key(k): k for k in CYCLE_FILES}
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A speed trace sampled at ``time_s`` (strictly increasing, starting at 0)."""
+
+    name: str
+    time_s: Array
+    speed_mps: Array
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    @property
+    def distance_m(self) -> float:
+        """Trapezoidal integral of the samples (as SOURCES.md states the distances)."""
+        return float(np.trapezoid(self.speed_mps, self.time_s))
+
+    def speed_at(self, t_s: Array | float) -> Array:
+        """Reference speed (m/s) at time(s) ``t_s`` by linear interpolation, 0 after the end."""
+        return np.interp(t_s, self.time_s, self.speed_mps, right=0.0)
+
+
+def cycle_names() -> list[str]:
+    return list(CYCLE_FILES)
+
+
+def _fail(where: str, msg: str) -> ValueError:
+    return ValueError(f"{where}: {msg}")
+
+
+def parse_cycle_csv(text: str, name: str) -> Cycle:
+    """Parse and validate a cycle CSV with columns ``time_s,speed_kmh`` (extra columns ignored).
+
+    Raises:
+        ValueError: one line naming the file, row, field, value and what is allowed.
+    """
+    reader = csv.DictReader(io.StringIO(text))
+    cols = reader.fieldnames or []
+    for col in ("time_s", "speed_kmh"):
+        if col not in cols:
+            raise _fail(name, f"missing column {col!r} (found {cols}); need time_s,speed_kmh")
+    t: list[float] = []
+    v: list[float] = []
+    for row_no, row in enumerate(reader, start=2):
+        for col, store in (("time_s", t), ("speed_kmh", v)):
+            raw = row.get(col)
+            try:
+                val = float(raw) if raw is not None else math.nan
+            except ValueError:
+                raise _fail(name, f"row {row_no}: {col} = {raw!r} is not a number") from None
+            if not math.isfinite(val):
+                raise _fail(name, f"row {row_no}: {col} = {raw!r} is not finite")
+            store.append(val)
+        if v[-1] < 0.0 or v[-1] > MAX_SPEED_KMH:
+            raise _fail(name, f"row {row_no}: speed_kmh = {v[-1]} outside [0, {MAX_SPEED_KMH}]")
+        if len(t) > 1 and t[-1] <= t[-2]:
+            raise _fail(name, f"row {row_no}: time_s = {t[-1]} not after {t[-2]} (must increase)")
+    if len(t) < 2:
+        raise _fail(name, f"needs at least 2 rows, found {len(t)}")
+    time = np.asarray(t) - t[0]
+    return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS)
+
+
+def load_cycle(name_or_path: str | Path) -> Cycle:
+    """A registry cycle by name (``ECE``, ``wltc``, ``ftp75`` ...) or a user CSV file path."""
+    text = str(name_or_path)
+    key = _key(text)
+    if key in _BY_KEY:
+        canonical = _BY_KEY[key]
+        src = resources.files("envs").joinpath("data", CYCLE_FILES[canonical])
+        return parse_cycle_csv(src.read_text(encoding="utf-8"), canonical)
+    path = Path(text)
+    if path.suffix.lower() == ".csv" or path.exists():
+        if not path.is_file():
+            raise ValueError(f"cycle file {str(path)!r} does not exist")
+        return parse_cycle_csv(path.read_text(encoding="utf-8"), path.name)
+    raise ValueError(f"unknown cycle {text!r}; valid: {', '.join(CYCLE_FILES)} or a CSV path")
+
+
+def synthetic_cycle(rng: np.random.Generator, duration_s: float = 600.0,
+                    max_speed_kmh: float = 120.0, name: str = "synthetic") -> Cycle:
+    """A random 1 Hz cycle of stops, ramps and cruises (for training without over-fitting).
+
+    Micro-trips: idle 3-25 s, accelerate at 0.3-1.5 m/s^2 to a cruise speed drawn between
+    15 km/h and ``max_speed_kmh``, cruise 5-80 s with a mild random walk (+-0.3 m/s^2 at most),
+    possibly change speed, then decelerate at 0.4-1.5 m/s^2 to rest. Accelerations stay inside
+    the envelope of the legislative cycles (US06 peaks near 3.8 m/s^2; we stay lower).
+
+    Args:
+        rng: generator (the env's ``np_random``), the only source of randomness.
+        duration_s: total length; the trace ends at rest.
+        max_speed_kmh: cruise speed ceiling.
+    """
+    v_max = max_speed_kmh * KMH_TO_MPS
+    speeds: list[float] = [0.0]
+
+    def ramp_to(target: float, rate: float) -> None:
+        cur = speeds[-1]
+        steps = max(int(math.ceil(abs(target - cur) / rate)), 1)
+        speeds.extend(np.linspace(cur, target, steps + 1)[1:].tolist())
+
+    while len(speeds) < duration_s:
+        speeds.extend([0.0] * int(rng.integers(3, 26)))
+        for _ in range(int(rng.integers(1, 3))):
+            target = float(rng.uniform(15.0 * KMH_TO_MPS, v_max))
+            ramp_to(target, float(rng.uniform(0.3, 1.5)))
+            cruise = int(rng.integers(5, 81))
+            walk = np.clip(np.cumsum(rng.uniform(-0.3, 0.3, cruise)), -3.0, 3.0)
+            speeds.extend(np.clip(target + walk, 1.0, v_max).tolist())
+        ramp_to(0.0, float(rng.uniform(0.4, 1.5)))
+    n = int(duration_s)
+    trace = np.zeros(n + 1)
+    head = np.asarray(speeds[: n + 1])
+    trace[: head.size] = head
+    # End at rest: cap the speed by a 1 m/s^2 deceleration envelope to the last sample.
+    trace = np.minimum(trace, (n - np.arange(n + 1)) * 1.0)
+    return Cycle(name=name, time_s=np.arange(n + 1, dtype=np.float64), speed_mps=trace)

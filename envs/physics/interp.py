@@ -1,0 +1,84 @@
+"""Vectorised table lookups with an explicit extrapolation policy.
+
+All lookups **clamp** at the table edges (the value at the nearest edge is held). Callers that
+need a different policy outside the table (the engine's Willans-line extension, the torque
+converter's coast side) implement it explicitly before calling these functions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
+    """Piecewise-linear ``fp(x)`` on increasing grid ``xp``, clamped at the ends.
+
+    Args:
+        x: query points, any shape.
+        xp: increasing grid, shape (k,).
+        fp: values on the grid, shape (k,).
+
+    Returns:
+        Array shaped like ``x``.
+    """
+    return np.interp(x, xp, fp)
+
+
+def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:
+    """Cell index and clamped fractional position of ``q`` on ``grid``."""
+    qc = np.clip(q, grid[0], grid[-1])
+    i = np.clip(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
+    frac = (qc - grid[i]) / (grid[i + 1] - grid[i])
+    return i, frac
+
+
+def interp2(x: Array, y: Array, xg: Array, yg: Array, table: Array) -> Array:
+    """Bilinear lookup ``table[x, y]`` on a rectilinear grid, clamped at the edges.
+
+    Args:
+        x: first coordinate, shape (n,) (or broadcastable with ``y``).
+        y: second coordinate, same shape as ``x``.
+        xg: increasing grid of the first axis, shape (kx,).
+        yg: increasing grid of the second axis, shape (ky,).
+        table: values, shape (kx, ky).
+
+    Returns:
+        Array of shape ``np.broadcast(x, y).shape``.
+    """
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    i, fx = _cell(xg, x)
+    j, fy = _cell(yg, y)
+    t00 = table[i, j]
+    t10 = table[i + 1, j]
+    t01 = table[i, j + 1]
+    t11 = table[i + 1, j + 1]
+    return (t00 * (1 - fx) + t10 * fx) * (1 - fy) + (t01 * (1 - fx) + t11 * fx) * fy
+
+
+def interp3(
+    x: Array, y: Array, z: Array, xg: Array, yg: Array, zg: Array, table: Array
+) -> Array:
+    """Trilinear lookup ``table[x, y, z]`` on a rectilinear grid, clamped at the edges.
+
+    Args:
+        x, y, z: coordinates, broadcastable to one shape.
+        xg, yg, zg: increasing grids, shapes (kx,), (ky,), (kz,).
+        table: values, shape (kx, ky, kz).
+    """
+    x, y, z = np.broadcast_arrays(
+        np.asarray(x, dtype=np.float64),
+        np.asarray(y, dtype=np.float64),
+        np.asarray(z, dtype=np.float64),
+    )
+    i, fx = _cell(xg, x)
+    j, fy = _cell(yg, y)
+    k, fz = _cell(zg, z)
+    out = np.zeros(x.shape)
+    for di, wx in ((0, 1 - fx), (1, fx)):
+        for dj, wy in ((0, 1 - fy), (1, fy)):
+            for dk, wz in ((0, 1 - fz), (1, fz)):
+                out += wx * wy * wz * table[i + di, j + dj, k + dk]
+    return out
