@@ -94,7 +94,10 @@ class DriverModel:
         t_e_req = np.maximum(f_cmd, 0.0) * vp.wheel_radius_m / (p.nominal_eff * big_r * tr)
         t_e_req = t_e_req + pt.engine.accessory_torque_nm(w_e)
         pedal = np.where(f_cmd > 0.0, pt.engine.throttle_for_torque(t_e_req, w_e), 0.0)
-        brake = np.maximum(-f_cmd, 0.0)
+        # with the pedal up the driver also brakes against what the drivetrain still pushes
+        # (converter creep, an idling engine behind a slipping clutch)
+        creep = np.zeros_like(f_cmd) if last is None else np.maximum(last.wheel_force_n, 0.0)
+        brake = np.where(f_cmd > 0.0, 0.0, -f_cmd + creep)
         return pedal, brake, f_ff
 
 

@@ -127,6 +127,7 @@ class StepOutputs:
     speed_ratio: Array  # coupling output / input speed (TC speed ratio; 1 when locked)
     input_speed_radps: Array
     wheel_power_w: Array
+    wheel_force_n: Array  # tractive force of the drivetrain at the wheels (negative = braking)
     transmission_input_power_w: Array
     ratio_rate_ps: Array  # variator rate actually applied after the limits
 
@@ -233,7 +234,8 @@ class Powertrain:
         ``x = max(clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1), clip(w_in / w_engage, 0, 1))``
         and ``w_full(u) = w_full_idle + u (w_full_wot - w_full_idle)``: a harder launch lets the
         engine rev higher before the clutch bites (as production launch control does), and
-        the clutch closes fully once the input shaft has come up to ``w_engage``. Once
+        with the pedal pressed the clutch closes fully once the input shaft has come up to
+        ``w_engage``. Once
         engaged the clutch is held at full capacity ``k T_peak`` while the input shaft turns
         faster than ``clutch_release_speed``; below it the launch schedule applies again and
         the clutch opens as the engine nears idle.
@@ -244,7 +246,8 @@ class Powertrain:
             w_full = p.clutch_full_speed_idle_radps + np.clip(pedal, 0.0, 1.0) * (
                 p.clutch_full_speed_wot_radps - p.clutch_full_speed_idle_radps)
             x = np.clip((w_e - p.clutch_engage_speed_radps) / (w_full - p.clutch_engage_speed_radps), 0.0, 1.0)
-            x = np.maximum(x, np.clip(w_in / p.clutch_engage_speed_radps, 0.0, 1.0))
+            launching = pedal > 0.0
+            x = np.maximum(x, np.where(launching, np.clip(w_in / p.clutch_engage_speed_radps, 0.0, 1.0), 0.0))
             hold = locked & (w_in > p.clutch_release_speed_radps)
             return p.clutch_capacity_factor * self.engine.peak_wot_torque_nm * np.where(hold, 1.0, x**2)
         return np.where(lock, self.params.torque_converter.lockup_capacity_nm, 0.0)
@@ -413,6 +416,7 @@ class Powertrain:
         out = StepOutputs(
             engine_torque_nm=t_e, effective_throttle_frac=u_eff, fuel_rate_gps=fuel, accel_mps2=a,
             speed_ratio=np.where(locked, 1.0, sr), input_speed_radps=w_in, wheel_power_w=p_w,
+            wheel_force_n=np.where(drive, eta, np.where(coast, 1.0 / eta, 1.0)) * big_r * t_x / r_w,
             transmission_input_power_w=p_x, ratio_rate_ps=rate,
         )
         return new, out

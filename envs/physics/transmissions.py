@@ -50,6 +50,11 @@ class BeltCvt:
         """d R_tx / d i_variator."""
         return np.ones_like(variator_ratio)
 
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(variator ratio, stage) that realise the overall ratio ``r_tx``."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        return r, np.zeros(r.shape, dtype=np.int64)
+
     def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
                    t_in_nm: Array) -> Array:
         d = self._eff
@@ -102,6 +107,17 @@ class PowerSplitCvt:
         i = np.clip(variator_ratio, 0.5, 2.0)
         pct = np.where(i <= 1.0, -36.091 * i**2 + 69.84 * i + 59.47, -4.2592 * i**2 + 7.9364 * i + 89.54)
         return pct / 100.0 * self.params.stepup_eff
+
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range
+        holds ``r_tx`` (stage ranges only touch at the switch points)."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        gear = np.zeros(r.shape, dtype=np.int64)
+        for k in range(1, self.stepups.size):
+            lo_prev, _ = self.variator_limits(np.array([k - 1]))
+            r_switch = float(self.overall_ratio(lo_prev, np.array([k - 1]))[0])
+            gear = np.where(r < r_switch, k, gear)
+        return self.variator_for_split(r / self.stepups[gear]), gear
 
     def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
         """Variator range in each step-up stage, narrowed by the overall span cap."""
@@ -163,6 +179,12 @@ class Automatic:
 
     def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
         return np.zeros_like(variator_ratio)
+
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(gear ratio, gear) of the gear nearest to ``r_tx``."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        gear = np.argmin(np.abs(r[..., None] - self.gear_ratios), axis=-1).astype(np.int64)
+        return self.gear_ratios[gear], gear
 
     def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
                    t_in_nm: Array) -> Array:

@@ -1,0 +1,199 @@
+"""Backward quasi-static evaluator: speed trace + ratio trajectory -> engine operating points,
+fuel and losses, with exact trace following (the brakes take whatever the drivetrain does not).
+
+It uses the same component models as :meth:`Powertrain.step` (road load, ratio-unit
+efficiency, converter characteristic, engine torque and fuel map, launch-clutch speeds) and
+the same driveline equation solved for the input torque instead of the acceleration:
+
+    T_in = T_x + J (R a + dR/dt v) / r_w,   T_x = F_w r_w / (eta R)   (F_w >= 0)
+                                            T_x = F_w r_w eta / R     (F_w < 0)
+
+with ``F_w = M_eff a + F_road(v)`` at each interval's mid-point (trapezoidal, like the
+forward audit). Every argument is an array over intervals, so the DP evaluates a whole ratio
+grid x time in one call.
+
+Coupling, per interval:
+
+* **locked** (lock-up closed or launch clutch engaged): ``w_e = w_in``; the engine inertia is
+  on the input shaft; ``T_e = T_in + T_acc``.
+* **torque converter slipping**: the engine speed solves ``T_turbine(w_e, w_in) = T_in`` by
+  bisection (monotone in ``w_e`` on each side of SR = 1); the engine never runs below idle (the
+  governor holds it; surplus creep torque is braked); with the pedal up the engine is at
+  closed throttle and any deceleration the converter cannot give is braked.
+  ``T_e = T_impeller + T_acc + J_e dw_e/dt``.
+* **CVPST launch clutch** slipping while ``w_in`` is below the engage speed and torque is
+  asked: engine held at the engage speed (or the lowest speed whose WOT torque covers the
+  demand), clutch loss ``T_in (w_e - w_in)``; open (engine idling) otherwise below it.
+
+Infeasible intervals (engine torque above the WOT curve, engine speed above the rev limit)
+are flagged; their fuel is ``inf`` in :func:`evaluate`'s ``fuel_rate_gps``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .driveline import Powertrain
+from .road import road_forces_n
+
+Array = NDArray[np.float64]
+_BISECT_ITERS = 40
+
+
+def _solve_tc_engine_speed(pt: Powertrain, w_in: Array, t_in: Array) -> Array:
+    """Engine speed at which the converter's turbine torque equals ``t_in`` (drive side)."""
+    assert pt.tc is not None
+    tc = pt.tc
+    lo = np.maximum(w_in, 1e-3)
+    hi = np.full_like(w_in, 3.0 * pt.engine.max_speed_radps)
+    hi = np.maximum(hi, lo * 1.5)
+    for _ in range(_BISECT_ITERS):
+        mid = 0.5 * (lo + hi)
+        _, t_tur, _ = tc.torques(mid, w_in)
+        too_much = t_tur > t_in
+        hi = np.where(too_much, mid, hi)
+        lo = np.where(too_much, lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array) -> Array:
+    """Engine speed where a closed-throttle engine balances the converter in coast."""
+    assert pt.tc is not None
+    eng, tc = pt.engine, pt.tc
+    lo = np.full_like(w_in, eng.idle_speed_radps)
+    hi = np.maximum(w_in, lo)
+    for _ in range(_BISECT_ITERS):
+        mid = 0.5 * (lo + hi)
+        t_imp, _, _ = tc.torques(mid, w_in)
+        # closed throttle: T_ct - T_acc - T_imp; positive means the engine would speed up
+        net = eng.ct_torque_nm(mid) - eng.accessory_torque_nm(mid) - t_imp
+        lo = np.where(net > 0.0, mid, lo)
+        hi = np.where(net > 0.0, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
+             locked: NDArray[np.bool_] | None = None,
+             *, mass_kg: float | None = None, grade_pct: float | None = None,
+             wind_mps: float | None = None) -> dict[str, Array]:
+    """Quasi-static evaluation over intervals ``[k, k+1]`` of the given samples.
+
+    Args:
+        pt: powertrain.
+        time_s: sample times, shape (m+1,) (or broadcastable (..., m+1)).
+        v_mps: vehicle speed at the samples, same shape.
+        ratio: overall transmission ratio ``R_tx`` (final drive excluded) at the samples,
+            same shape; the variator position and the step-up stage (CVPST) or gear
+            (automatic) are derived from it (:meth:`from_overall`) at each interval's mid-point.
+        locked: coupling locked per interval (lock-up schedule or agent), default: converter
+            open; CVPST clutch decided by speed (module doc).
+
+    Returns:
+        dict of per-interval arrays (shape (..., m)): ``engine_speed_radps``,
+        ``engine_torque_nm``, ``fuel_rate_gps`` (``inf`` where infeasible), ``feasible``,
+        ``dt_s``, plus ``fuel_g`` (sum over intervals, shape (...)).
+    """
+    vp = pt.params.vehicle
+    eng = pt.engine
+    r_w, i_fd, eta_fd = vp.wheel_radius_m, vp.final_drive_ratio, vp.final_drive_eff
+    t = np.asarray(time_s, dtype=np.float64)
+    v = np.asarray(v_mps, dtype=np.float64)
+    r_tx = np.asarray(ratio, dtype=np.float64)
+    t, v, r_tx = np.broadcast_arrays(t, v, r_tx)
+    dt = np.diff(t, axis=-1)
+    shape = dt.shape
+    r_tx0, r_tx1 = r_tx[..., :-1], r_tx[..., 1:]
+    var_mid, g = pt.unit.from_overall(0.5 * (r_tx0 + r_tx1))
+    if pt.transmission == "automatic":
+        # instantaneous shifts (thesis assumption, as in the forward step): no ratio-rate term
+        big_r = pt.unit.overall_ratio(var_mid, g) * i_fd
+        big_r_dot = np.zeros(shape)
+    else:
+        big_r = 0.5 * (r_tx0 + r_tx1) * i_fd
+        big_r_dot = (r_tx1 - r_tx0) * i_fd / dt
+    v_mid = 0.5 * (v[..., :-1] + v[..., 1:])
+    a = np.diff(v, axis=-1) / dt
+    w_in = big_r * v_mid / r_w
+    m = vp.mass_kg if mass_kg is None else mass_kg
+    aero, rolling, grade = road_forces_n(v_mid, vp, mass_kg=m, grade_pct=grade_pct, wind_mps=wind_mps)
+    f_w = vp.rotating_mass_factor * m * a + aero + rolling + grade
+
+    j_e, j_in = pt.engine_side_inertia_kgm2, pt.input_side_inertia_kgm2
+    # transmission efficiency at the torque it carries (first pass without inertia)
+    t_guess = np.abs(f_w) * r_w / np.maximum(big_r, 1e-6)
+    eta_tx = pt.unit.efficiency(var_mid, g, w_in, t_guess)
+    eta = eta_tx * eta_fd
+    t_x = np.where(f_w >= 0.0, f_w * r_w / (eta * big_r), f_w * r_w * eta / big_r)
+    w_in_dot = (big_r * a + big_r_dot * v_mid) / r_w
+
+    if pt.transmission == "cvpst":
+        p = pt.params.cvpst
+        lock = (w_in >= p.clutch_engage_speed_radps) if locked is None else np.broadcast_to(locked, shape)
+    else:
+        lock = np.zeros(shape, dtype=bool) if locked is None else np.broadcast_to(locked, shape)
+
+    # locked coupling: engine inertia on the input shaft
+    t_in_lock = t_x + (j_e + j_in) * w_in_dot
+    w_e = np.where(lock, w_in, 0.0)
+    t_e = np.where(lock, t_in_lock + eng.accessory_torque_nm(w_in), 0.0)
+    t_in_slip = t_x + j_in * w_in_dot
+
+    if pt.tc is not None:
+        drive = t_in_slip >= 0.0
+        w_drive = np.maximum(_solve_tc_engine_speed(pt, w_in, np.maximum(t_in_slip, 0.0)), eng.idle_speed_radps)
+        # coasting: closed-throttle engine on the converter's coast side (a gentler
+        # deceleration than that engine braking is approximated by the same point)
+        w_coast = _solve_tc_coast_engine_speed(pt, w_in)
+        w_slip = np.where(drive, w_drive, w_coast)
+        w_e = np.where(lock, w_e, w_slip)
+        w_e_dot = np.gradient(w_e, axis=-1) / dt if shape[-1] > 1 else np.zeros(shape)
+        t_imp, _, _ = pt.tc.torques(w_e, w_in)
+        t_e_slip = t_imp + eng.accessory_torque_nm(w_e) + j_e * w_e_dot
+        t_e_slip = np.where(~drive, np.maximum(t_e_slip, eng.ct_torque_nm(w_e)), t_e_slip)
+        t_e = np.where(lock, t_e, t_e_slip)
+        pedal_up = ~lock & ~drive
+    else:
+        p = pt.params.cvpst
+        launch = ~lock & (t_in_slip > 0.0)
+        # slipping launch: engine at the engage speed, or the lowest speed whose WOT torque
+        # covers the demand when that is higher
+        grid = np.linspace(p.clutch_engage_speed_radps, eng.max_speed_radps, 64)
+        need = t_in_slip + eng.accessory_torque_nm(grid[0])
+        ok = eng.wot_torque_nm(grid)[None, :] >= need.reshape(-1, 1)
+        first = np.where(ok.any(axis=1), np.argmax(ok, axis=1), grid.size - 1)
+        w_launch = grid[first].reshape(shape)
+        w_e = np.where(lock, w_e, np.where(launch, w_launch, eng.idle_speed_radps))
+        t_e = np.where(lock, t_e, np.where(launch, t_in_slip, 0.0) + eng.accessory_torque_nm(w_e))
+        pedal_up = np.zeros(shape, dtype=bool)
+
+    # engine at or below its closed-throttle torque: brakes take the rest, pedal released
+    t_ct = eng.ct_torque_nm(w_e)
+    released = pedal_up | (t_e <= t_ct)
+    t_e = np.maximum(t_e, t_ct)
+    fuel = eng.fuel_rate_gps(w_e, t_e)
+    cut = released & (w_e > eng.params.fuel_cutoff_speed_radps)
+    fuel = np.where(cut, 0.0, fuel)
+    feasible = (t_e <= eng.wot_torque_nm(w_e) + 1e-9) & (w_e <= eng.max_speed_radps * (1 + 1e-9))
+    fuel = np.where(feasible, fuel, np.inf)
+    return {
+        "engine_speed_radps": w_e, "engine_torque_nm": t_e, "fuel_rate_gps": fuel,
+        "feasible": feasible, "dt_s": dt, "fuel_g": np.sum(fuel * dt, axis=-1),
+    }
+
+
+def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array) -> float:
+    """The thesis' ideal car: infinite ratio span, no losses, engine at the least fuel for the
+    wheel power asked (economy OOL), no fuel when no power is asked.
+
+    Uses the same road load and effective mass as the real drivelines, trapezoidal intervals.
+    """
+    vp = pt.params.vehicle
+    t = np.asarray(time_s, dtype=np.float64)
+    v = np.asarray(v_mps, dtype=np.float64)
+    dt = np.diff(t)
+    v_mid = 0.5 * (v[:-1] + v[1:])
+    a = np.diff(v) / dt
+    aero, rolling, grade = road_forces_n(v_mid, vp)
+    p_w = (vp.rotating_mass_factor * vp.mass_kg * a + aero + rolling + grade) * v_mid
+    return float(np.sum(pt.engine.min_fuel_rate_gps(p_w) * dt))
