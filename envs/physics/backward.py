@@ -148,6 +148,13 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
         w_slip = np.where(drive, w_drive, w_coast)
         w_e = np.where(lock, w_e, w_slip)
         w_e_dot = np.gradient(w_e, axis=-1) / dt if shape[-1] > 1 else np.zeros(shape)
+        if shape[-1] > 1:
+            # the quasi-static engine speed steps at a gear change; the forward model carries
+            # it through the slipping converter, so no inertia torque is charged there
+            shifted = np.zeros(shape, dtype=bool)
+            shifted[..., 1:] |= g[..., 1:] != g[..., :-1]
+            shifted[..., :-1] |= g[..., 1:] != g[..., :-1]
+            w_e_dot = np.where(shifted, 0.0, w_e_dot)
         t_imp, _, _ = pt.tc.torques(w_e, w_in)
         t_e_slip = t_imp + eng.accessory_torque_nm(w_e) + j_e * w_e_dot
         t_e_slip = np.where(~drive, np.maximum(t_e_slip, eng.ct_torque_nm(w_e)), t_e_slip)

@@ -23,9 +23,10 @@ Modes (per slot):
   open): ``J`` is the input-side inertia (turbine + primary, or CVPST input); ``T_in`` is the
   turbine torque plus the slip torque ``c sign(w_e - w_in)`` of a clutch of capacity ``c``;
   the engine speed is a second state,
-  ``J_e dw_e/dt = T_e - T_acc - T_impeller - c sign(w_e - w_in)``, integrated with a linearly
-  implicit Euler step (one Newton step of backward Euler; the converter and the idle governor
-  make it stiff).
+  ``J_e dw_e/dt = T_e - T_acc - T_impeller - c sign(w_e - w_in)``, integrated by backward
+  Euler solved with two Newton iterations (the converter near SR = 1, the idle governor and the
+  rev limiter make it stiff); engine and coupling torques are taken at the solved speed and
+  the audit books powers at mid-step speeds, so the engine-side energy balance is exact.
 * **coupling locked** (clutch engaged, lock-up closed): engine and input shaft turn together,
   ``J = J_e + J_in``, ``T_in = T_e - T_acc``, ``w_e = w_in``. The lock opens when the torque the
   clutch must carry exceeds its capacity; it closes when the slip speed changes sign.
@@ -61,6 +62,7 @@ LOSS_TERMS = (
 )
 _ENERGY_TERMS = LOSS_TERMS + ("engine", "wheel_drive", "engine_drive")
 _ENGINE_SPEED_FD_RADPS = 0.5
+_NEWTON_ITERS = 2
 
 
 def check_transmission(name: str) -> str:
@@ -325,12 +327,17 @@ class Powertrain:
         cap = self.coupling_capacity_nm(pedal, w0, w_in, locked, lock_cmd)
         t_slip = cap * np.sign(w0 - w_in)
 
-        # 3. engine speed predicted by one linearly implicit Euler step (stiff converter and
-        #    idle governor); every engine and coupling torque is then taken at the prediction.
-        net_a = self._engine_net_torque(pedal, w0, w_in, t_slip)
-        net_b = self._engine_net_torque(pedal, w0 + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
-        dnet = (net_b - net_a) / _ENGINE_SPEED_FD_RADPS
-        w_pred = w0 + dt * net_a / j_e / np.maximum(1.0 - dt * dnet / j_e, 1.0)
+        # 3. engine speed from backward Euler, G(w) = w - w0 - dt f(w) = 0, by Newton from w0
+        #    (stiff converter, idle governor and rev limiter); every engine and coupling torque
+        #    is then taken at that speed.
+        w_pred = w0.copy()
+        w_cap = 1.2 * self.engine.max_speed_radps
+        for _ in range(_NEWTON_ITERS):
+            net_a = self._engine_net_torque(pedal, w_pred, w_in, t_slip)
+            net_b = self._engine_net_torque(pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
+            dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
+            resid = w_pred - w0 - dt * net_a / j_e
+            w_pred = np.clip(w_pred - resid / np.maximum(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
         w_e = np.where(locked, w0, np.maximum(w_pred, 1.0))
         u_eff, t_e, fuel = self.engine.operate(pedal, w_e)
         t_acc = self.engine.accessory_torque_nm(w_e)

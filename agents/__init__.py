@@ -1,0 +1,1 @@
+"""cvtgym agents: SB3 training, evaluation, reports and the cvtgym CLI."""

@@ -1,0 +1,140 @@
+"""The ``cvtgym`` command line. ``main(argv=None)`` so tests call it in-process.
+
+Bad input (unknown names, malformed files, impossible configs) ends with one line on stderr,
+``cvtgym: error: ...``, and exit code 2; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from envs.physics.driveline import TRANSMISSIONS
+
+EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    return x
+
+
+def _emit(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(_jsonable(result), indent=2))
+        return
+    width = max(len(k) for k in result)
+    for k, v in result.items():
+        if isinstance(v, dict):
+            print(f"{k}:")
+            for kk, vv in v.items():
+                print(f"  {kk:<{width}}  {vv:,.1f}")
+        elif isinstance(v, float):
+            print(f"{k:<{width}}  {v:.4g}")
+        else:
+            print(f"{k:<{width}}  {v}")
+
+
+def cmd_accel(args: argparse.Namespace) -> int:
+    from envs.config import load_vehicle
+    from envs.physics import Powertrain
+    from envs.physics.simulate import acceleration_test
+
+    pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
+    res = acceleration_test(pt, dt=args.dt)
+    _emit(res.metrics, args.json)
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from envs.config import load_vehicle
+    from envs.physics import Powertrain, load_cycle
+    from envs.physics.simulate import check_controller, simulate_cycle
+
+    from .thesis import default_controller
+
+    controller = args.controller or default_controller(args.transmission)
+    check_controller(controller, args.transmission)
+    pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
+    cycle = load_cycle(args.cycle)
+    res = simulate_cycle(pt, cycle, controller, dt=args.dt)
+    metrics = {k: v for k, v in res.metrics.items() if k != "energy_residual_frac"}
+    if args.plot:
+        from .plots import plot_cycle
+
+        plot_cycle(res.history, f"{args.transmission} on {cycle.name} ({controller})", Path(args.plot))
+    _emit(metrics, args.json)
+    return 0
+
+
+def cmd_thesis(args: argparse.Namespace) -> int:
+    from .thesis import run_thesis
+
+    res = run_thesis(args.out, workers=args.workers)
+    print(f"report written to {Path(args.out) / 'report.md'} in {res['wall_time_s']:.1f} s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cvtgym",
+        description="CVT ratio-control simulator, Gymnasium environments and benchmark.",
+        epilog=EPILOG,
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("accel", help="wide-open-throttle acceleration test from rest",
+                       description="Wide-open throttle from rest (thesis test). CVTs follow the "
+                       "performance OOL, the automatic its shift map. The default vehicle carries "
+                       "the 3.0 L V6, the thesis' acceleration engine.", epilog=EPILOG)
+    p.add_argument("--transmission", required=True, choices=TRANSMISSIONS, help="driveline")
+    p.add_argument("--vehicle", default="thesis_v6", help="vehicle config name or .yaml path (default thesis_v6)")
+    p.add_argument("--dt", type=float, default=0.02, help="integration step in s (default 0.02)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_accel)
+
+    p = sub.add_parser("simulate", help="follow a drive cycle with a rule-based controller",
+                       description="Follow a drive cycle with the driver model and a rule-based "
+                       "ratio controller; prints fuel, tracking and energy split.", epilog=EPILOG)
+    p.add_argument("--transmission", required=True, choices=TRANSMISSIONS, help="driveline")
+    p.add_argument("--cycle", required=True, help="cycle name (ECE, EUDC, NEDC, WLTC, ...) or CSV path")
+    p.add_argument("--controller", default=None,
+                   help="ool-economy | ool-performance (CVTs), shift-map (automatic); default per driveline")
+    p.add_argument("--vehicle", default="thesis", help="vehicle config name or .yaml path (default thesis)")
+    p.add_argument("--dt", type=float, default=0.02, help="integration step in s (default 0.02)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", default=None, metavar="FILE", help="write speed/ratio/engine-speed figure (PNG)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("thesis", help="reproduce the thesis comparison (report + figures)",
+                       description="Acceleration and ECE/EUDC fuel for the three drivelines and the "
+                       "ideal car; writes DIR/report.md, DIR/results.json and PNG figures.", epilog=EPILOG)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.set_defaults(func=cmd_thesis)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "dt", 0.02) is not None and not (0.0 < getattr(args, "dt", 0.02) <= 0.1):
+        parser.error(f"--dt = {args.dt}: must be in (0, 0.1] s")
+    try:
+        return int(args.func(args))
+    except (ValueError, FileNotFoundError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"cvtgym: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

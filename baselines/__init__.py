@@ -1,0 +1,1 @@
+"""Rule-based and optimal baseline controllers."""
