@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from envs.config import load_vehicle
-from envs.physics import Powertrain, TRANSMISSIONS, load_cycle
+from envs.physics import TRANSMISSIONS, Powertrain, load_cycle
 from envs.physics.backward import ideal_fuel_g
 from envs.physics.simulate import acceleration_test, simulate_cycle
 from envs.physics.units import litres_per_100km
@@ -35,12 +35,12 @@ def default_controller(transmission: str) -> str:
     return "shift-map" if transmission == "automatic" else "ool-economy"
 
 
-def _accel_job(args: tuple[str, str, str]) -> tuple[str, dict, dict]:
+def _accel_job(args: tuple[str, str, str]) -> tuple[str, dict]:
     tx, vehicle, out = args
     pt = Powertrain(load_vehicle(vehicle), tx)
     res = acceleration_test(pt)
     plot_acceleration(res.history, f"{LABELS[tx]} ({vehicle})", Path(out) / f"accel_{tx}.png")
-    return tx, res.metrics, {}
+    return tx, res.metrics
 
 
 def _fuel_job(args: tuple[str, str, str, str]) -> tuple[str, str, dict]:
@@ -64,12 +64,12 @@ def run_thesis(out_dir: str | Path, workers: int | None = None) -> dict[str, Any
     with ProcessPoolExecutor(max_workers=workers) as pool:
         fut_f = [pool.submit(_fuel_job, j) for j in jobs_f]
         fut_a = [pool.submit(_accel_job, j) for j in jobs_a]
-        for f in fut_a:
-            tx, m, _ = f.result()
+        for fa in fut_a:
+            tx, m = fa.result()
             accel[tx] = m
-        for f in fut_f:
-            tx, c, m = f.result()
-            fuel[tx][c] = m
+        for ff in fut_f:
+            tx, c, mf = ff.result()
+            fuel[tx][c] = mf
     pt = Powertrain(load_vehicle(FUEL_VEHICLE), "cvt-tc")
     ideal = {}
     for c in CYCLES:
@@ -124,7 +124,8 @@ def render_report(r: dict[str, Any]) -> str:
         lines.append(f"| {c} | " + " | ".join(_fmt(fuel[t][c]["fuel_l_per_100km"]) for t in txs)
                      + f" | {_fmt(ideal[c]['fuel_l_per_100km'])} |")
     lines += ["", "## Tracking and energy (per cycle)", "",
-              "| driveline | cycle | fuel (g) | RMSE (km/h) | within 2 km/h | transmission eff. | TC loss (kJ) | clutch loss (kJ) | brakes (kJ) |",
+              "| driveline | cycle | fuel (g) | RMSE (km/h) | within 2 km/h | transmission eff. "
+              "| TC loss (kJ) | clutch loss (kJ) | brakes (kJ) |",
               "|---|---|---|---|---|---|---|---|---|"]
     for t in txs:
         for c in CYCLES:

@@ -91,7 +91,8 @@ def params_from_mapping(data: Any, origin: str = "<mapping>") -> PowertrainParam
 def _check_consistency(p: PowertrainParams, origin: str) -> None:
     pairs = [
         ("cvt.ratio_min", p.cvt.ratio_min, "cvt.ratio_max", p.cvt.ratio_max),
-        ("cvpst.variator_ratio_min", p.cvpst.variator_ratio_min, "cvpst.variator_ratio_max", p.cvpst.variator_ratio_max),
+        ("cvpst.variator_ratio_min", p.cvpst.variator_ratio_min,
+         "cvpst.variator_ratio_max", p.cvpst.variator_ratio_max),
         ("cvpst.overall_ratio_min", p.cvpst.overall_ratio_min, "cvpst.overall_ratio_max", p.cvpst.overall_ratio_max),
         ("cvpst.clutch_engage_speed_radps", p.cvpst.clutch_engage_speed_radps,
          "cvpst.clutch_full_speed_idle_radps", p.cvpst.clutch_full_speed_idle_radps),
@@ -102,10 +103,10 @@ def _check_consistency(p: PowertrainParams, origin: str) -> None:
         if a >= b:
             raise ConfigError(f"{origin}: {a_name} = {a} must be below {b_name} = {b}")
     gears = p.automatic.gear_ratios
-    if len(gears) < 2 or any(g <= 0 for g in gears) or any(x <= y for x, y in zip(gears, gears[1:])):
+    if len(gears) < 2 or any(g <= 0 for g in gears) or any(x <= y for x, y in zip(gears, gears[1:], strict=False)):
         raise ConfigError(f"{origin}: automatic.gear_ratios = {list(gears)} must be positive and strictly decreasing")
     steps = p.cvpst.stepup_ratios
-    if len(steps) < 1 or any(g <= 0 for g in steps) or any(x <= y for x, y in zip(steps, steps[1:])):
+    if len(steps) < 1 or any(g <= 0 for g in steps) or any(x <= y for x, y in zip(steps, steps[1:], strict=False)):
         raise ConfigError(f"{origin}: cvpst.stepup_ratios = {list(steps)} must be positive and strictly decreasing")
     if p.torque_converter.lockup not in ("never", "schedule", "agent"):
         raise ConfigError(

@@ -6,7 +6,12 @@ driver model and the thesis' rule-based controllers, all batch-first (arrays of 
 
 from .cycles import Cycle, cycle_names, load_cycle, synthetic_cycle
 from .driveline import (
-    LOSS_TERMS, TRANSMISSIONS, DrivelineState, Powertrain, StepInputs, StepOutputs,
+    LOSS_TERMS,
+    TRANSMISSIONS,
+    DrivelineState,
+    Powertrain,
+    StepInputs,
+    StepOutputs,
     energy_balance,
 )
 from .params import PowertrainParams

@@ -65,8 +65,8 @@ class Cycle:
         return float(np.trapezoid(self.speed_mps, self.time_s))
 
     def speed_at(self, t_s: Array | float) -> Array:
-        """Reference speed (m/s) at time(s) ``t_s`` by linear interpolation, 0 after the end."""
-        return np.interp(t_s, self.time_s, self.speed_mps, right=0.0)
+        """Reference speed (m/s) at time(s) ``t_s``, linear, the last sample held after the end."""
+        return np.asarray(np.interp(t_s, self.time_s, self.speed_mps), dtype=np.float64)
 
 
 def cycle_names() -> list[str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import Any
 
@@ -27,13 +27,13 @@ def _choose(kind: str, table: dict[str, str], name: str) -> str:
     return table[name]
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_json(name: str) -> dict[str, Any]:
     with _path(name).open("r", encoding="utf-8") as fh:
         return json.load(fh)
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_csv_rows(name: str) -> tuple[dict[str, str], ...]:
     with _path(name).open("r", encoding="utf-8", newline="") as fh:
         return tuple(csv.DictReader(fh))

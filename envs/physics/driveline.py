@@ -65,6 +65,11 @@ _ENGINE_SPEED_FD_RADPS = 0.5
 _NEWTON_ITERS = 2
 
 
+def _per_slot(value: Array | float | None, default: float, n: int) -> Array:
+    """A fresh (n,) float64 array: ``value`` broadcast, or ``default`` when None."""
+    return np.broadcast_to(np.asarray(default if value is None else value, dtype=np.float64), (n,)).copy()
+
+
 def check_transmission(name: str) -> str:
     if name not in TRANSMISSIONS:
         raise ValueError(f"unknown transmission {name!r}; valid: {', '.join(TRANSMISSIONS)}")
@@ -216,10 +221,8 @@ class Powertrain:
             engine_speed_radps=np.full(n, self.engine.idle_speed_radps),
             variator_ratio=hi.copy(), gear=gear, locked=np.zeros(n, dtype=bool),
             dwell_s=np.full(n, 1e9), fuel_g=zeros.copy(),
-            mass_kg=np.full(n, vp.mass_kg) if mass_kg is None else np.asarray(mass_kg, dtype=np.float64).copy(),
-            grade_pct=np.full(n, vp.grade_pct) if grade_pct is None else np.asarray(grade_pct, dtype=np.float64).copy(),
-            wind_mps=np.full(n, vp.wind_mps) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64).copy(),
-            drag_coeff=np.full(n, vp.drag_coeff) if drag_coeff is None else np.asarray(drag_coeff, dtype=np.float64).copy(),
+            mass_kg=_per_slot(mass_kg, vp.mass_kg, n), grade_pct=_per_slot(grade_pct, vp.grade_pct, n),
+            wind_mps=_per_slot(wind_mps, vp.wind_mps, n), drag_coeff=_per_slot(drag_coeff, vp.drag_coeff, n),
             energy_j={k: zeros.copy() for k in _ENERGY_TERMS},
         )
         w_in = self.overall_ratio(state) * v / vp.wheel_radius_m
@@ -233,11 +236,13 @@ class Powertrain:
 
         CVPST launch clutch (automatic engagement; an assumption, the thesis gives no model):
         while launching, ``c = k T_peak x^2`` with
-        ``x = max(clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1), clip(w_in / w_engage, 0, 1))``
-        and ``w_full(u) = w_full_idle + u (w_full_wot - w_full_idle)``: a harder launch lets the
-        engine rev higher before the clutch bites (as production launch control does), and
-        with the pedal pressed the clutch closes fully once the input shaft has come up to
-        ``w_engage``. Once
+        ``x = max(clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1), clip(w_in / w_close(u), 0, 1))``
+        with ``w_full(u) = w_full_idle + u (w_full_wot - w_full_idle)`` and
+        ``w_close(u) = w_engage + u^2 (w_full_wot - w_engage)`` (the second term only while the
+        pedal is pressed): a harder launch lets the engine rev higher before the clutch bites,
+        and the clutch closes as the input shaft comes up to a closing speed that rises with
+        the pedal (light launches lock early for economy, full-pedal launches keep the engine
+        near its power peak), as production launch control does. Once
         engaged the clutch is held at full capacity ``k T_peak`` while the input shaft turns
         faster than ``clutch_release_speed``; below it the launch schedule applies again and
         the clutch opens as the engine nears idle.
@@ -248,8 +253,10 @@ class Powertrain:
             w_full = p.clutch_full_speed_idle_radps + np.clip(pedal, 0.0, 1.0) * (
                 p.clutch_full_speed_wot_radps - p.clutch_full_speed_idle_radps)
             x = np.clip((w_e - p.clutch_engage_speed_radps) / (w_full - p.clutch_engage_speed_radps), 0.0, 1.0)
-            launching = pedal > 0.0
-            x = np.maximum(x, np.where(launching, np.clip(w_in / p.clutch_engage_speed_radps, 0.0, 1.0), 0.0))
+            w_close = p.clutch_engage_speed_radps + np.clip(pedal, 0.0, 1.0) ** 2 * (
+                p.clutch_full_speed_wot_radps - p.clutch_engage_speed_radps)
+            x_in = np.where(pedal > 0.0, np.clip(w_in / w_close, 0.0, 1.0), 0.0)
+            x = np.maximum(x, x_in)
             hold = locked & (w_in > p.clutch_release_speed_radps)
             return p.clutch_capacity_factor * self.engine.peak_wot_torque_nm * np.where(hold, 1.0, x**2)
         return np.where(lock, self.params.torque_converter.lockup_capacity_nm, 0.0)
@@ -448,7 +455,7 @@ def energy_balance(pt: Powertrain, start: DrivelineState, end: DrivelineState) -
         losses), each shape (n,).
     """
     d = {k: end.energy_j[k] - start.energy_j[k] for k in end.energy_j}
-    losses = sum(d[k] for k in LOSS_TERMS)
+    losses = np.sum([d[k] for k in LOSS_TERMS], axis=0)
     dke = pt.kinetic_energy_j(end) - pt.kinetic_energy_j(start)
     return {"engine_work_j": d["engine"], "losses_j": losses, "delta_kinetic_j": dke,
             "residual_j": d["engine"] - losses - dke}

@@ -221,8 +221,9 @@ class EngineModel:
 
     @cached_property
     def _max_power_table(self) -> tuple[Array, Array]:
-        """Speed of maximum power per throttle, searched below the rev-limiter band."""
-        top = self.max_speed_radps * (1.0 - self.params.rev_limiter_band_frac)
+        """Speed of maximum power per throttle, searched below the rev-limiter band with one
+        more band-width of margin (a ratio servo's overshoot must not reach the limiter)."""
+        top = self.max_speed_radps * (1.0 - 2.0 * self.params.rev_limiter_band_frac)
         w = np.linspace(self._fine_speed_radps[0], top, 400)
         us = np.linspace(0.0, 1.0, 21)
         best = np.array([w[np.argmax(w * self.torque_nm(np.full_like(w, ui), w))] for ui in us])

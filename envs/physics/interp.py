@@ -24,7 +24,7 @@ def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
     Returns:
         Array shaped like ``x``.
     """
-    return np.interp(x, xp, fp)
+    return np.asarray(np.interp(x, xp, fp), dtype=np.float64)
 
 
 def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:

@@ -16,7 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .control import (
-    DriverModel, DriverParams, RatioControlParams, ool_economy_rate, ool_performance_rate,
+    DriverModel,
+    DriverParams,
+    RatioControlParams,
+    ool_economy_rate,
+    ool_performance_rate,
     shift_map_gear,
 )
 from .cycles import Cycle
@@ -27,7 +31,9 @@ Array = NDArray[np.float64]
 CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
 DEFAULT_DT_S = 0.02
 
-RatioController = Callable[[Powertrain, DrivelineState, Array, Array, "StepOutputs | None"], tuple[Array, NDArray[np.int64] | None]]
+RatioController = Callable[
+    [Powertrain, DrivelineState, Array, Array, "StepOutputs | None"], tuple[Array, NDArray[np.int64] | None]
+]
 
 
 def check_controller(name: str, transmission: str) -> str:

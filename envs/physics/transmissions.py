@@ -134,7 +134,6 @@ class PowerSplitCvt:
 
     @property
     def overall_ratio_span(self) -> tuple[float, float]:
-        p = self.params
         g = np.arange(self.stepups.size)
         lo, hi = self.variator_limits(g)
         return float(np.min(self.overall_ratio(lo, g))), float(np.max(self.overall_ratio(hi, g)))

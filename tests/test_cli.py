@@ -1,0 +1,95 @@
+"""The cvtgym command line: JSON contracts and one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from agents.cli import main
+
+ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
+              "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"}
+SIM_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "trace_max_abs_error_kmh",
+            "within_2kmh_frac", "transmission_efficiency", "losses_j"}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_simulate_json_has_exactly_the_contract_keys(capsys, tmp_path):
+    plot = tmp_path / "ece.png"
+    code, out, _ = run(capsys, "simulate", "--transmission", "cvt-tc", "--cycle", "ECE",
+                       "--controller", "ool-economy", "--json", "--plot", str(plot))
+    assert code == 0
+    data = json.loads(out)
+    assert set(data) == SIM_KEYS
+    assert 5.0 < data["fuel_l_per_100km"] < 15.0
+    assert set(data["losses_j"]) >= {"torque_converter", "transmission", "final_drive", "brakes", "aero", "rolling"}
+    assert plot.stat().st_size > 10_000
+
+
+def test_accel_json_has_exactly_the_contract_keys(capsys):
+    code, out, _ = run(capsys, "accel", "--transmission", "automatic", "--json", "--dt", "0.05")
+    assert code == 0
+    data = json.loads(out)
+    assert set(data) == ACCEL_KEYS
+    assert 9.0 < data["t_0_100_s"] < 14.0
+    assert 170.0 < data["v_max_kmh"] < 220.0
+
+
+@pytest.mark.parametrize(
+    "argv,msg",
+    [
+        (["simulate", "--transmission", "cvt-tc", "--cycle", "MARS"], "unknown cycle 'MARS'; valid: ECE, EUDC"),
+        (["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--vehicle", "tank"],
+         "unknown vehicle 'tank'; valid: thesis, thesis_v6"),
+        (["simulate", "--transmission", "automatic", "--cycle", "ECE", "--controller", "ool-economy"],
+         "does not drive transmission 'automatic'; valid: shift-map"),
+        (["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--controller", "magic"],
+         "unknown controller 'magic'; valid: ool-economy, ool-performance, shift-map"),
+    ],
+)
+def test_bad_names_fail_with_one_line(capsys, argv, msg):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert msg in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_unknown_transmission_lists_valid_ones(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["accel", "--transmission", "dct"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'dct'" in err and all(t in err for t in ("cvt-tc", "cvpst", "automatic"))
+
+
+def test_every_subcommand_has_help(capsys):
+    for cmd in ("accel", "simulate", "thesis"):
+        with pytest.raises(SystemExit) as exc:
+            main([cmd, "--help"])
+        assert exc.value.code == 0
+        assert "usage: cvtgym" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_thesis_report_end_to_end(tmp_path, capsys):
+    code = main(["thesis", "--out", str(tmp_path)])
+    assert code == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    acc = res["acceleration"]["results"]
+    fuel = res["fuel"]["results"]
+    for tx in ("cvt-tc", "cvpst", "automatic"):
+        assert 7.0 < acc[tx]["t_0_100_s"] < 16.0
+        assert 170.0 < acc[tx]["v_max_kmh"] < 220.0
+        assert fuel[tx]["ECE"]["fuel_l_per_100km"] > fuel[tx]["EUDC"]["fuel_l_per_100km"]
+        assert 3.0 < fuel[tx]["EUDC"]["fuel_l_per_100km"] < 15.0
+    for c in ("ECE", "EUDC"):
+        assert res["fuel"]["ideal"][c]["fuel_l_per_100km"] < min(fuel[t][c]["fuel_l_per_100km"] for t in fuel)
+    report = (tmp_path / "report.md").read_text()
+    assert "| 0-100 km/h time (s) |" in report
+    assert len(list(tmp_path.glob("*.png"))) == 9

@@ -1,0 +1,56 @@
+"""Energy audit and integrator convergence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.physics import Powertrain, energy_balance, load_cycle
+from envs.physics.backward import evaluate, ideal_fuel_g
+from envs.physics.simulate import acceleration_test, simulate_cycle
+
+
+@pytest.mark.parametrize("cycle", ["ECE", "EUDC"])
+def test_energy_balance_within_one_percent(powertrain, cycle, cycle_run):
+    """fuel energy x engine efficiency (= engine brake work) = wheel work + losses + dKE."""
+    res = cycle_run(powertrain, cycle)
+    bal = energy_balance(powertrain, res.start, res.end)
+    e_fuel = res.end.fuel_g[0] * powertrain.engine.fuel_lhv_jpg
+    engine_eff = bal["engine_work_j"][0] / e_fuel
+    assert 0.1 < engine_eff < 0.4
+    lhs = e_fuel * engine_eff
+    rhs = bal["losses_j"][0] + bal["delta_kinetic_j"][0]
+    assert rhs == pytest.approx(lhs, rel=0.01)
+    assert res.metrics["within_2kmh_frac"] >= 0.99
+
+
+def test_halving_the_step_moves_fuel_and_0_100_by_under_half_percent(thesis, thesis_v6):
+    pt = Powertrain(thesis, "cvt-tc")
+    cyc = load_cycle("ECE")
+    f1 = simulate_cycle(pt, cyc, "ool-economy", dt=0.02).metrics["fuel_g"]
+    f2 = simulate_cycle(pt, cyc, "ool-economy", dt=0.01).metrics["fuel_g"]
+    assert abs(f1 - f2) / f2 < 0.005
+    pa = Powertrain(thesis_v6, "cvt-tc")
+    t1 = acceleration_test(pa, dt=0.02, t_end_s=20.0, t_min_s=20.0).metrics["t_0_100_s"]
+    t2 = acceleration_test(pa, dt=0.01, t_end_s=20.0, t_min_s=20.0).metrics["t_0_100_s"]
+    assert abs(t1 - t2) / t2 < 0.005
+
+
+def test_backward_evaluator_matches_forward_run(powertrain, cycle_run):
+    """Quasi-static evaluation of the forward run's own speed and ratio at 1 s."""
+    res = cycle_run(powertrain, "EUDC")
+    h = res.history
+    t = np.concatenate([[0.0], h.array("t_s")])
+    v = np.concatenate([[0.0], h.array("v_mps")])
+    r = np.concatenate([[h.array("ratio")[0]], h.array("ratio")])
+    idx = np.arange(0, t.size, 50)
+    b = evaluate(powertrain, t[idx], v[idx], r[idx])
+    assert np.all(b["feasible"])
+    assert float(b["fuel_g"]) == pytest.approx(res.metrics["fuel_g"], rel=0.03)
+
+
+def test_ideal_car_far_below_real_drivelines(powertrain, cycle_run):
+    cyc = load_cycle("ECE")
+    ideal = ideal_fuel_g(powertrain, cyc.time_s, cyc.speed_mps)
+    real = cycle_run(powertrain, "ECE").metrics["fuel_g"]
+    assert 0.2 * real < ideal < 0.8 * real
