@@ -1,1 +1,26 @@
-"""cvtgym environments. ``envs.physics`` is the numpy-only powertrain core."""
+"""cvtgym environments.
+
+Importing this package registers the Gymnasium ids (and nothing else):
+
+* ``cvtgym/CVT-TC-v0``, ``cvtgym/CVPST-v0``: follow a drive cycle, least fuel while tracking;
+* ``cvtgym/CVT-TC-Launch-v0``, ``cvtgym/CVPST-Launch-v0``: wide-open-throttle launch, most
+  distance in 20 s.
+
+Tools that only take an id can use ``gymnasium.make("envs:cvtgym/CVT-TC-v0")``.
+``envs.physics`` is the numpy-only powertrain core.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+ENV_IDS = {
+    "cvtgym/CVT-TC-v0": {"transmission": "cvt-tc", "task": "cycle"},
+    "cvtgym/CVPST-v0": {"transmission": "cvpst", "task": "cycle"},
+    "cvtgym/CVT-TC-Launch-v0": {"transmission": "cvt-tc", "task": "launch"},
+    "cvtgym/CVPST-Launch-v0": {"transmission": "cvpst", "task": "launch"},
+}
+
+for _id, _kwargs in ENV_IDS.items():
+    if _id not in registry:
+        register(id=_id, entry_point="envs.cvt_env:CvtRatioEnv", kwargs=dict(_kwargs))
+
+__all__ = ["ENV_IDS"]

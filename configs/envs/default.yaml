@@ -1,0 +1,28 @@
+# Default configuration of the cvtgym ratio-control environments (envs/env_config.py documents
+# every key; unknown keys are refused). SI units.
+vehicle: thesis                    # configs/vehicles/NAME.yaml
+control_period_s: 1.0              # agent decision period (0.1 ... 10 s)
+physics_dt_s: 0.05                 # integrator substep inside a control period
+preview_s: 5                       # reference preview horizon H (s), 1 Hz samples
+action_mode: ratio_rate            # ratio_rate | ratio_target
+lockup: never                      # never | schedule | agent (torque converter lock-up)
+control: ratio                     # ratio | ratio+throttle
+reward:
+  fuel: 1.0                        # per gram of fuel burnt in the step
+  tracking: 0.5                    # per control step, times mean ((v - v_ref) / band)^2
+  ratio_rate: 0.02                 # times mean (applied rate / limit)^2
+  protection: 0.5                  # times the share of the step the protection layer overrode
+  progress: 0.1                    # launch tasks: per metre gained
+tracking_band_kmh: 2.0
+max_tracking_error_kmh: 25.0       # beyond this the episode terminates (trace lost)
+train_cycles: [ECE, EUDC, UDDS, HWFET, ARTEMIS-URBAN, ARTEMIS-RURAL, synthetic]
+eval_cycles: [NEDC, WLTC, FTP-75, US06, JAPAN-10-15]
+synthetic_duration_s: 600.0
+randomize: false                   # domain randomisation on reset
+randomization:
+  mass_frac: 0.10                  # mass * U(1 - x, 1 + x)
+  grade_pct: 2.0                   # grade U(-x, x) percent
+  wind_mps: 3.0                    # headwind U(-x, x) m/s
+  drag_frac: 0.10                  # C_D * U(1 - x, 1 + x)
+launch_duration_s: 20.0            # launch tasks end (truncated) at this time
+protection_low_speed_radps: 94.24777960769379   # 900 rpm: raise the ratio below this input speed

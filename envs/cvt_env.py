@@ -1,0 +1,224 @@
+"""Gymnasium single environment: a thin face over :class:`envs.task.TaskCore` with ``n = 1``."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from .config import load_vehicle
+from .env_config import EnvConfig, load_env_config
+from .physics import Powertrain, load_cycle, synthetic_cycle
+from .physics.cycles import Cycle
+from .task import METRIC_KEYS, REWARD_TERMS, SlotSetup, TaskCore, observation_names
+
+
+def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
+    """The env's powertrain: the configured vehicle with the env's lock-up mode applied."""
+    params = load_vehicle(cfg.vehicle)
+    tc = dataclasses.replace(params.torque_converter, lockup=cfg.lockup)
+    return Powertrain(dataclasses.replace(params, torque_converter=tc), transmission)
+
+
+def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generator,
+               options: dict[str, Any] | None) -> SlotSetup:
+    """Cycle and randomised parameters for one episode, all drawn from ``rng``.
+
+    ``options``: ``{"cycle": NAME | PATH | Cycle}`` picks the cycle (``"synthetic"`` draws a
+    generated one); otherwise a training cycle is sampled uniformly from
+    ``cfg.train_cycles``. ``{"randomize": bool}`` overrides ``cfg.randomize``.
+    """
+    options = dict(options or {})
+    unknown = set(options) - {"cycle", "randomize"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: cycle, randomize")
+    cycle: Cycle | None = None
+    if task == "cycle":
+        choice = options.get("cycle")
+        if choice is None:
+            choice = cfg.train_cycles[int(rng.integers(len(cfg.train_cycles)))]
+        if isinstance(choice, Cycle):
+            cycle = choice
+        elif str(choice).lower() == "synthetic":
+            cycle = synthetic_cycle(rng, cfg.synthetic_duration_s)
+        else:
+            cycle = load_cycle(str(choice))
+    vp = pt.params.vehicle
+    setup = SlotSetup(cycle=cycle, mass_kg=vp.mass_kg, grade_pct=vp.grade_pct, wind_mps=vp.wind_mps,
+                      drag_coeff=vp.drag_coeff)
+    randomize = bool(options.get("randomize", cfg.randomize))
+    if randomize:
+        r = cfg.randomization
+        setup.mass_kg = vp.mass_kg * float(rng.uniform(1 - r.mass_frac, 1 + r.mass_frac))
+        setup.grade_pct = float(rng.uniform(-r.grade_pct, r.grade_pct))
+        setup.wind_mps = float(rng.uniform(-r.wind_mps, r.wind_mps))
+        setup.drag_coeff = vp.drag_coeff * float(rng.uniform(1 - r.drag_frac, 1 + r.drag_frac))
+    return setup
+
+
+def check_actions(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """Validate an action batch: right shape, finite. Raises one-line ``ValueError``."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action {action!r} is not numeric; expected shape {shape} in [-1, 1]") from None
+    if a.shape != shape:
+        if a.size == int(np.prod(shape)) and a.ndim <= len(shape):
+            a = a.reshape(shape)
+        else:
+            raise ValueError(f"action has shape {a.shape}; expected {shape} in [-1, 1]")
+    if not np.all(np.isfinite(a)):
+        bad = a[~np.isfinite(a)].ravel()[0]
+        raise ValueError(f"action contains {bad} (NaN or inf); expected finite values in [-1, 1]")
+    return a
+
+
+class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """CVT ratio control: set the variator's ratio rate while a driver model follows a cycle.
+
+    ## Description
+    A 1300 kg sedan (METU thesis vehicle, Saturn 1.9 L engine map) with a continuously variable
+    transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v0``) or a power-split
+    CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v0``). A driver
+    model (feedforward + PI) works the pedals to follow a drive cycle; the agent sets how fast
+    the ratio changes. The aim is the least fuel while the car stays on the trace. The launch
+    ids (``cvtgym/CVT-TC-Launch-v0``, ``cvtgym/CVPST-Launch-v0``) hold wide-open throttle from rest
+    and reward distance gained: the agent learns the ratio schedule of a fastest launch.
+
+    ## Action space
+    ``Box(-1, 1, (k,), float32)``. ``a[0]`` is the normalised ratio command: with
+    ``action_mode="ratio_rate"`` (default) the variator rate ``di/dt = a[0] * ratio_rate_limit``
+    (1.0 /s by default, the hydraulic limit); with ``"ratio_target"`` a target overall ratio
+    ``lo + (a[0] + 1) / 2 (hi - lo)`` followed by a 4 /s rate-limited servo. With
+    ``lockup="agent"`` the next entry commands the converter lock-up clutch (``> 0`` closes it).
+    With ``control="ratio+throttle"`` the last entry is the pedal: ``> 0`` throttle, ``< 0``
+    brake as a fraction of the service-brake capacity; the driver model is then off. NaN, inf
+    or wrong-shape actions raise ``ValueError``; finite values outside [-1, 1] are clipped.
+
+    ## Observation space
+    ``Box(low, high, (H + 13,), float32)`` with the preview horizon ``H = preview_s`` (default 5,
+    so 18 entries). Each entry is divided by a fixed physical scale and clipped to its bounds;
+    NaN never appears. Names: ``env.unwrapped.observation_names``.
+
+    | index | meaning | scaling | unit | min | max |
+    |---|---|---|---|---|---|
+    | 0 | vehicle speed | / 40 | m/s | 0 | 2 |
+    | 1 ... H+1 | reference speed now and 1 ... H s ahead | / 40 | m/s | 0 | 2 |
+    | H+2 | reference acceleration over the next second | / 4 | m/s^2 | -3 | 3 |
+    | H+3 | engine speed | / rev limit | rad/s | 0 | 1.5 |
+    | H+4 | overall transmission ratio | / 3 | - | 0 | 1.5 |
+    | H+5 | step-up stage (CVPST; 0 on CVT-TC) | 1 | - | 0 | 1 |
+    | H+6 | coupling speed ratio (converter SR; 1 when locked) | 1 | - | 0 | 3 |
+    | H+7 | coupling locked | 1 | - | 0 | 1 |
+    | H+8 | effective throttle | 1 | - | 0 | 1 |
+    | H+9 | engine torque / WOT torque at that speed | 1 | - | -2 | 2 |
+    | H+10 | fuel rate | / 10 | g/s | 0 | 1.5 |
+    | H+11 | road grade | / 25 | percent | -1 | 1 |
+    | H+12 | tracking error v - v_ref | / 10 | m/s | -5 | 5 |
+
+    ## Rewards
+    Sum of named terms, each reported in ``info["reward_terms"]`` (weights in
+    ``configs/envs/default.yaml``, key ``reward``):
+    ``fuel = -w_fuel * grams burnt this step``; ``tracking = -w_tracking * mean over substeps of
+    ((v - v_ref) / band)^2`` with band = 2 km/h; ``ratio_rate = -w_ratio_rate * mean (rate /
+    limit)^2``; ``protection = -w_protection * share of substeps the protection layer overrode
+    the agent``. Launch ids: ``progress = +w_progress * metres gained``, plus the ratio-rate and
+    protection terms; no fuel or tracking term.
+
+    ## Starting state
+    At rest, engine idling (750 rpm), ratio at its low limit, step-up stage 1, coupling open.
+    The cycle is ``options["cycle"]`` or sampled from ``train_cycles`` with the env's
+    generator (``"synthetic"`` draws a generated cycle). With ``randomize`` the mass, grade,
+    headwind and drag coefficient are drawn uniformly inside declared bounds.
+
+    ## Episode end
+    - **truncated**: the end of the drive cycle (launch ids: ``launch_duration_s``, 20 s) —
+      the task goes on in principle, bootstrap from the last observation.
+    - **terminated**: a physical failure: the car is more than ``max_tracking_error_kmh`` (25
+      km/h) off the trace (trace lost; reachable with ``control="ratio+throttle"``), or the engine
+      stalls (below half of idle speed).
+    Never both. At the end ``info`` carries ``fuel_l_per_100km``, ``fuel_g``, ``distance_m``,
+    ``trace_rmse_kmh`` and ``within_2kmh_frac`` (tracking sampled at each control step).
+
+    ## Protection layer
+    Like a transmission controller it overrides the agent's rate (full rate toward overdrive)
+    when the engine nears the rev limiter, and (full rate toward low) when the moving car's
+    input shaft drops below 900 rpm. Overrides are penalised (``protection`` term) and
+    reported as ``info["protection_frac"]``.
+
+    ## Arguments
+    ``gymnasium.make(id, render_mode=None, config="default", **overrides)``: ``config`` names a
+    file in ``configs/envs`` (or a YAML path); ``overrides`` are its keys (e.g.
+    ``control_period_s=0.5``, ``lockup="agent"``, ``preview_s=10``, ``randomize=True``,
+    ``vehicle="thesis"``). Unknown keys raise an error with a suggestion. ``render_mode``:
+    ``"rgb_array"`` (speed trace, ratio and the operating point on the BSFC map).
+
+    ## Vector version
+    ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` (planned:
+    natively batched over the same core).
+
+    ## Version history
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, transmission: str = "cvt-tc", task: str = "cycle", render_mode: str | None = None,
+                 config: str = "default", **overrides: Any) -> None:
+        super().__init__()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}; valid: None, {', '.join(self.metadata['render_modes'])}")
+        self.cfg = load_env_config(config, **overrides)
+        self.transmission = transmission
+        self.task = task
+        self.render_mode = render_mode
+        self.pt = make_powertrain(self.cfg, transmission)
+        self.core = TaskCore(self.pt, self.cfg, task, 1)
+        low, high = self.core.obs_low, self.core.obs_high
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.core.action_dim,), dtype=np.float32)
+        self.observation_names = observation_names(self.cfg.preview_s)
+        self._history: list[tuple[float, float, float, float, float, float]] = []
+        self._cycle_name = ""
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        super().reset(seed=seed)
+        setup = draw_setup(self.cfg, self.pt, self.task, self.np_random, options)
+        self._cycle_name = setup.cycle.name if setup.cycle is not None else "launch"
+        self.core.reset_slots(np.ones(1, dtype=bool), [setup])
+        self._history = []
+        obs = self.core.observe()[0]
+        return obs, {"cycle": self._cycle_name, "mass_kg": setup.mass_kg, "grade_pct": setup.grade_pct,
+                     "wind_mps": setup.wind_mps, "drag_coeff": setup.drag_coeff}
+
+    def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
+        a = check_actions(action, (1, self.core.action_dim))
+        obs, reward, terminated, truncated, info = self.core.step(a)
+        term, trunc = bool(terminated[0]), bool(truncated[0])
+        out: dict[str, Any] = {"reward_terms": {t: float(info[f"reward_{t}"][0]) for t in REWARD_TERMS},
+                               "protection_frac": float(info["protection_frac"][0]),
+                               "cycle": self._cycle_name}
+        if term or trunc:
+            out.update({k: float(info[k][0]) for k in METRIC_KEYS})
+            out["trace_lost"] = bool(info["trace_lost"][0])
+            out["engine_stalled"] = bool(info["engine_stalled"][0])
+        if self.render_mode is not None:
+            s = self.core.state
+            last = self.core.last
+            assert last is not None
+            self._history.append((float(s.t_s[0]), float(s.v_mps[0]), float(self.core.ref_speed(s.t_s)[0]),
+                                  float(self.pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
+                                  float(s.engine_speed_radps[0]), float(last.engine_torque_nm[0])))
+        return obs[0], float(reward[0]), term, trunc, out
+
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_frame
+
+        return render_frame(self.pt, self._history, self._cycle_name)

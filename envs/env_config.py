@@ -1,0 +1,213 @@
+"""Validated environment configuration (``configs/envs/*.yaml`` or keyword overrides).
+
+Keys (all SI):
+
+==============================  ==========================================================
+``vehicle``                     vehicle parameter set name or YAML path
+``control_period_s``            agent decision period, 0.1 ... 10 s (default 1)
+``physics_dt_s``                integrator substep (default 0.05 s); the period must be a
+                                whole number of substeps
+``preview_s``                   reference preview horizon H in whole seconds (default 5)
+``action_mode``                 ``ratio_rate`` (default) or ``ratio_target``
+``lockup``                      ``never`` (default), ``schedule`` or ``agent``
+``control``                     ``ratio`` (default, the driver model tracks the cycle) or
+                                ``ratio+throttle`` (the agent also drives the pedals)
+``reward.{fuel,tracking,ratio_rate,protection,progress}``  reward weights (>= 0)
+``tracking_band_kmh``           the tracking band the squared error is scaled by (2 km/h)
+``max_tracking_error_kmh``      trace lost -> terminated
+``train_cycles``                cycle names sampled on reset (``synthetic`` = generated)
+``eval_cycles``                 held-out cycles (used by evaluation tools)
+``synthetic_duration_s``        length of generated cycles
+``randomize``                   domain randomisation on reset (bool)
+``randomization.{mass_frac,grade_pct,wind_mps,drag_frac}``  its declared bounds
+``launch_duration_s``           launch tasks end at this time (truncated)
+``protection_low_speed_radps``  protection raises the ratio below this input-shaft speed
+==============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .config import ConfigError
+from .paths import configs_dir
+from .physics.cycles import CYCLE_FILES, _key
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardWeights:
+    fuel: float = 1.0
+    tracking: float = 0.5
+    ratio_rate: float = 0.02
+    protection: float = 0.5
+    progress: float = 0.1
+
+
+@dataclass(frozen=True, kw_only=True)
+class Randomization:
+    mass_frac: float = 0.10
+    grade_pct: float = 2.0
+    wind_mps: float = 3.0
+    drag_frac: float = 0.10
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    vehicle: str = "thesis"
+    control_period_s: float = 1.0
+    physics_dt_s: float = 0.05
+    preview_s: int = 5
+    action_mode: str = "ratio_rate"
+    lockup: str = "never"
+    control: str = "ratio"
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    tracking_band_kmh: float = 2.0
+    max_tracking_error_kmh: float = 25.0
+    train_cycles: tuple[str, ...] = ("ECE", "EUDC", "UDDS", "HWFET", "ARTEMIS-URBAN", "ARTEMIS-RURAL", "synthetic")
+    eval_cycles: tuple[str, ...] = ("NEDC", "WLTC", "FTP-75", "US06", "JAPAN-10-15")
+    synthetic_duration_s: float = 600.0
+    randomize: bool = False
+    randomization: Randomization = field(default_factory=Randomization)
+    launch_duration_s: float = 20.0
+    protection_low_speed_radps: float = 900.0 * 3.141592653589793 / 30.0
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_period_s / self.physics_dt_s))
+
+    def digest(self) -> str:
+        """Short hash of the resolved configuration (recorded with trained agents)."""
+        blob = json.dumps(dataclasses.asdict(self), sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+_CHOICES = {
+    "action_mode": ("ratio_rate", "ratio_target"),
+    "lockup": ("never", "schedule", "agent"),
+    "control": ("ratio", "ratio+throttle"),
+}
+_NESTED = {"reward": RewardWeights, "randomization": Randomization}
+# declared bounds of domain randomisation (SPEC 1.1 grade up to 22 %)
+_NESTED_MAX = {"mass_frac": 0.5, "grade_pct": 22.0, "wind_mps": 30.0, "drag_frac": 0.5}
+
+
+def _suggest(key: str, valid: list[str]) -> str:
+    close = difflib.get_close_matches(key, valid, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _number(where: str, value: Any, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} = {value!r}: expected a number in [{lo}, {hi}]")
+    if not (lo <= float(value) <= hi):
+        raise ConfigError(f"{where} = {value!r}: allowed range is [{lo}, {hi}]")
+    return float(value)
+
+
+_RANGES = {
+    "control_period_s": (0.1, 10.0), "physics_dt_s": (0.005, 0.1), "preview_s": (0, 30),
+    "tracking_band_kmh": (0.1, 20.0), "max_tracking_error_kmh": (1.0, 200.0),
+    "synthetic_duration_s": (60.0, 7200.0), "launch_duration_s": (1.0, 600.0),
+    "protection_low_speed_radps": (50.0, 300.0),
+}
+
+
+def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") -> EnvConfig:
+    """Validate a mapping of overrides into an :class:`EnvConfig` (one-line errors)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{origin}: top level must be a mapping")
+    fields = {f.name: f for f in dataclasses.fields(EnvConfig)}
+    kw: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in fields:
+            raise ConfigError(f"{origin}: unknown key {key!r}{_suggest(str(key), list(fields))}; "
+                              f"valid: {', '.join(fields)}")
+        where = f"{origin}: {key}"
+        if key in _NESTED:
+            cls = _NESTED[key]
+            sub = {f.name for f in dataclasses.fields(cls)}
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where} must be a mapping with keys {', '.join(sorted(sub))}")
+            for k in value:
+                if k not in sub:
+                    raise ConfigError(f"{origin}: unknown key {key}.{k}{_suggest(str(k), sorted(sub))}; "
+                                      f"valid: {', '.join(sorted(sub))}")
+            kw[key] = cls(**{k: _number(f"{where}.{k}", v, 0.0, _NESTED_MAX.get(k, 1e6)) for k, v in value.items()})
+        elif key in _CHOICES:
+            if value not in _CHOICES[key]:
+                raise ConfigError(f"{where} = {value!r}; valid: {', '.join(_CHOICES[key])}")
+            kw[key] = value
+        elif key in ("train_cycles", "eval_cycles"):
+            if not isinstance(value, (list, tuple)) or not value:
+                raise ConfigError(f"{where} = {value!r}: expected a non-empty list of cycle names")
+            names = []
+            known = {_key(k) for k in CYCLE_FILES}
+            for c in value:
+                if c != "synthetic" and _key(str(c)) not in known and not str(c).endswith(".csv"):
+                    raise ConfigError(f"{where}: unknown cycle {c!r}; valid: {', '.join(CYCLE_FILES)}, synthetic")
+                names.append(str(c))
+            kw[key] = tuple(names)
+        elif key == "randomize":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where} = {value!r}: expected true or false")
+            kw[key] = value
+        elif key == "vehicle":
+            if not isinstance(value, str):
+                raise ConfigError(f"{where} = {value!r}: expected a vehicle name or path")
+            kw[key] = value
+        else:
+            lo, hi = _RANGES[key]
+            num = _number(where, value, lo, hi)
+            if key == "preview_s":
+                if int(num) != num:
+                    raise ConfigError(f"{where} = {value!r}: expected whole seconds")
+                kw[key] = int(num)
+            else:
+                kw[key] = num
+    cfg = EnvConfig(**kw)
+    ratio = cfg.control_period_s / cfg.physics_dt_s
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise ConfigError(f"{origin}: control_period_s = {cfg.control_period_s} must be a whole number of "
+                          f"physics_dt_s = {cfg.physics_dt_s}")
+    return cfg
+
+
+def env_config_names() -> list[str]:
+    return sorted(p.stem for p in (configs_dir() / "envs").glob("*.yaml"))
+
+
+def load_env_config(name_or_path: str | Path = "default", **overrides: Any) -> EnvConfig:
+    """Load ``configs/envs/NAME.yaml`` (or a path), then apply keyword overrides."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ConfigError(f"env config file {text!r} does not exist")
+        origin = path.name
+    else:
+        names = env_config_names()
+        if text not in names:
+            raise ConfigError(f"unknown env config {text!r}; valid: {', '.join(names)} or a .yaml path")
+        path = configs_dir() / "envs" / f"{text}.yaml"
+        origin = path.name
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{origin}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{origin}: top level must be a mapping")
+    merged = dict(data)
+    for k, v in overrides.items():
+        if k in _NESTED and isinstance(v, dict) and isinstance(merged.get(k), dict):
+            merged[k] = {**merged[k], **v}
+        else:
+            merged[k] = v
+    return env_config_from_mapping(merged, origin)
