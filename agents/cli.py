@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the 3.0 L V6, the thesis' acceleration engine.", epilog=EPILOG)
     p.add_argument("--transmission", required=True, choices=TRANSMISSIONS, help="driveline")
     p.add_argument("--vehicle", default="thesis_v6", help="vehicle config name or .yaml path (default thesis_v6)")
-    p.add_argument("--dt", type=float, default=0.02, help="integration step in s (default 0.02)")
+    p.add_argument("--dt", type=float, default=0.05, help="integration step in s (default 0.05)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_accel)
 
@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None,
                    help="ool-economy | ool-performance (CVTs), shift-map (automatic); default per driveline")
     p.add_argument("--vehicle", default="thesis", help="vehicle config name or .yaml path (default thesis)")
-    p.add_argument("--dt", type=float, default=0.02, help="integration step in s (default 0.02)")
+    p.add_argument("--dt", type=float, default=0.05, help="integration step in s (default 0.05)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", default=None, metavar="FILE", help="write speed/ratio/engine-speed figure (PNG)")
     p.set_defaults(func=cmd_simulate)
@@ -126,8 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "dt", 0.02) is not None and not (0.0 < getattr(args, "dt", 0.02) <= 0.1):
-        parser.error(f"--dt = {args.dt}: must be in (0, 0.1] s")
+    dt = getattr(args, "dt", None)
+    if dt is not None and not (0.0 < dt <= 0.1):
+        parser.error(f"--dt = {dt}: must be in (0, 0.1] s")
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError) as exc:

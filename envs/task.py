@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from .env_config import EnvConfig
 from .physics import Cycle, DrivelineState, Powertrain, StepInputs, StepOutputs
 from .physics.control import DriverModel
+from .physics.interp import clamp
 from .physics.units import KMH_TO_MPS, litres_per_100km
 
 Array = NDArray[np.float64]
@@ -145,7 +146,7 @@ class TaskCore:
         """Per-slot reference speed at per-slot times (1 Hz table, linear, last value held)."""
         if self.task == "launch":
             return np.zeros(self.n)
-        tc = np.clip(t_s, 0.0, self.ref_len - 1.0)
+        tc = clamp(t_s, 0.0, self.ref_len - 1.0)
         k = np.minimum(np.floor(tc).astype(np.int64), self.ref_len - 2)
         f = tc - k
         rows = np.arange(self.n)
@@ -180,12 +181,12 @@ class TaskCore:
         )
         obs = np.stack(cols, axis=1)
         obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-        return np.clip(obs, self.obs_low, self.obs_high).astype(np.float32)
+        return clamp(obs, self.obs_low, self.obs_high).astype(np.float32)
 
     # ------------------------------------------------------------------ step
     def decode(self, actions: NDArray[np.float64]) -> tuple[Array, BoolArray | None, Array | None]:
         """(ratio action, lock command, pedal action) from actions in [-1, 1], shape (n, k)."""
-        a = np.clip(actions, -1.0, 1.0)
+        a = clamp(actions, -1.0, 1.0)
         col = 1
         lock = None
         pedal = None
@@ -206,7 +207,7 @@ class TaskCore:
         target = lo + 0.5 * (ratio_action + 1.0) * (hi - lo)
         r_tx = unit.overall_ratio(s.variator_ratio, s.gear)
         dr_di = np.maximum(unit.ratio_derivative(s.variator_ratio, s.gear), 1e-6)
-        return np.clip(4.0 * (target - r_tx) / dr_di, -lim, lim)  # ratio servo, 4 /s bandwidth
+        return clamp(4.0 * (target - r_tx) / dr_di, -lim, lim)  # ratio servo, 4 /s bandwidth
 
     def _protect(self, rate: Array) -> tuple[Array, BoolArray]:
         """Transmission-controller protection: keep the engine below the rev limiter and the

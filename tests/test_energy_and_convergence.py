@@ -7,7 +7,7 @@ import pytest
 
 from envs.physics import Powertrain, energy_balance, load_cycle
 from envs.physics.backward import evaluate, ideal_fuel_g
-from envs.physics.simulate import acceleration_test, simulate_cycle
+from envs.physics.simulate import DEFAULT_DT_S, acceleration_test, simulate_cycle
 
 
 @pytest.mark.parametrize("cycle", ["ECE", "EUDC"])
@@ -24,15 +24,18 @@ def test_energy_balance_within_one_percent(powertrain, cycle, cycle_run):
     assert res.metrics["within_2kmh_frac"] >= 0.99
 
 
-def test_halving_the_step_moves_fuel_and_0_100_by_under_half_percent(thesis, thesis_v6):
-    pt = Powertrain(thesis, "cvt-tc")
+@pytest.mark.parametrize("transmission", ["cvt-tc", "cvpst", "automatic"])
+def test_halving_the_step_moves_fuel_and_0_100_by_under_half_percent(thesis, thesis_v6, transmission):
+    dt = DEFAULT_DT_S
+    pt = Powertrain(thesis, transmission)
     cyc = load_cycle("ECE")
-    f1 = simulate_cycle(pt, cyc, "ool-economy", dt=0.02).metrics["fuel_g"]
-    f2 = simulate_cycle(pt, cyc, "ool-economy", dt=0.01).metrics["fuel_g"]
+    ctrl = "shift-map" if transmission == "automatic" else "ool-economy"
+    f1 = simulate_cycle(pt, cyc, ctrl, dt=dt).metrics["fuel_g"]
+    f2 = simulate_cycle(pt, cyc, ctrl, dt=dt / 2).metrics["fuel_g"]
     assert abs(f1 - f2) / f2 < 0.005
-    pa = Powertrain(thesis_v6, "cvt-tc")
-    t1 = acceleration_test(pa, dt=0.02, t_end_s=20.0, t_min_s=20.0).metrics["t_0_100_s"]
-    t2 = acceleration_test(pa, dt=0.01, t_end_s=20.0, t_min_s=20.0).metrics["t_0_100_s"]
+    pa = Powertrain(thesis_v6, transmission)
+    t1 = acceleration_test(pa, dt=dt, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"]
+    t2 = acceleration_test(pa, dt=dt / 2, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"]
     assert abs(t1 - t2) / t2 < 0.005
 
 

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from .data import shift_schedule_data
 from .driveline import DrivelineState, Powertrain, StepOutputs
+from .interp import clamp
 from .road import total_road_force_n
 
 Array = NDArray[np.float64]
@@ -78,7 +79,7 @@ class DriverModel:
         vp = pt.params.vehicle
         a_ref = (v_ref_ahead - v_ref) / p.preview_s
         err = v_ref - state.v_mps
-        self.integral = np.clip(self.integral + err * dt, -p.integral_limit_mps_s, p.integral_limit_mps_s)
+        self.integral = clamp(self.integral + err * dt, -p.integral_limit_mps_s, p.integral_limit_mps_s)
         m_eff = vp.rotating_mass_factor * state.mass_kg
         f_ff = demanded_force_n(pt, state, v_ref, a_ref)
         f_cmd = f_ff + m_eff * (p.kp_per_s * err + p.ki_per_s2 * self.integral)
@@ -131,7 +132,7 @@ def ratio_rate_for_engine_speed(pt: Powertrain, state: DrivelineState, w_target:
     else:
         vp = pt.params.vehicle
         w_fb = r_tx * vp.final_drive_ratio * state.v_mps / vp.wheel_radius_m
-    r_star = np.clip(r_tx * w_target / np.maximum(w_fb, 1e-3), lo, hi)
+    r_star = clamp(r_tx * w_target / np.maximum(w_fb, 1e-3), lo, hi)
     dr = gain_ps * (r_star - r_tx)
     if accel_mps2 is not None:
         moving = (state.v_mps > 1.0) & (r_star > lo) & (r_star < hi)
@@ -162,7 +163,7 @@ def ool_performance_rate(pt: Powertrain, state: DrivelineState, pedal: Array,
     """Performance OOL (thesis acceleration control): ratio at its low limit until the
     engine reaches the speed of maximum power for the pedal, then held there."""
     p = params or RatioControlParams()
-    w_star = pt.engine.max_power_speed_radps(np.clip(pedal, 0.0, 1.0))
+    w_star = pt.engine.max_power_speed_radps(clamp(pedal, 0.0, 1.0))
     return ratio_rate_for_engine_speed(pt, state, w_star, p.gain_ps, accel_mps2)
 
 
@@ -175,7 +176,7 @@ def shift_map_gear(pt: Powertrain, state: DrivelineState, last: StepOutputs | No
     """
     sched = shift_schedule_data(pt.params.automatic.shift_schedule, pt.params.engine.map)
     w_e = state.engine_speed_radps
-    load = np.zeros_like(w_e) if last is None else np.clip(
+    load = np.zeros_like(w_e) if last is None else clamp(
         last.engine_torque_nm / pt.engine.wot_torque_nm(w_e), 0.0, 1.0)
     gear = state.gear.copy()
     new = gear.copy()

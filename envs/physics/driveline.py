@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .engine import EngineModel
+from .interp import clamp
 from .params import PowertrainParams
 from .road import road_forces_n
 from .torque_converter import TorqueConverterModel
@@ -250,12 +251,12 @@ class Powertrain:
         """
         if self.transmission == "cvpst":
             p = self.params.cvpst
-            w_full = p.clutch_full_speed_idle_radps + np.clip(pedal, 0.0, 1.0) * (
+            w_full = p.clutch_full_speed_idle_radps + clamp(pedal, 0.0, 1.0) * (
                 p.clutch_full_speed_wot_radps - p.clutch_full_speed_idle_radps)
-            x = np.clip((w_e - p.clutch_engage_speed_radps) / (w_full - p.clutch_engage_speed_radps), 0.0, 1.0)
-            w_close = p.clutch_engage_speed_radps + np.clip(pedal, 0.0, 1.0) ** 2 * (
+            x = clamp((w_e - p.clutch_engage_speed_radps) / (w_full - p.clutch_engage_speed_radps), 0.0, 1.0)
+            w_close = p.clutch_engage_speed_radps + clamp(pedal, 0.0, 1.0) ** 2 * (
                 p.clutch_full_speed_wot_radps - p.clutch_engage_speed_radps)
-            x_in = np.where(pedal > 0.0, np.clip(w_in / w_close, 0.0, 1.0), 0.0)
+            x_in = np.where(pedal > 0.0, clamp(w_in / w_close, 0.0, 1.0), 0.0)
             x = np.maximum(x, x_in)
             hold = locked & (w_in > p.clutch_release_speed_radps)
             return p.clutch_capacity_factor * self.engine.peak_wot_torque_nm * np.where(hold, 1.0, x**2)
@@ -295,7 +296,7 @@ class Powertrain:
         """
         vp = self.params.vehicle
         r_w, i_fd, eta_fd = vp.wheel_radius_m, vp.final_drive_ratio, vp.final_drive_eff
-        pedal = np.clip(inp.pedal_frac, 0.0, 1.0)
+        pedal = clamp(inp.pedal_frac, 0.0, 1.0)
         f_b = np.maximum(inp.brake_force_n, 0.0)
         var, gear, dwell = s.variator_ratio, s.gear, s.dwell_s + dt
 
@@ -303,7 +304,7 @@ class Powertrain:
         if self.transmission == "automatic":
             assert isinstance(self.unit, Automatic)
             want = s.gear if inp.gear_cmd is None else np.asarray(inp.gear_cmd, dtype=np.int64)
-            want = np.where(want < 0, gear, np.clip(want, 0, self.n_gears - 1))
+            want = np.where(want < 0, gear, clamp(want, 0, self.n_gears - 1))
             shift = (want != gear) & (dwell >= self.params.automatic.shift_min_dwell_s)
             gear = np.where(shift, want, gear)
             dwell = np.where(shift, 0.0, dwell)
@@ -312,12 +313,12 @@ class Powertrain:
             rate = np.zeros_like(var)
         else:
             lim = self.unit.ratio_rate_limit_ps
-            rate_cmd = np.clip(np.nan_to_num(inp.ratio_rate_ps), -lim, lim)
+            rate_cmd = clamp(np.nan_to_num(inp.ratio_rate_ps), -lim, lim)
             if isinstance(self.unit, PowerSplitCvt):
                 var, gear, switched = self.unit.shift_stepup(var, gear, rate_cmd, dwell)
                 dwell = np.where(switched, 0.0, dwell)
             lo, hi = self.unit.variator_limits(gear)
-            var_new = np.clip(var + rate_cmd * dt, lo, hi)
+            var_new = clamp(var + rate_cmd * dt, lo, hi)
             rate = (var_new - var) / dt
         r_tx = self.unit.overall_ratio(var, gear)
         r_tx_new = self.unit.overall_ratio(var_new, gear)
@@ -344,7 +345,7 @@ class Powertrain:
             net_b = self._engine_net_torque(pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
             dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
             resid = w_pred - w0 - dt * net_a / j_e
-            w_pred = np.clip(w_pred - resid / np.maximum(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
+            w_pred = clamp(w_pred - resid / np.maximum(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
         w_e = np.where(locked, w0, np.maximum(w_pred, 1.0))
         u_eff, t_e, fuel = self.engine.operate(pedal, w_e)
         t_acc = self.engine.accessory_torque_nm(w_e)

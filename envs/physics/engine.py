@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .data import engine_data
-from .interp import interp1, interp2
+from .interp import clamp, interp1, interp2
 from .params import EngineParams
 
 Array = NDArray[np.float64]
@@ -111,10 +111,10 @@ class EngineModel:
     def effective_throttle(self, u_pedal: Array, w_radps: Array) -> Array:
         """Throttle after the idle governor and the soft rev limiter, in [0, 1]."""
         p = self.params
-        u_gov = np.clip(p.idle_governor_gain_per_radps * (p.idle_speed_radps - w_radps), 0.0, 1.0)
-        u = np.maximum(np.clip(u_pedal, 0.0, 1.0), u_gov)
+        u_gov = clamp(p.idle_governor_gain_per_radps * (p.idle_speed_radps - w_radps), 0.0, 1.0)
+        u = np.maximum(clamp(u_pedal, 0.0, 1.0), u_gov)
         band = p.rev_limiter_band_frac * self.max_speed_radps
-        fade = np.clip((self.max_speed_radps - w_radps) / band, 0.0, 1.0)
+        fade = clamp((self.max_speed_radps - w_radps) / band, 0.0, 1.0)
         return u * fade
 
     def torque_nm(self, u: Array, w_radps: Array) -> Array:
@@ -126,7 +126,7 @@ class EngineModel:
         """Inverse of :meth:`torque_nm`, clipped to [0, 1]."""
         t_ct = self.ct_torque_nm(w_radps)
         span = self.wot_torque_nm(w_radps) - t_ct
-        return np.clip((t_nm - t_ct) / span, 0.0, 1.0)
+        return clamp((t_nm - t_ct) / span, 0.0, 1.0)
 
     @cached_property
     def _willans_slope_gpspnm(self) -> Array:
@@ -144,7 +144,7 @@ class EngineModel:
         sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
         w = np.asarray(w_radps, dtype=np.float64)
         t = np.asarray(t_nm, dtype=np.float64)
-        w_c = np.clip(w, sg[0], sg[-1])
+        w_c = clamp(w, sg[0], sg[-1])
         in_map = interp2(w_c, np.maximum(t, tg[0]), sg, tg, fm)
         # Willans line below the lowest mapped torque (module doc).
         f0 = interp1(w_c, sg, fm[:, 0])

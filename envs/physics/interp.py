@@ -13,6 +13,11 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+def clamp(x: Array | float, lo: Array | float, hi: Array | float) -> Array:
+    """``min(max(x, lo), hi)``: ``np.clip`` without its dispatch overhead on small arrays."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
     """Piecewise-linear ``fp(x)`` on increasing grid ``xp``, clamped at the ends.
 
@@ -29,8 +34,8 @@ def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
 
 def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:
     """Cell index and clamped fractional position of ``q`` on ``grid``."""
-    qc = np.clip(q, grid[0], grid[-1])
-    i = np.clip(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
+    qc = clamp(q, grid[0], grid[-1])
+    i = clamp(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
     frac = (qc - grid[i]) / (grid[i + 1] - grid[i])
     return i, frac
 

@@ -29,7 +29,7 @@ from .units import MPS_TO_KMH, litres_per_100km
 
 Array = NDArray[np.float64]
 CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
-DEFAULT_DT_S = 0.02
+DEFAULT_DT_S = 0.05
 
 RatioController = Callable[
     [Powertrain, DrivelineState, Array, Array, "StepOutputs | None"], tuple[Array, NDArray[np.int64] | None]

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .data import cvt_efficiency_data
-from .interp import interp3
+from .interp import clamp, interp3
 from .params import AutomaticParams, CvpstParams, CvtParams
 
 Array = NDArray[np.float64]
@@ -104,7 +104,7 @@ class PowerSplitCvt:
     def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
                    t_in_nm: Array) -> Array:
         """Thesis polynomial (percent) in variator ratio, clamped to [0.5, 2], times step-up eff."""
-        i = np.clip(variator_ratio, 0.5, 2.0)
+        i = clamp(variator_ratio, 0.5, 2.0)
         pct = np.where(i <= 1.0, -36.091 * i**2 + 69.84 * i + 59.47, -4.2592 * i**2 + 7.9364 * i + 89.54)
         return pct / 100.0 * self.params.stepup_eff
 
@@ -162,7 +162,7 @@ class PowerSplitCvt:
         target_split = r_tx / self.stepups[new_gear]
         new_var = np.where(switched, self.variator_for_split(target_split), variator_ratio)
         lo2, hi2 = self.variator_limits(new_gear)
-        return np.clip(new_var, lo2, hi2), new_gear, switched
+        return clamp(new_var, lo2, hi2), new_gear, switched
 
 
 @dataclass(frozen=True)
