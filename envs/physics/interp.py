@@ -7,14 +7,18 @@ converter's coast side) implement it explicitly before calling these functions.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
 
-def clamp(x: Array | float, lo: Array | float, hi: Array | float) -> Array:
-    """``min(max(x, lo), hi)``: ``np.clip`` without its dispatch overhead on small arrays."""
+def clamp(x: Any, lo: Any, hi: Any) -> Any:
+    """``min(max(x, lo), hi)``: ``np.clip`` without its dispatch overhead on small arrays.
+
+    Keeps the dtype of its inputs (integer indices stay integers)."""
     return np.minimum(np.maximum(x, lo), hi)
 
 
