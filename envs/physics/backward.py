@@ -17,10 +17,11 @@ Coupling, per interval:
 * **locked** (lock-up closed or launch clutch engaged): ``w_e = w_in``; the engine inertia is
   on the input shaft; ``T_e = T_in + T_acc``.
 * **torque converter slipping**: the engine speed solves ``T_turbine(w_e, w_in) = T_in`` by
-  bisection (monotone in ``w_e`` on each side of SR = 1); the engine never runs below idle (the
-  governor holds it; surplus creep torque is braked); with the pedal up the engine is at
-  closed throttle and any deceleration the converter cannot give is braked.
-  ``T_e = T_impeller + T_acc + J_e dw_e/dt``.
+  an exact table inverse of ``T_t / w_t^2 = TR(SR) C(SR) / SR^2`` (monotone in SR); the engine
+  never runs below idle (the governor holds it; surplus creep torque is braked); with the pedal
+  up the engine is at closed throttle and any deceleration the converter cannot give is braked.
+  ``T_e = T_impeller + T_acc + J_e dw_e/dt`` with ``dw_e/dt = w_e (dw_in/dt) / w_in`` (speed
+  ratio held over the interval).
 * **CVPST launch clutch** slipping while ``w_in`` is below the engage speed and torque is
   asked: engine held at the engage speed (or the lowest speed whose WOT torque covers the
   demand), clutch loss ``T_in (w_e - w_in)``; open (engine idling) otherwise below it.
@@ -30,6 +31,8 @@ are flagged; their fuel is ``inf`` in :func:`evaluate`'s ``fuel_rate_gps``.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,35 +45,43 @@ _BISECT_ITERS = 40
 
 
 def _solve_tc_engine_speed(pt: Powertrain, w_in: Array, t_in: Array) -> Array:
-    """Engine speed at which the converter's turbine torque equals ``t_in`` (drive side)."""
+    """Engine speed at which the converter's turbine torque equals ``t_in >= 0`` (drive side).
+
+    ``T_t / w_t^2 = TR(SR) C(SR) / SR^2`` is monotone in SR, so SR comes from a table inverse
+    (:meth:`TorqueConverterModel.speed_ratio_for_turbine_load`); at stall (``w_t = 0``)
+    ``w_e = sqrt(T_t / (TR(0) C(0)))``.
+    """
     assert pt.tc is not None
     tc = pt.tc
-    lo = np.maximum(w_in, 1e-3)
-    hi = np.full_like(w_in, 3.0 * pt.engine.max_speed_radps)
-    hi = np.maximum(hi, lo * 1.5)
-    for _ in range(_BISECT_ITERS):
-        mid = 0.5 * (lo + hi)
-        _, t_tur, _ = tc.torques(mid, w_in)
-        too_much = t_tur > t_in
-        hi = np.where(too_much, mid, hi)
-        lo = np.where(too_much, lo, mid)
-    return 0.5 * (lo + hi)
+    moving = w_in > 1e-3
+    w_safe = np.where(moving, w_in, 1.0)
+    sr = tc.speed_ratio_for_turbine_load(t_in / w_safe**2)
+    stall_gain = float(tc.torque_ratio(np.zeros(1))[0] * tc.capacity(np.zeros(1))[0])
+    w_stall = np.sqrt(np.maximum(t_in, 0.0) / stall_gain)
+    return np.where(moving, w_safe / np.maximum(sr, 1e-6), w_stall)
 
 
-def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array) -> Array:
-    """Engine speed where a closed-throttle engine balances the converter in coast."""
+@lru_cache(maxsize=16)
+def _coast_table(pt: Powertrain) -> tuple[Array, Array]:
+    """Engine speed where a closed-throttle engine balances the converter in coast, tabulated
+    against turbine speed (bisection once per powertrain)."""
     assert pt.tc is not None
     eng, tc = pt.engine, pt.tc
+    w_in = np.linspace(0.0, 2.0 * eng.max_speed_radps, 600)
     lo = np.full_like(w_in, eng.idle_speed_radps)
     hi = np.maximum(w_in, lo)
     for _ in range(_BISECT_ITERS):
         mid = 0.5 * (lo + hi)
         t_imp, _, _ = tc.torques(mid, w_in)
-        # closed throttle: T_ct - T_acc - T_imp; positive means the engine would speed up
         net = eng.ct_torque_nm(mid) - eng.accessory_torque_nm(mid) - t_imp
         lo = np.where(net > 0.0, mid, lo)
         hi = np.where(net > 0.0, hi, mid)
-    return 0.5 * (lo + hi)
+    return w_in, 0.5 * (lo + hi)
+
+
+def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array) -> Array:
+    grid, w_e = _coast_table(pt)
+    return np.interp(w_in, grid, w_e)
 
 
 def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
@@ -147,14 +158,9 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
         w_coast = _solve_tc_coast_engine_speed(pt, w_in)
         w_slip = np.where(drive, w_drive, w_coast)
         w_e = np.where(lock, w_e, w_slip)
-        w_e_dot = np.gradient(w_e, axis=-1) / dt if shape[-1] > 1 else np.zeros(shape)
-        if shape[-1] > 1:
-            # the quasi-static engine speed steps at a gear change; the forward model carries
-            # it through the slipping converter, so no inertia torque is charged there
-            shifted = np.zeros(shape, dtype=bool)
-            shifted[..., 1:] |= g[..., 1:] != g[..., :-1]
-            shifted[..., :-1] |= g[..., 1:] != g[..., :-1]
-            w_e_dot = np.where(shifted, 0.0, w_e_dot)
+        # engine inertia at constant converter speed ratio: the engine speeds up with the
+        # input shaft (ratio change and vehicle acceleration); gear shifts carry no term
+        w_e_dot = np.where(w_in > 1.0, w_e * w_in_dot / np.maximum(w_in, 1.0), 0.0)
         t_imp, _, _ = pt.tc.torques(w_e, w_in)
         t_e_slip = t_imp + eng.accessory_torque_nm(w_e) + j_e * w_e_dot
         t_e_slip = np.where(~drive, np.maximum(t_e_slip, eng.ct_torque_nm(w_e)), t_e_slip)

@@ -37,9 +37,14 @@ def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
 
 
 def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:
-    """Cell index and clamped fractional position of ``q`` on ``grid``."""
+    """Cell index and clamped fractional position of ``q`` on ``grid`` (uniform grids by
+    arithmetic, others by binary search)."""
     qc = clamp(q, grid[0], grid[-1])
-    i = clamp(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
+    step = (grid[-1] - grid[0]) / (grid.size - 1)
+    if np.allclose(np.diff(grid), step, rtol=1e-9, atol=0.0):
+        i = clamp(((qc - grid[0]) / step).astype(np.intp), 0, grid.size - 2)
+    else:
+        i = clamp(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
     frac = (qc - grid[i]) / (grid[i + 1] - grid[i])
     return i, frac
 
@@ -85,9 +90,13 @@ def interp3(
     i, fx = _cell(xg, x)
     j, fy = _cell(yg, y)
     k, fz = _cell(zg, z)
+    ny, nz = table.shape[1], table.shape[2]
+    flat = table.ravel()
+    base = (i * ny + j) * nz + k
     out = np.zeros(x.shape)
     for di, wx in ((0, 1 - fx), (1, fx)):
         for dj, wy in ((0, 1 - fy), (1, fy)):
-            for dk, wz in ((0, 1 - fz), (1, fz)):
-                out += wx * wy * wz * table[i + di, j + dj, k + dk]
+            w_xy = wx * wy
+            off = (di * ny + dj) * nz
+            out += w_xy * ((1 - fz) * flat.take(base + off) + fz * flat.take(base + off + 1))
     return out

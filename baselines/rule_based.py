@@ -1,0 +1,141 @@
+"""Rule-based ratio controllers in SB3's ``predict()`` shape, acting on the env observation.
+
+Each policy decodes the observation through the env's own layout (``envs.task``) and calls the
+controller functions of :mod:`envs.physics.control` (the same ones the simulator uses); what a
+controller may legitimately know besides the observation: the engine maps, the ratio limits
+and the nominal vehicle parameters. Actions come out in the env's normalised space.
+
+Controllers:
+
+* ``ool-economy`` (thesis, single track): engine speed of least fuel for the power the
+  reference asks for (economy OOL), floored at 1000 rpm.
+* ``ool-performance`` (thesis acceleration control): ratio at its low limit until the engine
+  reaches the speed of maximum power for the current throttle, then held there.
+* ``speed-envelope`` (production CVTs, e.g. Honda): the engine speed is scheduled between a low
+  and a high line that both rise with vehicle speed, the pedal choosing the place inside the
+  band: ``w* = w_lo(v) + u (w_hi(v) - w_lo(v))``, ``w_lo = 1100 rpm + 12 rpm/(km/h) v``,
+  ``w_hi = 1800 rpm + 35 rpm/(km/h) v`` (clipped to idle ... max-power speed). The band
+  numbers are our parametrisation of the strategy the thesis' survey describes; no data.
+* ``off-the-beaten-track`` (two tracks): the economy OOL while the pedal is below 0.6, the
+  performance OOL above 0.85, blended in between (the survey's "separate economy and
+  performance tracks").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from envs.physics import DrivelineState, Powertrain
+from envs.physics.control import (
+    RatioControlParams,
+    demanded_force_n,
+    ool_economy_rate,
+    ool_performance_rate,
+    ratio_rate_for_engine_speed,
+)
+from envs.physics.interp import clamp
+from envs.physics.transmissions import PowerSplitCvt
+from envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
+from envs.task import ACCEL_SCALE_MPS2, GRADE_SCALE_PCT, RATIO_SCALE, SPEED_SCALE_MPS
+
+Array = NDArray[np.float64]
+RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track")
+
+
+class ObservationDecoder:
+    """Physical quantities from a batch of observations (the layout of ``envs.task``)."""
+
+    def __init__(self, pt: Powertrain, preview_s: int) -> None:
+        self.pt, self.h = pt, preview_s
+
+    def state(self, obs: NDArray[np.float32]) -> tuple[DrivelineState, dict[str, Array]]:
+        o = np.asarray(obs, dtype=np.float64)
+        h, pt = self.h, self.pt
+        n = o.shape[0]
+        s = pt.initial_state(n)
+        s.v_mps = o[:, 0] * SPEED_SCALE_MPS
+        s.engine_speed_radps = o[:, h + 3] * pt.engine.max_speed_radps
+        r_tx = o[:, h + 4] * RATIO_SCALE
+        var, gear = pt.unit.from_overall(r_tx)
+        if isinstance(pt.unit, PowerSplitCvt):
+            gear = np.rint(o[:, h + 5]).astype(np.int64)
+            var = pt.unit.variator_for_split(r_tx / pt.unit.stepups[gear])
+        s.variator_ratio, s.gear = var, gear
+        s.locked = o[:, h + 7] > 0.5
+        s.grade_pct = o[:, h + 11] * GRADE_SCALE_PCT
+        extra = {
+            "v_ref_mps": o[:, 1] * SPEED_SCALE_MPS,
+            "a_ref_mps2": o[:, h + 2] * ACCEL_SCALE_MPS2,
+            "throttle": o[:, h + 8],
+        }
+        return s, extra
+
+
+class RuleBasedPolicy:
+    """A rule-based controller with SB3's ``predict`` signature."""
+
+    def __init__(self, name: str, pt: Powertrain, preview_s: int, action_dim: int, action_mode: str = "ratio_rate",
+                 params: RatioControlParams | None = None) -> None:
+        if name not in RULE_BASED:
+            raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(RULE_BASED)}")
+        if pt.transmission == "automatic":
+            raise ValueError("rule-based ratio controllers need a CVT env (cvt-tc or cvpst)")
+        if action_mode != "ratio_rate":
+            raise ValueError(f"baseline {name!r} drives action_mode 'ratio_rate', not {action_mode!r}")
+        self.name, self.pt, self.action_dim = name, pt, action_dim
+        self.decoder = ObservationDecoder(pt, preview_s)
+        self.params = params or RatioControlParams()
+        self._rate: Callable[[DrivelineState, dict[str, Array]], Array] = {
+            "ool-economy": self._economy, "ool-performance": self._performance,
+            "speed-envelope": self._envelope, "off-the-beaten-track": self._two_track,
+        }[name]
+
+    # ---------------------------------------------------------------- controllers
+    def _economy(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+        v_ref = x["v_ref_mps"]
+        p_dem = demanded_force_n(self.pt, s, v_ref, x["a_ref_mps2"]) * np.maximum(v_ref, s.v_mps)
+        return ool_economy_rate(self.pt, s, p_dem, self.params)
+
+    def _performance(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+        return ool_performance_rate(self.pt, s, x["throttle"], self.params)
+
+    def _envelope(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+        v_kmh = s.v_mps / KMH_TO_MPS
+        eng = self.pt.engine
+        top = float(eng.max_power_speed_radps(np.ones(1))[0])
+        w_lo = clamp((1100.0 + 12.0 * v_kmh) * RPM_TO_RADPS, eng.idle_speed_radps, top)
+        w_hi = clamp((1800.0 + 35.0 * v_kmh) * RPM_TO_RADPS, eng.idle_speed_radps, top)
+        w_star = w_lo + clamp(x["throttle"], 0.0, 1.0) * (w_hi - w_lo)
+        return ratio_rate_for_engine_speed(self.pt, s, w_star, self.params.gain_ps, feedback="input")
+
+    def _two_track(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+        blend = clamp((x["throttle"] - 0.6) / 0.25, 0.0, 1.0)
+        return (1.0 - blend) * self._economy(s, x) + blend * self._performance(s, x)
+
+    # ---------------------------------------------------------------- SB3 shape
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], Any]:
+        """Actions for one observation (D,) or a batch (n, D); ``state`` is passed through."""
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs[None, :] if single else obs
+        s, x = self.decoder.state(batch)
+        rate = self._rate(s, x)
+        action = np.zeros((batch.shape[0], self.action_dim), dtype=np.float32)
+        action[:, 0] = clamp(rate / self.pt.unit.ratio_rate_limit_ps, -1.0, 1.0)
+        if self.action_dim > 1:
+            action[:, 1:] = -1.0  # lock-up open (the thesis never locks)
+        return (action[0] if single else action), state
+
+
+def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
+    """A baseline for a cvtgym env (single env, wrapped or not, or anything with ``.unwrapped``)."""
+    base = getattr(env, "unwrapped", env)
+    cfg = base.cfg
+    if cfg.control != "ratio":
+        raise ValueError(f"baseline {name!r} needs control='ratio' (the driver model works the pedals)")
+    return RuleBasedPolicy(name, base.pt, cfg.preview_s, base.core.action_dim, cfg.action_mode)
