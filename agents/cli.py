@@ -83,6 +83,31 @@ def cmd_thesis(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluation import evaluate
+
+    cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
+    if not cycles:
+        raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
+    res = evaluate(args.policy, args.env, cycles, with_dp_gap=not args.no_dp)
+    if args.json:
+        print(json.dumps(_jsonable(res), indent=2))
+    else:
+        for cycle, m in res.items():
+            print(f"[{cycle}]")
+            _emit(m, False)
+    return 0
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from .benchmark import run_benchmark
+
+    res = run_benchmark(args.out, quick=args.quick, workers=args.workers)
+    print((Path(args.out) / "scoreboard.md").read_text())
+    print(f"scoreboard written to {Path(args.out) / 'scoreboard.md'} in {res['wall_time_s']:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cvtgym",
@@ -120,6 +145,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_thesis)
+
+    p = sub.add_parser("evaluate", help="score a policy (baseline or saved agent) on cycles",
+                       description="Run a policy deterministically in a cvtgym env on each cycle and print the "
+                       "fuel and tracking metrics plus gap_to_dp_frac (fuel / DP floor - 1).", epilog=EPILOG)
+    p.add_argument("--policy", required=True,
+                   help="baseline:NAME (ool-economy, ool-performance, speed-envelope, off-the-beaten-track, "
+                   "dp-optimal) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")
+    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v0 or cvtgym/CVPST-v0")
+    p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
+    p.add_argument("--no-dp", action="store_true", help="skip the DP floor (no gap_to_dp_frac)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("benchmark", help="the scoreboard: every baseline and agent against the DP floor",
+                       description="Score every baseline and every agent in agents/pretrained on both CVT "
+                       "drivelines (and the automatic with its shift map) against the DP floor; writes "
+                       "DIR/scoreboard.md, .csv, results.json and figures.", epilog=EPILOG)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--quick", action="store_true", help="ECE and EUDC only (default: ECE, EUDC, NEDC, WLTC, "
+                   "FTP-75, HWFET, US06)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.set_defaults(func=cmd_benchmark)
     return parser
 
 

@@ -58,12 +58,12 @@ def draw_bsfc_map(ax: plt.Axes, pt: Powertrain) -> None:
     ax.set_ylabel("engine torque (N m)")
 
 
-def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path) -> None:
-    """Engine operating points of a run over the BSFC map with the OOL."""
+def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path, stride: int = 5) -> None:
+    """Engine operating points of a run (every ``stride``-th sample) over the BSFC map with the OOL."""
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
     draw_bsfc_map(ax, pt)
-    w = hist.array("engine_speed_radps")[::5] * RADPS_TO_RPM
-    tq = hist.array("engine_torque_nm")[::5]
+    w = hist.array("engine_speed_radps")[::stride] * RADPS_TO_RPM
+    tq = hist.array("engine_torque_nm")[::stride]
     ax.scatter(w, tq, s=3, c="tab:red", alpha=0.35, label="operating points")
     ax.set_ylim(bottom=min(0.0, float(np.min(tq))))
     ax.legend(loc="upper left", fontsize=8)
@@ -89,6 +89,32 @@ def plot_cycle(hist: History, title: str, path: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(title)
+    fig.tight_layout()
+    atomic_save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_scoreboard(rows: list[dict], cycles: list[str], path: Path) -> None:
+    """Grouped bars: fuel (L/100 km) per policy and driveline, one group per cycle."""
+    labels: list[str] = []
+    for r in rows:
+        lab = f"{r['driveline']}: {r['policy']}"
+        if lab not in labels:
+            labels.append(lab)
+    fig, ax = plt.subplots(figsize=(6.0 + 2.2 * len(cycles), 5.5))
+    width = 0.8 / len(labels)
+    x = np.arange(len(cycles))
+    cmap = plt.get_cmap("tab20")
+    for k, lab in enumerate(labels):
+        vals = []
+        for c in cycles:
+            m = [r for r in rows if f"{r['driveline']}: {r['policy']}" == lab and r["cycle"] == c]
+            vals.append(m[0]["fuel_l_per_100km"] if m else np.nan)
+        ax.bar(x + (k - len(labels) / 2 + 0.5) * width, vals, width, label=lab, color=cmap(k % 20))
+    ax.set_xticks(x, cycles)
+    ax.set_ylabel("fuel (L/100 km)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     atomic_save_figure(fig, path)
     plt.close(fig)

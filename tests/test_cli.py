@@ -93,3 +93,67 @@ def test_thesis_report_end_to_end(tmp_path, capsys):
     report = (tmp_path / "report.md").read_text()
     assert "| 0-100 km/h time (s) |" in report
     assert len(list(tmp_path.glob("*.png"))) == 9
+
+
+EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "episode_return",
+             "terminated", "dp_fuel_g", "gap_to_dp_frac"}
+
+
+def test_evaluate_baseline_json_with_gap_to_dp(capsys):
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v0",
+                       "--cycles", "ECE", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert set(data) == {"ECE"} and set(data["ECE"]) == EVAL_KEYS
+    assert data["ECE"]["gap_to_dp_frac"] >= 0.0
+    assert data["ECE"]["within_2kmh_frac"] >= 0.99
+
+
+@pytest.mark.parametrize(
+    "argv,msg",
+    [
+        (["--policy", "baseline:magic"], "unknown baseline 'magic'; valid: ool-economy"),
+        (["--policy", "missing/model.zip"], "model file 'missing/model.zip' does not exist"),
+        (["--policy", "baseline:ool-economy", "--env", "cvtgym/Car-v9"], "unknown env 'cvtgym/Car-v9' for evaluation"),
+        (["--policy", "baseline:ool-economy", "--cycles", "MOON"], "unknown cycle 'MOON'"),
+    ],
+)
+def test_evaluate_bad_input_one_line(capsys, argv, msg):
+    full = ["evaluate", "--env", "cvtgym/CVT-TC-v0", "--no-dp", *argv]
+    code, _, err = run(capsys, *full)
+    assert code == 2 and msg in err and len(err.strip().splitlines()) == 1
+
+
+def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v0", "--no-dp")
+    assert code == 2 and "is not an SB3 .zip archive" in err and len(err.strip().splitlines()) == 1
+    import zipfile
+
+    with zipfile.ZipFile(bad, "w") as zf:
+        zf.writestr("data", "{}")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v0", "--no-dp")
+    assert code == 2 and "could not be loaded" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
+    code = main(["benchmark", "--quick", "--out", str(tmp_path)])
+    assert code == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    rows = res["rows"]
+    for drv in ("cvt-tc", "cvpst"):
+        for cycle in ("ECE", "EUDC"):
+            floor = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle and r["policy"] == "dp-floor"]
+            assert len(floor) == 1
+            others = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
+                      and r["policy"] not in ("dp-floor", "dp-optimal")]
+            assert len(others) == 4
+            assert all(r["fuel_g"] >= floor[0]["fuel_g"] for r in others)
+    assert {r["policy"] for r in rows} >= {"shift-map", "ideal"}
+    md = (tmp_path / "scoreboard.md").read_text()
+    assert "| cvt-tc | ool-economy |" in md and "| cvpst | dp-floor |" in md
+    assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,cycle,fuel_l_per_100km")
+    assert (tmp_path / "scoreboard.png").stat().st_size > 10_000
+    assert len(list(tmp_path.glob("ops_*.png"))) == 8

@@ -1,0 +1,168 @@
+"""The scoreboard: every baseline and every shipped agent, on both CVT drivelines (and the
+automatic on its shift map), against the DP floor on each cycle.
+
+Harness: the CVT policies run in the Gymnasium envs (1 s control, the driver model on the
+pedals); the DP floor is the optimal fuel of :mod:`baselines.dp` on the same driveline and
+cycle; ``gap_to_dp_frac = fuel / fuel_DP - 1``. The automatic (no ratio control, so no env)
+runs in the forward simulator with its shift map; its gap is taken against the CVT-TC DP floor
+(same converter, engine and vehicle). The ideal car (thesis) is listed as a reference figure.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from baselines.rule_based import RULE_BASED
+from envs.config import load_vehicle
+from envs.physics import Powertrain, load_cycle
+from envs.physics.backward import ideal_fuel_g
+from envs.physics.simulate import History, simulate_cycle
+from envs.physics.units import litres_per_100km
+
+from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, run_episode
+from .io import atomic_write_text
+
+FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
+QUICK_CYCLES = ("ECE", "EUDC")
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+
+
+def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
+    """(name, env id, model path) of every shipped agent (``NAME/model.zip`` + ``meta.json``)."""
+    out = []
+    for meta in sorted(root.glob("*/meta.json")):
+        data = json.loads(meta.read_text())
+        model = meta.parent / "model.zip"
+        if model.is_file() and data.get("env_id") in TRANSMISSION_OF:
+            out.append((f"agent:{meta.parent.name}", str(data["env_id"]), model))
+    return out
+
+
+def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]) -> list[dict[str, Any]]:
+    env_id, cycles, agents, out_dir = args
+    from .plots import plot_operating_points
+
+    env = gym.make(env_id)
+    pt = env.unwrapped.pt
+    rows = []
+    policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:dp-optimal", "dp-optimal")]
+    policies += [(path, name) for name, path in agents]
+    for cycle in cycles:
+        dp = dp_solution(env_id, cycle)
+        for spec, label in policies:
+            rec: list[tuple[float, float]] = []
+            m = run_episode(env, make_policy(spec, env, env_id, cycle), cycle, record=rec)
+            if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
+                hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
+                plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",
+                                      Path(out_dir) / f"ops_{pt.transmission}_{label.replace(':', '_')}_{cycle}.png",
+                                      stride=1)
+            rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": label, "cycle": cycle, **m,
+                         "dp_fuel_g": dp.fuel_g, "gap_to_dp_frac": m["fuel_g"] / dp.fuel_g - 1.0})
+        rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": "dp-floor", "cycle": cycle,
+                     "fuel_l_per_100km": dp.fuel_l_per_100km, "fuel_g": dp.fuel_g, "distance_m": dp.distance_m,
+                     "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0, "dp_fuel_g": dp.fuel_g, "gap_to_dp_frac": 0.0,
+                     "solve_time_s": dp.solve_time_s})
+    return rows
+
+
+def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float]) -> list[dict[str, Any]]:
+    params = load_vehicle("thesis")
+    pt = Powertrain(params, "automatic")
+    rows = []
+    for cycle in cycles:
+        c = load_cycle(cycle)
+        m = simulate_cycle(pt, c, "shift-map").metrics
+        rows.append({"driveline": "automatic", "env_id": "(simulator)", "policy": "shift-map", "cycle": cycle,
+                     **{k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh",
+                                          "within_2kmh_frac")},
+                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": m["fuel_g"] / dp_floor[cycle] - 1.0})
+        g = ideal_fuel_g(pt, c.time_s, c.speed_mps)
+        rows.append({"driveline": "ideal car", "env_id": "(reference)", "policy": "ideal", "cycle": cycle,
+                     "fuel_l_per_100km": litres_per_100km(g, c.distance_m, pt.engine.fuel_density_gpl), "fuel_g": g,
+                     "distance_m": c.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
+                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": g / dp_floor[cycle] - 1.0})
+    return rows
+
+
+COLUMNS = ("driveline", "policy", "cycle", "fuel_l_per_100km", "fuel_g", "gap_to_dp_frac", "within_2kmh_frac",
+           "trace_rmse_kmh", "distance_m")
+
+
+def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None = None) -> dict[str, Any]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    cycles = QUICK_CYCLES if quick else FULL_CYCLES
+    agents = find_agents()
+    jobs = [(env_id, cycles, [(n, str(p)) for n, e, p in agents if e == env_id], str(out)) for env_id in TRANSMISSION_OF]
+    workers = workers or min(2, os.cpu_count() or 1)
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool, tqdm(total=len(jobs) + 1, desc="benchmark",
+                                                                 unit="driveline") as bar:
+        futures = [pool.submit(_driveline_job, j) for j in jobs]
+        for f in futures:
+            rows += f.result()
+            bar.update(1)
+        floor_tc = {r["cycle"]: r["fuel_g"] for r in rows if r["policy"] == "dp-floor" and r["driveline"] == "cvt-tc"}
+        rows += _reference_rows(cycles, floor_tc)
+        bar.update(1)
+    result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
+              "wall_time_s": time.perf_counter() - t0}
+    atomic_write_text(out / "results.json", json.dumps(result, indent=2))
+    atomic_write_text(out / "scoreboard.csv", _csv(rows))
+    atomic_write_text(out / "scoreboard.md", _markdown(result))
+    from .plots import plot_scoreboard
+
+    plot_scoreboard(rows, list(cycles), out / "scoreboard.png")
+    return result
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def _markdown(result: dict[str, Any]) -> str:
+    rows, cycles = result["rows"], result["cycles"]
+    lines = ["# cvtgym scoreboard", "",
+             f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
+             f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
+             f"2 km/h. Agents found: {', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
+             "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
+             "|---|---|" + "---|" * (len(cycles) + 1)]
+    keys: list[tuple[str, str]] = []
+    for r in rows:
+        k = (r["driveline"], r["policy"])
+        if k not in keys:
+            keys.append(k)
+    for drv, pol in keys:
+        cells, within = [], []
+        for c in cycles:
+            match = [r for r in rows if r["driveline"] == drv and r["policy"] == pol and r["cycle"] == c]
+            if not match:
+                cells.append("")
+                continue
+            r = match[0]
+            gap = r["gap_to_dp_frac"]
+            cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.1f} %)" if pol != "dp-floor"
+                         else f"**{r['fuel_l_per_100km']:.2f}**")
+            within.append(r["within_2kmh_frac"])
+        lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
+    lines += ["", "![scoreboard](scoreboard.png)", ""]
+    return "\n".join(lines)

@@ -1,0 +1,143 @@
+"""Score any policy (rule-based, DP, or a saved SB3 model) on cycles in the cvtgym envs.
+
+Every policy is driven through the same env loop with SB3's ``predict`` signature, so
+baselines and trained agents are scored alike. ``gap_to_dp_frac = fuel / fuel_DP - 1`` on the
+same cycle and driveline (the DP floor of :mod:`baselines.dp`).
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import envs  # noqa: F401  (registers the ids)
+from baselines.dp import DpReplayPolicy, DpResult, solve_dp
+from baselines.rule_based import RULE_BASED, make_baseline
+from envs.physics import load_cycle
+
+BASELINES = (*RULE_BASED, "dp-optimal")
+TRANSMISSION_OF = {"cvtgym/CVT-TC-v0": "cvt-tc", "cvtgym/CVPST-v0": "cvpst"}
+
+
+def check_env_id(env_id: str) -> str:
+    if env_id not in TRANSMISSION_OF:
+        raise ValueError(f"unknown env {env_id!r} for evaluation; valid: {', '.join(TRANSMISSION_OF)}")
+    return env_id
+
+
+@lru_cache(maxsize=64)
+def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
+    env = gym.make(check_env_id(env_id))
+    return solve_dp(env.unwrapped.pt, load_cycle(cycle), n_grid=n_grid)
+
+
+class SavedAgent:
+    """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it."""
+
+    def __init__(self, path: str | Path, env: gym.Env) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"model file {str(path)!r} does not exist")
+        if not zipfile.is_zipfile(path):
+            raise ValueError(f"model file {str(path)!r} is not an SB3 .zip archive (corrupt or wrong file)")
+        meta_path = path.parent / "meta.json"
+        self.meta: dict[str, Any] = {}
+        if meta_path.is_file():
+            try:
+                self.meta = json.loads(meta_path.read_text())
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{meta_path}: corrupt JSON ({exc.msg} at line {exc.lineno})") from None
+        algo = str(self.meta.get("algo", "ppo")).lower()
+        from stable_baselines3 import PPO, SAC, TD3
+
+        classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
+        if algo not in classes:
+            raise ValueError(f"{meta_path}: algo = {algo!r}; valid: {', '.join(classes)}")
+        try:
+            self.model = classes[algo].load(str(path), device="cpu")
+        except Exception as exc:  # SB3 raises many types on a broken archive
+            raise ValueError(f"model file {str(path)!r} could not be loaded ({type(exc).__name__}: {exc})") from None
+        self.obs_rms = None
+        stats = path.parent / "vecnormalize.pkl"
+        if stats.is_file():
+            import pickle
+
+            try:
+                with stats.open("rb") as fh:
+                    vn = pickle.load(fh)
+                self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
+            except Exception as exc:
+                raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
+        if self.model.observation_space.shape != env.observation_space.shape:
+            raise ValueError(f"model {str(path)!r} expects observations of shape "
+                             f"{self.model.observation_space.shape}, env gives {env.observation_space.shape}")
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.obs_rms is not None:
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                          -self.clip_obs, self.clip_obs).astype(np.float32)
+        return self.model.predict(obs, state, episode_start, deterministic)
+
+
+def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
+    """``baseline:NAME`` or a path to a saved model."""
+    if spec.startswith("baseline:"):
+        name = spec.split(":", 1)[1]
+        if name == "dp-optimal":
+            u = env.unwrapped
+            return DpReplayPolicy(dp_solution(env_id, cycle), u.pt, u.cfg.preview_s, u.core.action_dim)
+        if name not in RULE_BASED:
+            raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
+        return make_baseline(name, env)
+    if spec.endswith(".zip") or Path(spec).exists():
+        return SavedAgent(spec, env)
+    raise ValueError(f"policy {spec!r}: expected baseline:NAME ({', '.join(BASELINES)}) or a model .zip path")
+
+
+def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
+                record: list[tuple[float, float]] | None = None) -> dict[str, Any]:
+    """One deterministic episode on ``cycle``; ``record`` collects (engine speed rad/s,
+    engine torque N m) at every control step when given."""
+    obs, _ = env.reset(seed=seed, options={"cycle": cycle})
+    state, start = None, True
+    total = 0.0
+    core = env.unwrapped.core
+    while True:
+        action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
+        start = False
+        obs, reward, te, tr, info = env.step(action)
+        total += float(reward)
+        if record is not None and core.last is not None:
+            record.append((float(core.state.engine_speed_radps[0]), float(core.last.engine_torque_nm[0])))
+        if te or tr:
+            break
+    keys = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
+    out = {k: float(info[k]) for k in keys}
+    out["episode_return"] = total
+    out["terminated"] = bool(te)
+    return out
+
+
+def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True) -> dict[str, dict[str, Any]]:
+    """Per-cycle metrics (the ``simulate`` fuel/tracking keys) plus ``gap_to_dp_frac``."""
+    check_env_id(env_id)
+    results: dict[str, dict[str, Any]] = {}
+    env = gym.make(env_id)
+    for cycle in cycles:
+        load_cycle(cycle)  # validate the name before any work
+        policy = make_policy(spec, env, env_id, cycle)
+        m = run_episode(env, policy, cycle)
+        if with_dp_gap:
+            dp = dp_solution(env_id, cycle)
+            m["dp_fuel_g"] = dp.fuel_g
+            m["gap_to_dp_frac"] = m["fuel_g"] / dp.fuel_g - 1.0
+        results[load_cycle(cycle).name] = m
+    return results
