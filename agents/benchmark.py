@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 from tqdm import tqdm
 
 from baselines.rule_based import RULE_BASED
@@ -30,7 +29,7 @@ from envs.physics.backward import ideal_fuel_g
 from envs.physics.simulate import History, simulate_cycle
 from envs.physics.units import litres_per_100km
 
-from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, run_episode
+from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, run_episode, unwrap_cvt_env
 from .io import atomic_write_text
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
@@ -54,7 +53,7 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     from .plots import plot_operating_points
 
     env = gym.make(env_id)
-    pt = env.unwrapped.pt
+    pt = unwrap_cvt_env(env).pt
     rows = []
     policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:dp-optimal", "dp-optimal")]
     policies += [(path, name) for name, path in agents]
@@ -106,7 +105,8 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
     t0 = time.perf_counter()
     cycles = QUICK_CYCLES if quick else FULL_CYCLES
     agents = find_agents()
-    jobs = [(env_id, cycles, [(n, str(p)) for n, e, p in agents if e == env_id], str(out)) for env_id in TRANSMISSION_OF]
+    jobs = [(env_id, cycles, [(n, str(p)) for n, e, p in agents if e == env_id], str(out))
+            for env_id in TRANSMISSION_OF]
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=workers) as pool, tqdm(total=len(jobs) + 1, desc="benchmark",

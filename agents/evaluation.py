@@ -19,10 +19,19 @@ import numpy as np
 import envs  # noqa: F401  (registers the ids)
 from baselines.dp import DpReplayPolicy, DpResult, solve_dp
 from baselines.rule_based import RULE_BASED, make_baseline
+from envs.cvt_env import CvtRatioEnv
 from envs.physics import load_cycle
 
 BASELINES = (*RULE_BASED, "dp-optimal")
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v0": "cvt-tc", "cvtgym/CVPST-v0": "cvpst"}
+
+
+def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
+    """The cvtgym env under any wrappers (a clear error for foreign envs)."""
+    base = env.unwrapped
+    if not isinstance(base, CvtRatioEnv):
+        raise ValueError(f"{type(base).__name__} is not a cvtgym ratio-control env")
+    return base
 
 
 def check_env_id(env_id: str) -> str:
@@ -34,7 +43,7 @@ def check_env_id(env_id: str) -> str:
 @lru_cache(maxsize=64)
 def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
     env = gym.make(check_env_id(env_id))
-    return solve_dp(env.unwrapped.pt, load_cycle(cycle), n_grid=n_grid)
+    return solve_dp(unwrap_cvt_env(env).pt, load_cycle(cycle), n_grid=n_grid)
 
 
 class SavedAgent:
@@ -56,7 +65,7 @@ class SavedAgent:
         algo = str(self.meta.get("algo", "ppo")).lower()
         from stable_baselines3 import PPO, SAC, TD3
 
-        classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
+        classes: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
         if algo not in classes:
             raise ValueError(f"{meta_path}: algo = {algo!r}; valid: {', '.join(classes)}")
         try:
@@ -92,7 +101,7 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
     if spec.startswith("baseline:"):
         name = spec.split(":", 1)[1]
         if name == "dp-optimal":
-            u = env.unwrapped
+            u = unwrap_cvt_env(env)
             return DpReplayPolicy(dp_solution(env_id, cycle), u.pt, u.cfg.preview_s, u.core.action_dim)
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
@@ -109,7 +118,7 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
     obs, _ = env.reset(seed=seed, options={"cycle": cycle})
     state, start = None, True
     total = 0.0
-    core = env.unwrapped.core
+    core = unwrap_cvt_env(env).core
     while True:
         action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
         start = False
