@@ -26,7 +26,8 @@ class ConfigError(ValueError):
     """A config file or mapping that cannot be used; the message is one line."""
 
 
-def _suggest(key: str, valid: list[str]) -> str:
+def suggest(key: str, valid: list[str]) -> str:
+    """' (did you mean X?)' for the closest valid key, or ''."""
     close = difflib.get_close_matches(key, valid, n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -61,7 +62,7 @@ def params_from_mapping(data: Any, origin: str = "<mapping>") -> PowertrainParam
     top = ["name", "source", *COMPONENTS]
     for key in data:
         if key not in top:
-            raise ConfigError(f"{origin}: unknown key {key!r}{_suggest(str(key), top)}; valid: {', '.join(top)}")
+            raise ConfigError(f"{origin}: unknown key {key!r}{suggest(str(key), top)}; valid: {', '.join(top)}")
     if not data.get("source"):
         raise ConfigError(f"{origin}: key 'source' is required (where the numbers come from)")
     kwargs: dict[str, Any] = {"name": str(data.get("name", Path(origin).stem)), "source": str(data["source"])}
@@ -74,7 +75,7 @@ def params_from_mapping(data: Any, origin: str = "<mapping>") -> PowertrainParam
         for key, value in section.items():
             if key not in fields:
                 raise ConfigError(
-                    f"{origin}: unknown key {comp}.{key}{_suggest(str(key), list(fields))}; "
+                    f"{origin}: unknown key {comp}.{key}{suggest(str(key), list(fields))}; "
                     f"valid: {', '.join(fields)}")
             values[key] = _coerce(f"{origin}: {comp}.{key}", fields[key], value)
         obj = cls(**values)
@@ -122,24 +123,29 @@ def _check_consistency(p: PowertrainParams, origin: str) -> None:
             raise ConfigError(f"{origin}: {where} = {value!r}; valid: {', '.join(sorted(table))}")
 
 
-def load_vehicle(name_or_path: str | Path) -> PowertrainParams:
-    """A vehicle parameter set by name (``configs/vehicles/NAME.yaml``) or by file path."""
+def read_yaml_config(name_or_path: str | Path, kind: str, folder: str) -> tuple[Any, str]:
+    """Parse ``configs/FOLDER/NAME.yaml`` (or a ``.yaml`` path): (data, origin for messages)."""
     text = str(name_or_path)
     path = Path(text)
     if path.suffix in (".yaml", ".yml"):
         if not path.is_file():
-            raise ConfigError(f"vehicle config file {text!r} does not exist")
-        raw, origin = path.read_text(encoding="utf-8"), path.name
+            raise ConfigError(f"{kind} config file {text!r} does not exist")
+        origin = path.name
     else:
-        names = vehicle_names()
+        names = sorted(p.stem for p in (configs_dir() / folder).glob("*.yaml"))
         if text not in names:
-            raise ConfigError(f"unknown vehicle {text!r}; valid: {', '.join(names)} or a .yaml path")
-        raw = (configs_dir() / "vehicles" / f"{text}.yaml").read_text(encoding="utf-8")
-        origin = f"{text}.yaml"
+            raise ConfigError(f"unknown {kind} {text!r}; valid: {', '.join(names)} or a .yaml path")
+        path = configs_dir() / folder / f"{text}.yaml"
+        origin = path.name
     try:
-        data = yaml.safe_load(raw)
+        return yaml.safe_load(path.read_text(encoding="utf-8")), origin
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{origin}:{where} is not valid YAML ({getattr(exc, 'problem', exc)})") from None
+
+
+def load_vehicle(name_or_path: str | Path) -> PowertrainParams:
+    """A vehicle parameter set by name (``configs/vehicles/NAME.yaml``) or by file path."""
+    data, origin = read_yaml_config(name_or_path, "vehicle", "vehicles")
     return params_from_mapping(data, origin)

@@ -28,16 +28,13 @@ Keys (all SI):
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from .config import ConfigError
+from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, _key
 
@@ -99,11 +96,6 @@ _NESTED = {"reward": RewardWeights, "randomization": Randomization}
 _NESTED_MAX = {"mass_frac": 0.5, "grade_pct": 22.0, "wind_mps": 30.0, "drag_frac": 0.5}
 
 
-def _suggest(key: str, valid: list[str]) -> str:
-    close = difflib.get_close_matches(key, valid, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def _number(where: str, value: Any, lo: float, hi: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} = {value!r}: expected a number in [{lo}, {hi}]")
@@ -128,7 +120,7 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
     kw: dict[str, Any] = {}
     for key, value in data.items():
         if key not in fields:
-            raise ConfigError(f"{origin}: unknown key {key!r}{_suggest(str(key), list(fields))}; "
+            raise ConfigError(f"{origin}: unknown key {key!r}{suggest(str(key), list(fields))}; "
                               f"valid: {', '.join(fields)}")
         where = f"{origin}: {key}"
         if key in _NESTED:
@@ -138,7 +130,7 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
                 raise ConfigError(f"{where} must be a mapping with keys {', '.join(sorted(sub))}")
             for k in value:
                 if k not in sub:
-                    raise ConfigError(f"{origin}: unknown key {key}.{k}{_suggest(str(k), sorted(sub))}; "
+                    raise ConfigError(f"{origin}: unknown key {key}.{k}{suggest(str(k), sorted(sub))}; "
                                       f"valid: {', '.join(sorted(sub))}")
             kw[key] = cls(**{k: _number(f"{where}.{k}", v, 0.0, _NESTED_MAX.get(k, 1e6)) for k, v in value.items()})
         elif key in _CHOICES:
@@ -186,22 +178,8 @@ def env_config_names() -> list[str]:
 
 def load_env_config(name_or_path: str | Path = "default", **overrides: Any) -> EnvConfig:
     """Load ``configs/envs/NAME.yaml`` (or a path), then apply keyword overrides."""
-    text = str(name_or_path)
-    path = Path(text)
-    if path.suffix in (".yaml", ".yml"):
-        if not path.is_file():
-            raise ConfigError(f"env config file {text!r} does not exist")
-        origin = path.name
-    else:
-        names = env_config_names()
-        if text not in names:
-            raise ConfigError(f"unknown env config {text!r}; valid: {', '.join(names)} or a .yaml path")
-        path = configs_dir() / "envs" / f"{text}.yaml"
-        origin = path.name
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{origin}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    data, origin = read_yaml_config(name_or_path, "env config", "envs")
+    data = data or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{origin}: top level must be a mapping")
     merged = dict(data)
