@@ -21,6 +21,7 @@ ENV_IDS = {
 
 for _id, _kwargs in ENV_IDS.items():
     if _id not in registry:
-        register(id=_id, entry_point="envs.cvt_env:CvtRatioEnv", kwargs=dict(_kwargs))
+        register(id=_id, entry_point="envs.cvt_env:CvtRatioEnv", vector_entry_point="envs.vector:CvtRatioVectorEnv",
+                 kwargs=dict(_kwargs))
 
 __all__ = ["ENV_IDS"]

@@ -14,7 +14,7 @@ from .config import load_vehicle
 from .env_config import EnvConfig, load_env_config
 from .physics import Powertrain, load_cycle, synthetic_cycle
 from .physics.cycles import Cycle
-from .task import METRIC_KEYS, REWARD_TERMS, SlotSetup, TaskCore, observation_names
+from .task import SlotSetup, TaskCore, observation_names, slot_info
 
 
 def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
@@ -200,13 +200,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         a = check_actions(action, (1, self.core.action_dim))
         obs, reward, terminated, truncated, info = self.core.step(a)
         term, trunc = bool(terminated[0]), bool(truncated[0])
-        out: dict[str, Any] = {"reward_terms": {t: float(info[f"reward_{t}"][0]) for t in REWARD_TERMS},
-                               "protection_frac": float(info["protection_frac"][0]),
-                               "cycle": self._cycle_name}
-        if term or trunc:
-            out.update({k: float(info[k][0]) for k in METRIC_KEYS})
-            out["trace_lost"] = bool(info["trace_lost"][0])
-            out["engine_stalled"] = bool(info["engine_stalled"][0])
+        out = slot_info(info, 0, term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state
             last = self.core.last

@@ -312,6 +312,18 @@ class TaskCore:
         }
 
 
+def slot_info(info: dict[str, NDArray[Any]], i: int, done: bool, cycle: str) -> dict[str, Any]:
+    """The single env's ``info`` dict for slot ``i`` of a core step (Python scalars): reward
+    terms and protection every step, the episode metrics and end reasons when ``done``."""
+    out: dict[str, Any] = {"reward_terms": {t: float(info[f"reward_{t}"][i]) for t in REWARD_TERMS},
+                           "protection_frac": float(info["protection_frac"][i]), "cycle": cycle}
+    if done:
+        out.update({k: float(info[k][i]) for k in METRIC_KEYS})
+        out["trace_lost"] = bool(info["trace_lost"][i])
+        out["engine_stalled"] = bool(info["engine_stalled"][i])
+    return out
+
+
 def _to_1hz(cycle: Cycle) -> Array:
     t = np.arange(0.0, np.floor(cycle.duration_s) + 1.0)
     return cycle.speed_at(t)

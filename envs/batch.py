@@ -1,0 +1,74 @@
+"""Per-slot randomness and resets over the batched core, shared by the vector faces.
+
+:class:`SlotRunner` owns one :class:`~envs.task.TaskCore` of ``n`` slots and one generator
+per slot. A slot seeded ``s`` draws exactly what a single :class:`~envs.cvt_env.CvtRatioEnv`
+seeded ``s`` draws (same :func:`gymnasium.utils.seeding.np_random`, same
+:func:`~envs.cvt_env.draw_setup`), so slot ``i`` reproduces the single env step for step.
+Autoreset policy is the faces' business (Gymnasium same-step / next-step, SB3 same-step).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+from .cvt_env import check_actions, draw_setup, make_powertrain
+from .env_config import load_env_config
+from .task import TaskCore
+
+
+class SlotRunner:
+    def __init__(self, n: int, transmission: str, task: str, config: str = "default",
+                 max_episode_steps: int | None = None, **overrides: Any) -> None:
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"num_envs = {n!r}: must be a positive integer")
+        self.n = int(n)
+        self.cfg = load_env_config(config, **overrides)
+        self.transmission, self.task = transmission, task
+        self.pt = make_powertrain(self.cfg, transmission)
+        self.core = TaskCore(self.pt, self.cfg, task, self.n)
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(self.n)]
+        self.max_episode_steps = max_episode_steps
+        self.cycle_names = [""] * self.n
+
+    @property
+    def action_dim(self) -> int:
+        return self.core.action_dim
+
+    def seed(self, seeds: Sequence[int | None]) -> None:
+        """Re-seed slots; ``None`` entries keep their generator."""
+        for i, s in enumerate(seeds):
+            if s is not None:
+                if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
+                    raise ValueError(f"seed for slot {i} = {s!r}: must be an int or None")
+                self.rngs[i] = seeding.np_random(int(s))[0]
+
+    def reset(self, mask: NDArray[np.bool_], options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+        """Draw a new episode for every slot in ``mask``; returns their reset infos."""
+        idx = np.flatnonzero(mask)
+        setups = [draw_setup(self.cfg, self.pt, self.task, self.rngs[i], options) for i in idx]
+        self.core.reset_slots(mask, setups)
+        infos = []
+        for i, s in zip(idx, setups, strict=True):
+            self.cycle_names[i] = s.cycle.name if s.cycle is not None else "launch"
+            infos.append({"cycle": self.cycle_names[i], "mass_kg": s.mass_kg, "grade_pct": s.grade_pct,
+                          "wind_mps": s.wind_mps, "drag_coeff": s.drag_coeff})
+        return infos
+
+    def observe(self) -> NDArray[np.float32]:
+        return self.core.observe()
+
+    def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
+                                          NDArray[np.bool_], dict[str, NDArray[Any]]]:
+        """One control period for every slot, no autoreset. Raises one-line ``ValueError`` on
+        bad actions."""
+        a = check_actions(actions, (self.n, self.action_dim))
+        obs, reward, term, trunc, info = self.core.step(a)
+        if self.max_episode_steps is not None:
+            trunc = trunc | ((self.core.steps >= self.max_episode_steps) & ~term)
+        return obs, reward, term, trunc, info
+

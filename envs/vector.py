@@ -1,0 +1,131 @@
+"""Gymnasium ``VectorEnv`` over the batched core (the ``vector_entry_point`` of every id).
+
+``gymnasium.make_vec("cvtgym/CVT-TC-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+runs N cars in one numpy batch: no subprocesses, no second copy of any equation. Slot ``i``
+reset with seed ``s`` (``reset(seed=[...])``; an int seed ``s`` gives slot ``i`` the seed
+``s + i``, as Gymnasium's sync vector env does) reproduces the single env seeded ``s``.
+
+Autoreset: ``AutoresetMode.SAME_STEP`` by default (SB3's order): a slot whose episode ends is
+reset in the same ``step``; the returned observation is the new episode's first, the last one
+is in ``info["final_obs"]`` and the last info in ``info["final_info"]`` (with ``_final_obs``
+/ ``_final_info`` masks). ``autoreset_mode=AutoresetMode.NEXT_STEP``: the ended slot is reset
+by the next ``step`` call, whose action for it is ignored (reward 0, both flags False).
+Infos are dicts of arrays, each key with its ``_key`` mask. Every return is a fresh array.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from .batch import SlotRunner
+from .task import observation_names, slot_info
+
+
+def _stack_infos(dicts: list[dict[str, Any]], mask: NDArray[np.bool_]) -> dict[str, Any]:
+    """A list of per-slot dicts (only where ``mask``) into Gymnasium's dict-of-arrays form."""
+    n = mask.size
+    out: dict[str, Any] = {}
+    keys: list[str] = []
+    for d in dicts:
+        for k in d:
+            if k not in keys:
+                keys.append(k)
+    rows = iter(dicts)
+    per_slot: list[dict[str, Any] | None] = [next(rows) if m else None for m in mask]
+    present_rows = [d for d in per_slot if d is not None]
+    for k in keys:
+        present = np.array([d is not None and k in d for d in per_slot])
+        sample = next(d[k] for d in present_rows if k in d)
+        if isinstance(sample, dict):
+            sub = [d[k] if (d is not None and k in d) else {} for d in per_slot]
+            out[k] = _stack_infos([s for s, p in zip(sub, present, strict=True) if p], present)
+        else:
+            arr = np.zeros(n, dtype=object if isinstance(sample, str) else type(sample))
+            for i, row in enumerate(per_slot):
+                if row is not None and k in row:
+                    arr[i] = row[k]
+            out[k] = arr
+        out[f"_{k}"] = present
+    return out
+
+
+class CvtRatioVectorEnv(VectorEnv):
+    """N cars of one cvtgym id in one batch (see module doc; the MDP is
+    :class:`envs.cvt_env.CvtRatioEnv`'s)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, transmission: str = "cvt-tc", task: str = "cycle", config: str = "default",
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, max_episode_steps: int | None = None,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r}: the vector env does not render; valid: None")
+        mode = AutoresetMode(autoreset_mode)
+        if mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode DISABLED is not supported; valid: SAME_STEP, NEXT_STEP")
+        self.runner = SlotRunner(num_envs, transmission, task, config, max_episode_steps, **overrides)
+        self.num_envs = self.runner.n
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        core = self.runner.core
+        self.single_observation_space = spaces.Box(core.obs_low, core.obs_high, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (core.action_dim,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_names = observation_names(self.runner.cfg.preview_s)
+        self.render_mode = None
+        self._pending = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset(seed=...) got {len(seeds)} seeds for {self.num_envs} envs")
+            self.runner.seed(seeds)
+        mask = np.ones(self.num_envs, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=bool)
+            options = {k: v for k, v in options.items() if k != "reset_mask"}
+        infos = self.runner.reset(mask, options)
+        self._pending &= ~mask
+        return self.runner.observe(), _stack_infos(infos, mask)
+
+    def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
+                                          NDArray[np.bool_], dict[str, Any]]:
+        runner = self.runner
+        pending = self._pending.copy()
+        obs, reward, term, trunc, info = runner.step(actions)
+        done = term | trunc
+        per_slot = [slot_info(info, i, bool(done[i]), runner.cycle_names[i]) for i in range(self.num_envs)]
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and pending.any():
+            # slots that ended last step start over now; their action was ignored
+            reset_infos = iter(runner.reset(pending))
+            obs = runner.observe()
+            reward = np.where(pending, 0.0, reward)
+            term = term & ~pending
+            trunc = trunc & ~pending
+            done = term | trunc
+            for i in np.flatnonzero(pending):
+                per_slot[i] = next(reset_infos)
+        extra: dict[str, Any] = {}
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            final_obs = np.zeros_like(obs)
+            final_obs[done] = obs[done]
+            extra["final_obs"] = final_obs
+            extra["_final_obs"] = done.copy()
+            extra["final_info"] = _stack_infos([per_slot[i] for i in np.flatnonzero(done)], done)
+            extra["_final_info"] = done.copy()
+            # the info of a slot that started over is its reset info (Gymnasium's convention)
+            for i, reset_info in zip(np.flatnonzero(done), runner.reset(done), strict=True):
+                per_slot[i] = reset_info
+            obs = runner.observe()
+        infos = {**_stack_infos(per_slot, np.ones(self.num_envs, dtype=bool)), **extra}
+        self._pending = done.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(done)
+        return obs, reward.astype(np.float64), term.copy(), trunc.copy(), infos
