@@ -108,6 +108,18 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from .train import train
+
+    if args.resume is None and (args.algo is None or args.env is None or args.out is None):
+        raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
+    res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed, total_timesteps=args.total_timesteps,
+                config=args.config, resume=args.resume is not None, progress_bar=not args.no_progress,
+                command="cvtgym " + " ".join(sys.argv[1:]))
+    print(json.dumps(_jsonable(res), indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cvtgym",
@@ -167,6 +179,20 @@ def build_parser() -> argparse.ArgumentParser:
                    "FTP-75, HWFET, US06)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("train", help="train an SB3 agent (PPO, SAC, TD3) on the native batched env",
+                       description="Train on the native batched VecEnv with VecNormalize saved beside every "
+                       "checkpoint and every new best, validation-cycle evaluation and TensorBoard logs. "
+                       "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
+    p.add_argument("--algo", choices=("ppo", "sac", "td3"), help="algorithm")
+    p.add_argument("--env", help="cvtgym/CVT-TC-v0 or cvtgym/CVPST-v0")
+    p.add_argument("--config", default=None, help="hyperparameter YAML keyed by env id (default configs/agents/ALGO.yaml)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--total-timesteps", type=int, default=None, help="override the config's total_timesteps")
+    p.add_argument("--out", default=None, metavar="DIR", help="run directory")
+    p.add_argument("--resume", default=None, metavar="DIR", help="resume the run in DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
     return parser
 
 

@@ -1,0 +1,21 @@
+# SAC hyperparameters keyed by env id (see ppo.yaml for the extra keys).
+default:
+  n_envs: 8
+  total_timesteps: 300000
+  policy: MlpPolicy
+  learning_rate: 3.0e-4
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [128, 128], activation_fn: relu}
+  normalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
+  checkpoint_every: 50000
+  eval_every: 50000
+  validation_cycles: [NEDC, WLTC]
+  env: {randomize: true}
+cvtgym/CVT-TC-v0: {}
+cvtgym/CVPST-v0: {}

@@ -1,0 +1,126 @@
+"""Training pipeline: smoke runs per algorithm, normalisation round trip, kill-and-resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401
+from agents.cli import main
+from agents.evaluation import SavedAgent, evaluate
+from agents.train import load_agent_config, train
+from envs.config import ConfigError
+
+SMOKE = """
+default:
+  n_envs: {n_envs}
+  total_timesteps: {total}
+  policy: MlpPolicy
+  {algo_keys}
+  policy_kwargs: {{net_arch: [32, 32], activation_fn: tanh}}
+  normalize: {{norm_obs: true, norm_reward: {norm_reward}}}
+  checkpoint_every: {ckpt}
+  eval_every: 100000
+  validation_cycles: [ECE]
+  env: {{randomize: true, train_cycles: [ECE]}}
+"""
+ALGO_KEYS = {
+    "ppo": "n_steps: 32\n  batch_size: 128\n  n_epochs: 1",
+    "sac": "learning_starts: 64\n  batch_size: 64\n  buffer_size: 5000",
+    "td3": "learning_starts: 64\n  batch_size: 64\n  buffer_size: 5000",
+}
+
+
+def _config(tmp_path, algo, total=512, ckpt=256, n_envs=4):
+    path = tmp_path / f"{algo}.yaml"
+    path.write_text(SMOKE.format(n_envs=n_envs, total=total, algo_keys=ALGO_KEYS[algo], ckpt=ckpt,
+                                 norm_reward="true" if algo == "ppo" else "false"))
+    return path
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_smoke_train_each_algorithm(tmp_path, algo):
+    res = train(algo, "cvtgym/CVT-TC-v0", tmp_path / "run", config=_config(tmp_path, algo), progress_bar=False)
+    assert res["num_timesteps"] >= 512
+    run = tmp_path / "run"
+    for name in ("config.yaml", "command.txt", "versions.json", "final/model.zip", "final/vecnormalize.pkl",
+                 "final/meta.json", "checkpoints/model_256.zip", "checkpoints/vecnormalize_256.pkl"):
+        assert (run / name).is_file(), name
+    versions = json.loads((run / "versions.json").read_text())
+    assert versions["algo"] == algo and len(versions["env_config_hash"]) == 12
+    assert list(run.glob("tb/session_0/events.out.tfevents.*"))
+
+
+def test_saved_agent_round_trip_and_recorded_metrics(tmp_path):
+    train("ppo", "cvtgym/CVT-TC-v0", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
+    final = tmp_path / "run" / "final"
+    meta = json.loads((final / "meta.json").read_text())
+    # evaluating the saved bundle reproduces the metrics recorded at save time
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v0", ["ECE"], with_dp_gap=False)
+    assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
+    # the normalisation statistics are applied on load
+    env = gym.make("cvtgym/CVT-TC-v0")
+    agent = SavedAgent(final / "model.zip", env)
+    assert agent.obs_rms is not None and np.any(agent.obs_rms.var != 1.0)
+    obs, _ = env.reset(seed=0, options={"cycle": "ECE"})
+    normed = np.clip((obs - agent.obs_rms.mean) / np.sqrt(agent.obs_rms.var + agent.epsilon), -10, 10)
+    a1, _ = agent.predict(obs)
+    a2, _ = agent.model.predict(normed.astype(np.float32), deterministic=True)
+    np.testing.assert_allclose(a1, a2)
+
+
+def test_corrupt_stats_and_model_fail_with_one_line(tmp_path, capsys):
+    train("ppo", "cvtgym/CVT-TC-v0", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
+          progress_bar=False)
+    final = tmp_path / "run" / "final"
+    (final / "vecnormalize.pkl").write_bytes(b"\x80\x04garbage")
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v0", "--no-dp"])
+    err = capsys.readouterr().err
+    assert code == 2 and "normalisation file" in err and "is corrupt" in err and len(err.strip().splitlines()) == 1
+    (final / "meta.json").write_text("{broken")
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v0", "--no-dp"])
+    err = capsys.readouterr().err
+    assert code == 2 and "corrupt JSON" in err
+
+
+def test_bad_agent_config_is_refused(tmp_path):
+    bad = tmp_path / "ppo.yaml"
+    bad.write_text("default:\n  n_step: 64\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'n_step' for ppo \(did you mean 'n_steps'\?\)"):
+        load_agent_config("ppo", "cvtgym/CVT-TC-v0", bad)
+    bad.write_text("default:\n  policy_kwargs: {activation_fn: swish}\n")
+    with pytest.raises(ConfigError, match="activation_fn = 'swish'; valid: tanh, relu"):
+        load_agent_config("ppo", "cvtgym/CVT-TC-v0", bad)
+    with pytest.raises(ConfigError, match="unknown algo 'a2c'"):
+        load_agent_config("a2c", "cvtgym/CVT-TC-v0")
+    for algo in ("ppo", "sac", "td3"):
+        assert load_agent_config(algo, "cvtgym/CVPST-v0")["total_timesteps"] > 0
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_continues_the_step_count(tmp_path):
+    cfg = _config(tmp_path, "ppo", total=6144, ckpt=512, n_envs=8)
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "agents.cli", "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v0",
+           "--config", str(cfg), "--out", str(run), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(run.glob("checkpoints/vecnormalize_1024.pkl")):
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = sorted(int(p.stem.split("_")[1]) for p in run.glob("checkpoints/model_*.zip"))
+    assert done and max(done) < 6144, "the run must be killed before it finishes"
+    res = train("", "", run, resume=True, progress_bar=False)
+    assert res["resumed_from"] == max(done)
+    assert res["num_timesteps"] >= 6144
+    meta = json.loads((run / "final" / "meta.json").read_text())
+    assert meta["num_timesteps"] == res["num_timesteps"]
