@@ -113,9 +113,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.resume is None and (args.algo is None or args.env is None or args.out is None):
         raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
-    res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed, total_timesteps=args.total_timesteps,
-                config=args.config, resume=args.resume is not None, progress_bar=not args.no_progress,
-                command="cvtgym " + " ".join(sys.argv[1:]))
+    res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed,
+                total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
+                progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]))
     print(json.dumps(_jsonable(res), indent=2))
     return 0
 
@@ -186,7 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
     p.add_argument("--algo", choices=("ppo", "sac", "td3"), help="algorithm")
     p.add_argument("--env", help="cvtgym/CVT-TC-v0 or cvtgym/CVPST-v0")
-    p.add_argument("--config", default=None, help="hyperparameter YAML keyed by env id (default configs/agents/ALGO.yaml)")
+    p.add_argument("--config", default=None,
+                   help="hyperparameter YAML keyed by env id (default configs/agents/ALGO.yaml)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--total-timesteps", type=int, default=None, help="override the config's total_timesteps")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory")
