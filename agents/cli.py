@@ -38,7 +38,7 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
             for kk, vv in v.items():
                 print(f"  {kk:<{width}}  {vv:,.1f}")
         elif isinstance(v, float):
-            print(f"{k:<{width}}  {v:.4g}")
+            print(f"{k:<{width}}  {v:,.1f}" if abs(v) >= 1000 else f"{k:<{width}}  {v:.4g}")
         else:
             print(f"{k:<{width}}  {v}")
 
