@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -205,6 +206,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--dt = {dt}: must be in (0, 0.1] s")
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (ValueError, FileNotFoundError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"cvtgym: error: {msg}", file=sys.stderr)
