@@ -18,8 +18,11 @@ Coupling, per interval:
   on the input shaft; ``T_e = T_in + T_acc``.
 * **torque converter slipping**: the engine speed solves ``T_turbine(w_e, w_in) = T_in`` by
   an exact table inverse of ``T_t / w_t^2 = TR(SR) C(SR) / SR^2`` (monotone in SR); the engine
-  never runs below idle (the governor holds it; surplus creep torque is braked); with the pedal
-  up the engine is at closed throttle and any deceleration the converter cannot give is braked.
+  never runs below idle (the governor holds it; surplus creep torque is braked). Coasting: a
+  closed-throttle engine on the converter's coast side gives some braking; where more is asked
+  the brakes add it (fuel cut-off above its speed), where less is asked the driver holds some
+  pedal and the engine runs fuelled at the speed where the converter passes exactly the torque
+  asked (as the forward driver model does).
   ``T_e = T_impeller + T_acc + J_e dw_e/dt`` with ``dw_e/dt = w_e (dw_in/dt) / w_in`` (speed
   ratio held over the interval).
 * **CVPST launch clutch** slipping while ``w_in`` is below the engage speed and torque is
@@ -82,6 +85,22 @@ def _coast_table(pt: Powertrain) -> tuple[Array, Array]:
 def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array) -> Array:
     grid, w_e = _coast_table(pt)
     return np.interp(w_in, grid, w_e)
+
+
+def _solve_tc_partial_coast(pt: Powertrain, w_in: Array, t_in: Array, w_lo: Array) -> Array:
+    """Engine speed in ``[w_lo, w_in]`` at which the converter's (negative) turbine torque is
+    ``t_in``: coasting that asks for less braking than the closed-throttle engine gives, so the
+    driver holds some pedal. The turbine torque rises monotonically to 0 as ``w_e -> w_in``."""
+    assert pt.tc is not None
+    lo = w_lo.copy()
+    hi = np.maximum(w_in, w_lo)
+    for _ in range(_BISECT_ITERS):
+        mid = 0.5 * (lo + hi)
+        _, t_tur, _ = pt.tc.torques(mid, w_in)
+        below = t_tur < t_in
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
 
 
 def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
@@ -153,10 +172,16 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
     if pt.tc is not None:
         drive = t_in_slip >= 0.0
         w_drive = np.maximum(_solve_tc_engine_speed(pt, w_in, np.maximum(t_in_slip, 0.0)), eng.idle_speed_radps)
-        # coasting: closed-throttle engine on the converter's coast side (a gentler
-        # deceleration than that engine braking is approximated by the same point)
+        # coasting: a closed-throttle engine on the converter's coast side brakes with
+        # t_tur_ct; where less braking is asked the driver holds some pedal and the engine
+        # runs (fuelled) at the speed where the converter passes exactly t_in
         w_coast = _solve_tc_coast_engine_speed(pt, w_in)
-        w_slip = np.where(drive, w_drive, w_coast)
+        _, t_tur_ct, _ = pt.tc.torques(w_coast, w_in)
+        gentle = ~drive & (t_in_slip > t_tur_ct)
+        w_gentle = w_coast.copy()
+        if np.any(gentle):
+            w_gentle[gentle] = _solve_tc_partial_coast(pt, w_in[gentle], t_in_slip[gentle], w_coast[gentle])
+        w_slip = np.where(drive, w_drive, np.where(gentle, w_gentle, w_coast))
         w_e = np.where(lock, w_e, w_slip)
         # engine inertia at constant converter speed ratio: the engine speeds up with the
         # input shaft (ratio change and vehicle acceleration); gear shifts carry no term
@@ -165,7 +190,7 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
         t_e_slip = t_imp + eng.accessory_torque_nm(w_e) + j_e * w_e_dot
         t_e_slip = np.where(~drive, np.maximum(t_e_slip, eng.ct_torque_nm(w_e)), t_e_slip)
         t_e = np.where(lock, t_e, t_e_slip)
-        pedal_up = ~lock & ~drive
+        pedal_up = ~lock & ~drive & ~gentle
     else:
         p = pt.params.cvpst
         launch = ~lock & (t_in_slip > 0.0)
