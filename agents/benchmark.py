@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from tqdm import tqdm
 
 from baselines.rule_based import RULE_BASED
@@ -59,7 +60,10 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     policies += [(path, name) for name, path in agents]
     for cycle in cycles:
         dp = dp_solution(env_id, cycle)
+        floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: trace beyond the powertrain
         for spec, label in policies:
+            if label == "dp-optimal" and floor is None:
+                continue  # no feasible exact-following path to replay
             rec: list[tuple[float, float]] = []
             m = run_episode(env, make_policy(spec, env, env_id, cycle), cycle, record=rec)
             if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
@@ -68,15 +72,20 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
                                       Path(out_dir) / f"ops_{pt.transmission}_{label.replace(':', '_')}_{cycle}.png",
                                       stride=1)
             rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": label, "cycle": cycle, **m,
-                         "dp_fuel_g": dp.fuel_g, "gap_to_dp_frac": m["fuel_g"] / dp.fuel_g - 1.0})
+                         "dp_fuel_g": floor, "gap_to_dp_frac": None if floor is None else m["fuel_g"] / floor - 1.0})
         rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": "dp-floor", "cycle": cycle,
-                     "fuel_l_per_100km": dp.fuel_l_per_100km, "fuel_g": dp.fuel_g, "distance_m": dp.distance_m,
-                     "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0, "dp_fuel_g": dp.fuel_g, "gap_to_dp_frac": 0.0,
+                     "fuel_l_per_100km": dp.fuel_l_per_100km if floor is not None else None, "fuel_g": floor,
+                     "distance_m": dp.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
+                     "dp_fuel_g": floor, "gap_to_dp_frac": 0.0 if floor is not None else None,
                      "solve_time_s": dp.solve_time_s})
     return rows
 
 
-def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float]) -> list[dict[str, Any]]:
+def _gap(fuel: float, floor: float | None) -> float | None:
+    return None if floor is None else fuel / floor - 1.0
+
+
+def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float | None]) -> list[dict[str, Any]]:
     params = load_vehicle("thesis")
     pt = Powertrain(params, "automatic")
     rows = []
@@ -86,12 +95,12 @@ def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float]) -> list
         rows.append({"driveline": "automatic", "env_id": "(simulator)", "policy": "shift-map", "cycle": cycle,
                      **{k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh",
                                           "within_2kmh_frac")},
-                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": m["fuel_g"] / dp_floor[cycle] - 1.0})
+                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": _gap(m["fuel_g"], dp_floor[cycle])})
         g = ideal_fuel_g(pt, c.time_s, c.speed_mps)
         rows.append({"driveline": "ideal car", "env_id": "(reference)", "policy": "ideal", "cycle": cycle,
                      "fuel_l_per_100km": litres_per_100km(g, c.distance_m, pt.engine.fuel_density_gpl), "fuel_g": g,
                      "distance_m": c.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
-                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": g / dp_floor[cycle] - 1.0})
+                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": _gap(g, dp_floor[cycle])})
     return rows
 
 
@@ -120,7 +129,7 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
         bar.update(1)
     result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
               "wall_time_s": time.perf_counter() - t0}
-    atomic_write_text(out / "results.json", json.dumps(result, indent=2))
+    atomic_write_text(out / "results.json", json.dumps(result, indent=2, allow_nan=False))
     atomic_write_text(out / "scoreboard.csv", _csv(rows))
     atomic_write_text(out / "scoreboard.md", _markdown(result))
     from .plots import plot_scoreboard
@@ -143,7 +152,9 @@ def _markdown(result: dict[str, Any]) -> str:
     lines = ["# cvtgym scoreboard", "",
              f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
              f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
-             f"2 km/h. Agents found: {', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
+             f"2 km/h. The DP floor follows the trace exactly; where the trace asks for more than the powertrain "
+             f"can give (US06 here) no floor exists and gaps are n/a. Agents found: "
+             f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
              "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
              "|---|---|" + "---|" * (len(cycles) + 1)]
     keys: list[tuple[str, str]] = []
@@ -160,8 +171,11 @@ def _markdown(result: dict[str, Any]) -> str:
                 continue
             r = match[0]
             gap = r["gap_to_dp_frac"]
-            cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.1f} %)" if pol != "dp-floor"
-                         else f"**{r['fuel_l_per_100km']:.2f}**")
+            if pol == "dp-floor":
+                cells.append("n/a (trace beyond the powertrain)" if r["fuel_g"] is None
+                             else f"**{r['fuel_l_per_100km']:.2f}**")
+            else:
+                cells.append(f"{r['fuel_l_per_100km']:.2f}" + ("" if gap is None else f" ({100 * gap:+.1f} %)"))
             within.append(r["within_2kmh_frac"])
         lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     lines += ["", "![scoreboard](scoreboard.png)", ""]

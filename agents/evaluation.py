@@ -102,6 +102,9 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         name = spec.split(":", 1)[1]
         if name == "dp-optimal":
             u = unwrap_cvt_env(env)
+            if not np.isfinite(dp_solution(env_id, cycle).fuel_g):
+                raise ValueError(f"dp-optimal has no feasible path on {cycle}: the trace asks for more than the "
+                                 "powertrain can give")
             return DpReplayPolicy(dp_solution(env_id, cycle), u.pt, u.cfg.preview_s, u.core.action_dim)
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
@@ -146,7 +149,8 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True
         m = run_episode(env, policy, cycle)
         if with_dp_gap:
             dp = dp_solution(env_id, cycle)
-            m["dp_fuel_g"] = dp.fuel_g
-            m["gap_to_dp_frac"] = m["fuel_g"] / dp.fuel_g - 1.0
+            feasible = bool(np.isfinite(dp.fuel_g))  # inf: the trace asks more than the powertrain gives
+            m["dp_fuel_g"] = dp.fuel_g if feasible else None
+            m["gap_to_dp_frac"] = m["fuel_g"] / dp.fuel_g - 1.0 if feasible else None
         results[load_cycle(cycle).name] = m
     return results

@@ -109,7 +109,8 @@ def plot_scoreboard(rows: list[dict], cycles: list[str], path: Path) -> None:
         vals = []
         for c in cycles:
             m = [r for r in rows if f"{r['driveline']}: {r['policy']}" == lab and r["cycle"] == c]
-            vals.append(m[0]["fuel_l_per_100km"] if m else np.nan)
+            fuel = m[0]["fuel_l_per_100km"] if m else None
+            vals.append(np.nan if fuel is None else fuel)
         ax.bar(x + (k - len(labels) / 2 + 0.5) * width, vals, width, label=lab, color=cmap(k % 20))
     ax.set_xticks(x, cycles)
     ax.set_ylabel("fuel (L/100 km)")

@@ -157,3 +157,16 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
     assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,cycle,fuel_l_per_100km")
     assert (tmp_path / "scoreboard.png").stat().st_size > 10_000
     assert len(list(tmp_path.glob("ops_*.png"))) == 8
+
+
+def test_evaluate_on_a_trace_beyond_the_powertrain_has_no_dp_gap(capsys):
+    """US06 asks for more than the 1.9 L car can give: no exact-following DP floor exists."""
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v0",
+                       "--cycles", "US06", "--json")
+    assert code == 0
+    data = json.loads(out)["US06"]
+    assert data["gap_to_dp_frac"] is None and data["dp_fuel_g"] is None
+    assert data["within_2kmh_frac"] < 0.99  # the car cannot follow every second
+    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v0",
+                       "--cycles", "US06")
+    assert code == 2 and "dp-optimal has no feasible path on US06" in err
