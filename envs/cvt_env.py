@@ -158,8 +158,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``"rgb_array"`` (speed trace, ratio and the operating point on the BSFC map).
 
     ## Vector version
-    ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` (planned:
-    natively batched over the same core).
+    ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` runs N cars
+    natively batched over the same core (:class:`envs.vector.CvtRatioVectorEnv`; same-step
+    autoreset by default); for SB3 use :func:`envs.sb3_vec.make_sb3_vec_env`. Slot ``i`` seeded
+    ``s`` equals this env seeded ``s``.
 
     ## Version history
     - v0: initial release.
