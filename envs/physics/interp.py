@@ -41,7 +41,8 @@ def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:
     arithmetic, others by binary search)."""
     qc = clamp(q, grid[0], grid[-1])
     step = (grid[-1] - grid[0]) / (grid.size - 1)
-    if np.allclose(np.diff(grid), step, rtol=1e-9, atol=0.0):
+    d = np.diff(grid)  # uniform when every cell is within 1e-9 of the mean step (cheaper than allclose)
+    if max(d.max() - step, step - d.min()) <= 1e-9 * abs(step):
         i = clamp(((qc - grid[0]) / step).astype(np.intp), 0, grid.size - 2)
     else:
         i = clamp(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
