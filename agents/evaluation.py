@@ -34,9 +34,9 @@ def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
     return base
 
 
-def check_env_id(env_id: str) -> str:
+def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
     if env_id not in TRANSMISSION_OF:
-        raise ValueError(f"unknown env {env_id!r} for evaluation; valid: {', '.join(TRANSMISSION_OF)}")
+        raise ValueError(f"unknown env {env_id!r} for {purpose}; valid: {', '.join(TRANSMISSION_OF)}")
     return env_id
 
 
@@ -72,6 +72,7 @@ class SavedAgent:
             self.model = classes[algo].load(str(path), device="cpu")
         except Exception as exc:  # SB3 raises many types on a broken archive
             raise ValueError(f"model file {str(path)!r} could not be loaded ({type(exc).__name__}: {exc})") from None
+        self.vecnorm: Any = None  # the training VecNormalize (statistics only, no venv)
         self.obs_rms = None
         stats = path.parent / "vecnormalize.pkl"
         if stats.is_file():
@@ -79,8 +80,8 @@ class SavedAgent:
 
             try:
                 with stats.open("rb") as fh:
-                    vn = pickle.load(fh)
-                self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
+                    self.vecnorm = pickle.load(fh)
+                self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
             except Exception as exc:
                 raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
         if self.model.observation_space.shape != env.observation_space.shape:
@@ -90,9 +91,8 @@ class SavedAgent:
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float32)
-        if self.obs_rms is not None:
-            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
-                          -self.clip_obs, self.clip_obs).astype(np.float32)
+        if self.vecnorm is not None:  # SB3's own normalisation (honours norm_obs and clip_obs)
+            obs = np.asarray(self.vecnorm.normalize_obs(obs), dtype=np.float32)
         return self.model.predict(obs, state, episode_start, deterministic)
 
 

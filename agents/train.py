@@ -150,7 +150,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
 
     from envs.sb3_vec import make_sb3_vec_env
 
-    from .evaluation import TRANSMISSION_OF
+    from .evaluation import check_env_id
 
     run_dir = Path(out)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
@@ -165,8 +165,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             cfg["total_timesteps"] = int(total_timesteps)
             atomic_write_text(resolved_path, yaml.safe_dump(cfg, sort_keys=False))
     else:
-        if env_id not in TRANSMISSION_OF:
-            raise ValueError(f"unknown env {env_id!r} for training; valid: {', '.join(TRANSMISSION_OF)}")
+        check_env_id(env_id, "training")
         cfg = load_agent_config(algo, env_id, config)
         if total_timesteps is not None:
             cfg["total_timesteps"] = int(total_timesteps)
