@@ -30,7 +30,7 @@ from envs.physics.backward import ideal_fuel_g
 from envs.physics.simulate import History, simulate_cycle
 from envs.physics.units import litres_per_100km
 
-from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, run_episode, unwrap_cvt_env
+from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, make_policy_env, run_episode, unwrap_cvt_env
 from .io import atomic_write_text
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
@@ -65,7 +65,8 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
             if label == "dp-optimal" and floor is None:
                 continue  # no feasible exact-following path to replay
             rec: list[tuple[float, float]] = []
-            m = run_episode(env, make_policy(spec, env, env_id, cycle), cycle, record=rec)
+            penv = make_policy_env(env_id, spec) if label.startswith("agent:") else env
+            m = run_episode(penv, make_policy(spec, penv, env_id, cycle), cycle, record=rec)
             if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",

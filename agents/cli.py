@@ -116,8 +116,32 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
     res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed,
                 total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
-                progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]))
+                progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
+                torch_threads=args.torch_threads)
     print(json.dumps(_jsonable(res), indent=2))
+    return 0
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    from .benchmark import PRETRAINED_DIR
+    from .results import ship_agent
+
+    meta = ship_agent(args.run, args.name, args.dest or PRETRAINED_DIR)
+    print(json.dumps(_jsonable(meta["scored"]), indent=2))
+    return 0
+
+
+def cmd_seed_table(args: argparse.Namespace) -> int:
+    from .io import atomic_write_text
+    from .results import seed_table, seed_table_markdown
+
+    table = seed_table(args.runs)
+    md = seed_table_markdown(table)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(Path(args.out), md)
+        atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps(_jsonable(table), indent=2))
+    print(md)
     return 0
 
 
@@ -194,7 +218,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", help="run directory")
     p.add_argument("--resume", default=None, metavar="DIR", help="resume the run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--torch-threads", type=int, default=None, metavar="N",
+                   help="torch threads (default: min(2, cores); use 1 per run when running two runs at once)")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",
+                       epilog=EPILOG)
+    p.add_argument("run", metavar="RUN_DIR", help="training run directory (its best/ bundle is shipped)")
+    p.add_argument("--name", required=True, help="folder name under agents/pretrained")
+    p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
+    p.set_defaults(func=cmd_ship)
+
+    p = sub.add_parser("seed-table", help="agents of several seeds vs ool-economy and DP on ECE, EUDC, NEDC, WLTC",
+                       epilog=EPILOG)
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="training run directories (one per seed)")
+    p.add_argument("--out", default=None, metavar="FILE.md", help="also write Markdown (and FILE.json)")
+    p.set_defaults(func=cmd_seed_table)
     return parser
 
 

@@ -7,6 +7,7 @@ same cycle and driveline (the DP floor of :mod:`baselines.dp`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from functools import lru_cache
@@ -46,8 +47,36 @@ def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
     return solve_dp(unwrap_cvt_env(env).pt, load_cycle(cycle), n_grid=n_grid)
 
 
+def agent_env_kwargs(spec: str) -> dict[str, Any]:
+    """Env settings a saved agent was trained with (``env_kwargs`` in the ``meta.json`` beside
+    the model; domain randomisation excluded), so it is scored in the env it learnt; ``{}`` for
+    baselines and for models without a meta file."""
+    if spec.startswith("baseline:"):
+        return {}
+    meta = Path(spec).parent / "meta.json"
+    if not meta.is_file():
+        return {}
+    try:
+        data = json.loads(meta.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta}: corrupt JSON ({exc.msg} at line {exc.lineno})") from None
+    kwargs = data.get("env_kwargs") or {}
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"{meta}: env_kwargs = {kwargs!r}; expected a mapping of env settings")
+    return {k: v for k, v in kwargs.items() if k != "randomize"}
+
+
+def make_policy_env(env_id: str, spec: str) -> gym.Env:
+    """The env ``spec`` is scored in: the registered defaults plus a saved agent's settings."""
+    return gym.make(check_env_id(env_id), **agent_env_kwargs(spec))
+
+
 class SavedAgent:
-    """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it."""
+    """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it.
+
+    When ``meta.json`` records the agent's ``env_kwargs``, the env must have those settings
+    (action mode, preview, control period ...): a mismatch is refused with the differing keys.
+    """
 
     def __init__(self, path: str | Path, env: gym.Env) -> None:
         path = Path(path)
@@ -84,9 +113,22 @@ class SavedAgent:
                 self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
             except Exception as exc:
                 raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
+        self._check_env_settings(path, env)
         if self.model.observation_space.shape != env.observation_space.shape:
             raise ValueError(f"model {str(path)!r} expects observations of shape "
                              f"{self.model.observation_space.shape}, env gives {env.observation_space.shape}")
+
+    def _check_env_settings(self, path: Path, env: gym.Env) -> None:
+        kwargs = {k: v for k, v in (self.meta.get("env_kwargs") or {}).items() if k != "randomize"}
+        if not kwargs:
+            return
+        from envs.env_config import env_config_from_mapping
+
+        want = dataclasses.asdict(dataclasses.replace(env_config_from_mapping(kwargs), randomize=False))
+        have = dataclasses.asdict(dataclasses.replace(unwrap_cvt_env(env).cfg, randomize=False))
+        diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in want if want[k] != have[k]]
+        if diff:
+            raise ValueError(f"model {str(path)!r} was trained in a different env: {'; '.join(diff)}")
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -142,7 +184,7 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys) plus ``gap_to_dp_frac``."""
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
-    env = gym.make(env_id)
+    env = make_policy_env(env_id, spec)
     for cycle in cycles:
         load_cycle(cycle)  # validate the name before any work
         policy = make_policy(spec, env, env_id, cycle)

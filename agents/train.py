@@ -141,7 +141,7 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
 
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
-          command: str = "") -> dict[str, Any]:
+          command: str = "", torch_threads: int | None = None) -> dict[str, Any]:
     """Train (or resume) one agent; returns a summary with the final step count and paths."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -153,7 +153,9 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     from .evaluation import check_env_id
 
     run_dir = Path(out)
-    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    if torch_threads is not None and torch_threads < 1:
+        raise ValueError(f"torch_threads = {torch_threads}: must be at least 1")
+    torch.set_num_threads(torch_threads or max(1, min(2, os.cpu_count() or 1)))
     if resume:
         resolved_path = run_dir / "config.yaml"
         if not resolved_path.is_file():
@@ -202,7 +204,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         _atomic_save_model(model, folder / "model.zip")
         _atomic_save_pickle(venv_n, folder / "vecnormalize.pkl")
         meta = {"algo": algo, "env_id": env_id, "seed": seed, "num_timesteps": int(model.num_timesteps),
-                "command": (run_dir / "command.txt").read_text().strip(), "metrics": metrics or {}}
+                "command": (run_dir / "command.txt").read_text().strip(),
+                "env_kwargs": {k: v for k, v in env_over.items() if k != "randomize"}, "metrics": metrics or {}}
         atomic_write_text(folder / "meta.json", json.dumps(meta, indent=2))
 
     class RunCallback(BaseCallback):

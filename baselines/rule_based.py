@@ -23,7 +23,6 @@ Controllers:
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -32,18 +31,17 @@ from numpy.typing import NDArray
 from envs.physics import DrivelineState, Powertrain
 from envs.physics.control import (
     RatioControlParams,
-    demanded_force_n,
-    ool_economy_rate,
-    ool_performance_rate,
+    ool_economy_target_radps,
     ratio_rate_for_engine_speed,
 )
 from envs.physics.interp import clamp
 from envs.physics.transmissions import PowerSplitCvt
 from envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
-from envs.task import ACCEL_SCALE_MPS2, GRADE_SCALE_PCT, RATIO_SCALE, SPEED_SCALE_MPS
+from envs.task import ACCEL_SCALE_MPS2, GRADE_SCALE_PCT, RATIO_SCALE, SPEED_SCALE_MPS, speed_action
 
 Array = NDArray[np.float64]
 RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track")
+ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
 
 
 class ObservationDecoder:
@@ -79,29 +77,29 @@ class RuleBasedPolicy:
     """A rule-based controller with SB3's ``predict`` signature."""
 
     def __init__(self, name: str, pt: Powertrain, preview_s: int, action_dim: int, action_mode: str = "ratio_rate",
-                 params: RatioControlParams | None = None) -> None:
+                 params: RatioControlParams | None = None,
+                 engine_speed_span: tuple[float, float] | None = None) -> None:
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(RULE_BASED)}")
         if pt.transmission == "automatic":
             raise ValueError("rule-based ratio controllers need a CVT env (cvt-tc or cvpst)")
-        if action_mode != "ratio_rate":
-            raise ValueError(f"baseline {name!r} drives action_mode 'ratio_rate', not {action_mode!r}")
-        self.name, self.pt, self.action_dim = name, pt, action_dim
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"baseline {name!r} drives action_mode {' or '.join(map(repr, ACTION_MODES))}, "
+                             f"not {action_mode!r}")
+        if action_mode != "ratio_rate" and engine_speed_span is None:
+            raise ValueError(f"action_mode {action_mode!r} needs the env's engine_speed_span")
+        self.name, self.pt, self.action_dim, self.action_mode = name, pt, action_dim, action_mode
+        self.span = engine_speed_span
         self.decoder = ObservationDecoder(pt, preview_s)
         self.params = params or RatioControlParams()
-        self._rate: Callable[[DrivelineState, dict[str, Array]], Array] = {
-            "ool-economy": self._economy, "ool-performance": self._performance,
-            "speed-envelope": self._envelope, "off-the-beaten-track": self._two_track,
-        }[name]
 
     # ---------------------------------------------------------------- controllers
     def _economy(self, s: DrivelineState, x: dict[str, Array]) -> Array:
-        v_ref = x["v_ref_mps"]
-        p_dem = demanded_force_n(self.pt, s, v_ref, x["a_ref_mps2"]) * np.maximum(v_ref, s.v_mps)
-        return ool_economy_rate(self.pt, s, p_dem, self.params)
+        """Economy OOL target speed of the input shaft (the power the reference asks for)."""
+        return ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"], self.params)
 
     def _performance(self, s: DrivelineState, x: dict[str, Array]) -> Array:
-        return ool_performance_rate(self.pt, s, x["throttle"], self.params)
+        return self.pt.engine.max_power_speed_radps(clamp(x["throttle"], 0.0, 1.0))
 
     def _envelope(self, s: DrivelineState, x: dict[str, Array]) -> Array:
         v_kmh = s.v_mps / KMH_TO_MPS
@@ -109,12 +107,32 @@ class RuleBasedPolicy:
         top = float(eng.max_power_speed_radps(np.ones(1))[0])
         w_lo = clamp((1100.0 + 12.0 * v_kmh) * RPM_TO_RADPS, eng.idle_speed_radps, top)
         w_hi = clamp((1800.0 + 35.0 * v_kmh) * RPM_TO_RADPS, eng.idle_speed_radps, top)
-        w_star = w_lo + clamp(x["throttle"], 0.0, 1.0) * (w_hi - w_lo)
-        return ratio_rate_for_engine_speed(self.pt, s, w_star, self.params.gain_ps, feedback="input")
+        return w_lo + clamp(x["throttle"], 0.0, 1.0) * (w_hi - w_lo)
 
-    def _two_track(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+    def _targets(self, s: DrivelineState, x: dict[str, Array]) -> list[tuple[Array, Array, str]]:
+        """(weight, target speed, servo feedback) terms whose weighted sum is the command."""
+        one = np.ones(s.v_mps.shape)
+        if self.name == "ool-economy":
+            return [(one, self._economy(s, x), "input")]
+        if self.name == "ool-performance":
+            return [(one, self._performance(s, x), "engine")]
+        if self.name == "speed-envelope":
+            return [(one, self._envelope(s, x), "input")]
         blend = clamp((x["throttle"] - 0.6) / 0.25, 0.0, 1.0)
-        return (1.0 - blend) * self._economy(s, x) + blend * self._performance(s, x)
+        return [(1.0 - blend, self._economy(s, x), "input"), (blend, self._performance(s, x), "engine")]
+
+    def _command(self, s: DrivelineState, x: dict[str, Array]) -> Array:
+        """The normalised ratio action: a rate (``ratio_rate``) or an input-shaft speed
+        (``engine_speed``; the env's servo then tracks it every substep)."""
+        terms = self._targets(s, x)
+        if self.action_mode in ("engine_speed", "ool_residual"):
+            assert self.span is not None
+            w_star = np.sum([wt * w for wt, w, _ in terms], axis=0)
+            return speed_action(self.action_mode, w_star, self.span,
+                                ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"]))
+        rate = np.sum([wt * ratio_rate_for_engine_speed(self.pt, s, w, self.params.gain_ps, feedback=fb)
+                       for wt, w, fb in terms], axis=0)
+        return rate / self.pt.unit.ratio_rate_limit_ps
 
     # ---------------------------------------------------------------- SB3 shape
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
@@ -124,9 +142,8 @@ class RuleBasedPolicy:
         single = obs.ndim == 1
         batch = obs[None, :] if single else obs
         s, x = self.decoder.state(batch)
-        rate = self._rate(s, x)
         action = np.zeros((batch.shape[0], self.action_dim), dtype=np.float32)
-        action[:, 0] = clamp(rate / self.pt.unit.ratio_rate_limit_ps, -1.0, 1.0)
+        action[:, 0] = clamp(self._command(s, x), -1.0, 1.0)
         if self.action_dim > 1:
             action[:, 1:] = -1.0  # lock-up open (the thesis never locks)
         return (action[0] if single else action), state
@@ -138,4 +155,5 @@ def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
     cfg = base.cfg
     if cfg.control != "ratio":
         raise ValueError(f"baseline {name!r} needs control='ratio' (the driver model works the pedals)")
-    return RuleBasedPolicy(name, base.pt, cfg.preview_s, base.core.action_dim, cfg.action_mode)
+    return RuleBasedPolicy(name, base.pt, cfg.preview_s, base.core.action_dim, cfg.action_mode,
+                           engine_speed_span=base.core.engine_speed_span())

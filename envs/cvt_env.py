@@ -93,7 +93,15 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``Box(-1, 1, (k,), float32)``. ``a[0]`` is the normalised ratio command: with
     ``action_mode="ratio_rate"`` (default) the variator rate ``di/dt = a[0] * ratio_rate_limit``
     (1.0 /s by default, the hydraulic limit); with ``"ratio_target"`` a target overall ratio
-    ``lo + (a[0] + 1) / 2 (hi - lo)`` followed by a 4 /s rate-limited servo. With
+    ``lo + (a[0] + 1) / 2 (hi - lo)`` followed by a 4 /s rate-limited servo; with
+    ``"engine_speed"`` a target transmission input-shaft speed ``w_lo + (a[0] + 1) / 2 (w_hi -
+    w_lo)`` between the protection floor (900 rpm) and the engine's full-load maximum-power speed,
+    followed by the kinematic ratio servo of the OOL controllers (2 /s bandwidth, rate-limited):
+    what a production CVT control unit is asked for (a primary-pulley speed); with
+    ``"ool_residual"`` the same servo tracks the economy OOL's speed target (computed at the
+    start of the period from the reference, as ``ool-economy`` does) scaled by ``1.5 ** a[0]``,
+    so ``a = 0`` is the thesis controller and the agent learns a correction (residual policy
+    learning; Silver et al. 2018, arXiv:1812.06298). With
     ``lockup="agent"`` the next entry commands the converter lock-up clutch (``> 0`` closes it).
     With ``control="ratio+throttle"`` the last entry is the pedal: ``> 0`` throttle, ``< 0``
     brake as a fraction of the service-brake capacity; the driver model is then off. NaN, inf

@@ -8,7 +8,8 @@ Keys (all SI):
 ``physics_dt_s``                integrator substep (default 0.05 s); the period must be a
                                 whole number of substeps
 ``preview_s``                   reference preview horizon H in whole seconds (default 5)
-``action_mode``                 ``ratio_rate`` (default) or ``ratio_target``
+``action_mode``                 ``ratio_rate`` (default), ``ratio_target``, ``engine_speed``
+                                or ``ool_residual``
 ``lockup``                      ``never`` (default), ``schedule`` or ``agent``
 ``control``                     ``ratio`` (default, the driver model tracks the cycle) or
                                 ``ratio+throttle`` (the agent also drives the pedals)
@@ -87,7 +88,7 @@ class EnvConfig:
 
 
 _CHOICES = {
-    "action_mode": ("ratio_rate", "ratio_target"),
+    "action_mode": ("ratio_rate", "ratio_target", "engine_speed", "ool_residual"),
     "lockup": ("never", "schedule", "agent"),
     "control": ("ratio", "ratio+throttle"),
 }

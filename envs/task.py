@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from .env_config import EnvConfig
 from .physics import Cycle, DrivelineState, Powertrain, StepInputs, StepOutputs
-from .physics.control import DriverModel
+from .physics.control import DriverModel, RatioControlParams, ool_economy_target_radps, ratio_rate_for_engine_speed
 from .physics.interp import clamp
 from .physics.units import KMH_TO_MPS, litres_per_100km
 
@@ -52,6 +52,7 @@ FUEL_SCALE_GPS = 10.0
 GRADE_SCALE_PCT = 25.0
 ERROR_SCALE_MPS = 10.0
 TASKS = ("cycle", "launch")
+RESIDUAL_SPAN = 1.5  # ool_residual: a = +-1 scales the OOL speed target by 1.5 or 1 / 1.5
 REWARD_TERMS = ("fuel", "tracking", "ratio_rate", "protection", "progress")
 METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
 
@@ -103,6 +104,7 @@ class TaskCore:
         self.episode_fuel_g = np.zeros(n)
         self.episode_distance_m = np.zeros(n)
         self.lock_cmd = np.zeros(n, dtype=bool)
+        self._w_base = np.zeros(n)
 
     # ------------------------------------------------------------------ reset
     def _zero_metrics(self, mask: BoolArray) -> None:
@@ -203,11 +205,21 @@ class TaskCore:
         lim = unit.ratio_rate_limit_ps
         if self.cfg.action_mode == "ratio_rate":
             return ratio_action * lim
+        if self.cfg.action_mode in ("engine_speed", "ool_residual"):
+            w_star = speed_target(self.cfg.action_mode, ratio_action, self.engine_speed_span(), self._w_base)
+            rate = ratio_rate_for_engine_speed(self.pt, s, w_star, RatioControlParams().gain_ps, feedback="input")
+            return clamp(rate, -lim, lim)
         lo, hi = unit.overall_ratio_span
         target = lo + 0.5 * (ratio_action + 1.0) * (hi - lo)
         r_tx = unit.overall_ratio(s.variator_ratio, s.gear)
         dr_di = np.maximum(unit.ratio_derivative(s.variator_ratio, s.gear), 1e-6)
         return clamp(4.0 * (target - r_tx) / dr_di, -lim, lim)  # ratio servo, 4 /s bandwidth
+
+    def engine_speed_span(self) -> tuple[float, float]:
+        """Input-shaft speeds (rad/s) that ``action_mode="engine_speed"`` maps -1 and +1 to: the
+        protection floor and the engine's full-load maximum-power speed."""
+        top = float(self.pt.engine.max_power_speed_radps(np.ones(1))[0])
+        return float(self.cfg.protection_low_speed_radps), top
 
     def _protect(self, rate: Array) -> tuple[Array, BoolArray]:
         """Transmission-controller protection: keep the engine below the rev limiter and the
@@ -236,6 +248,10 @@ class TaskCore:
         ratio_a, lock_a, pedal_a = self.decode(actions)
         if lock_a is not None:
             self.lock_cmd = lock_a
+        if cfg.action_mode == "ool_residual":  # the OOL target the residual acts on, held for the period
+            t = self.state.t_s
+            v_ref = self.ref_speed(t)
+            self._w_base = ool_economy_target_radps(pt, self.state, v_ref, self.ref_speed(t + 1.0) - v_ref)
         fuel0 = self.state.fuel_g.copy()
         x0 = self.state.x_m.copy()
         err_sq = np.zeros(self.n)
@@ -310,6 +326,28 @@ class TaskCore:
             "trace_rmse_kmh": np.sqrt(self.err_sq_sum / samples) * 3.6,
             "within_2kmh_frac": np.where(self.samples > 0, self.within_count / samples, 1.0),
         }
+
+
+def speed_target(mode: str, action: Array, span: tuple[float, float], w_base: Array) -> Array:
+    """Input-shaft speed target (rad/s) of the speed action modes: ``engine_speed`` maps [-1, 1]
+    linearly onto ``span``; ``ool_residual`` scales the OOL target ``w_base`` by
+    ``RESIDUAL_SPAN ** a``. Either is clipped to ``span``."""
+    w_lo, w_hi = span
+    if mode == "engine_speed":
+        w = w_lo + 0.5 * (action + 1.0) * (w_hi - w_lo)
+    else:
+        w = w_base * RESIDUAL_SPAN**action
+    return clamp(w, w_lo, w_hi)
+
+
+def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Array) -> Array:
+    """The action in [-1, 1] whose :func:`speed_target` is ``w_star`` (inverse map)."""
+    w_lo, w_hi = span
+    if mode == "engine_speed":
+        a = 2.0 * (w_star - w_lo) / (w_hi - w_lo) - 1.0
+    else:
+        a = np.log(np.maximum(w_star, 1e-3) / np.maximum(w_base, 1e-3)) / np.log(RESIDUAL_SPAN)
+    return clamp(a, -1.0, 1.0)
 
 
 def slot_info(info: dict[str, NDArray[Any]], i: int, done: bool, cycle: str) -> dict[str, Any]:

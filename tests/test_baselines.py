@@ -52,10 +52,65 @@ def test_baselines_run_through_sb3_evaluate_policy():
 def test_baseline_refuses_unsupported_modes():
     with pytest.raises(ValueError, match="needs control='ratio'"):
         make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v0", control="ratio+throttle"))
-    with pytest.raises(ValueError, match="drives action_mode 'ratio_rate'"):
+    with pytest.raises(ValueError, match="action_mode 'ratio_rate' or 'engine_speed' or 'ool_residual', not 'ratio_t"):
         make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v0", action_mode="ratio_target"))
     with pytest.raises(ValueError, match="unknown baseline 'ool-eco'; valid: ool-economy"):
         make_baseline("ool-eco", gym.make("cvtgym/CVT-TC-v0"))
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_ool_economy_in_engine_speed_mode_holds_its_target(env_id):
+    """With action_mode='engine_speed' the baseline commands the OOL speed itself and the env's
+    servo holds it: cruising on ECE (ratio not at an end) the input shaft sits within 3 % of the
+    commanded speed, and the fuel stays within 3 % of the same controller in rate mode."""
+    env = gym.make(env_id, action_mode="engine_speed")
+    u = env.unwrapped
+    pol = make_baseline("ool-economy", env)
+    w_lo, w_hi = u.core.engine_speed_span()
+    lo, hi = u.pt.unit.overall_ratio_span
+    obs, _ = env.reset(seed=0, options={"cycle": "ECE"})
+    errs = []
+    for k in range(195):
+        a, _ = pol.predict(obs)
+        obs, _, te, tr, info = env.step(a)
+        w_cmd = w_lo + 0.5 * (float(a[0]) + 1.0) * (w_hi - w_lo)
+        s = u.core.state
+        w_in = float(u.pt.overall_ratio(s)[0] * s.v_mps[0] / u.pt.params.vehicle.wheel_radius_m)
+        ref = u.core.ref[0]
+        r_tx = float(u.pt.unit.overall_ratio(s.variator_ratio, s.gear)[0])
+        inside = lo * 1.01 < r_tx < hi * 0.99  # not saturated at a ratio end
+        if abs(ref[k + 1] - ref[k]) < 1e-9 and abs(ref[k] - ref[k - 2]) < 1e-9 and ref[k] > 3.0 and inside:
+            errs.append(abs(w_in / w_cmd - 1.0))
+        if te or tr:
+            break
+    assert len(errs) > 30 and np.median(errs) < 0.03, (len(errs), np.median(errs))
+    rate = _episode(gym.make(env_id), make_baseline("ool-economy", gym.make(env_id)), "ECE")
+    assert info["fuel_g"] == pytest.approx(rate["fuel_g"], rel=0.03)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_ool_residual_zero_action_is_the_economy_ool(env_id):
+    """``action_mode='ool_residual'``: a = 0 is ool-economy in engine_speed mode, step for step;
+    the baseline itself commands ~0 there; a = +1 runs the engine faster and burns more."""
+    class Constant:
+        def __init__(self, a):
+            self.a = np.full(1, a, dtype=np.float32)
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return self.a, state
+
+    res_env = gym.make(env_id, action_mode="ool_residual")
+    zero = _episode(res_env, Constant(0.0), "ECE")
+    speed_env = gym.make(env_id, action_mode="engine_speed")
+    ool = _episode(speed_env, make_baseline("ool-economy", speed_env), "ECE")
+    assert zero["fuel_g"] == pytest.approx(ool["fuel_g"], rel=1e-6)
+    obs, _ = res_env.reset(seed=0, options={"cycle": "ECE"})
+    pol = make_baseline("ool-economy", res_env)
+    for _ in range(60):
+        a, _ = pol.predict(obs)
+        assert abs(float(a[0])) < 0.05
+        obs, *_ = res_env.step(a)
+    assert _episode(res_env, Constant(1.0), "ECE")["fuel_g"] > 1.05 * zero["fuel_g"]
 
 
 @pytest.fixture(scope="module")

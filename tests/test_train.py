@@ -124,3 +124,37 @@ def test_sigkill_then_resume_continues_the_step_count(tmp_path):
     assert res["num_timesteps"] >= 6144
     meta = json.loads((run / "final" / "meta.json").read_text())
     assert meta["num_timesteps"] == res["num_timesteps"]
+
+
+def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
+    """An agent trained with env overrides is scored in that env; a different env is refused."""
+    cfg = _config(tmp_path, "ppo", total=256, ckpt=256)
+    text = cfg.read_text().replace("env: {randomize: true,", "env: {randomize: true, action_mode: engine_speed,")
+    cfg.write_text(text)
+    train("ppo", "cvtgym/CVT-TC-v0", tmp_path / "run", config=cfg, progress_bar=False)
+    final = tmp_path / "run" / "final"
+    meta = json.loads((final / "meta.json").read_text())
+    assert meta["env_kwargs"] == {"action_mode": "engine_speed", "train_cycles": ["ECE"]}
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v0", ["ECE"], with_dp_gap=False)
+    assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
+    with pytest.raises(ValueError, match=r"trained in a different env: action_mode='ratio_rate' \(trained with "
+                                         r"'engine_speed'\)"):
+        SavedAgent(final / "model.zip", gym.make("cvtgym/CVT-TC-v0"))
+
+
+def test_ship_records_scores_that_loading_reproduces(tmp_path):
+    from agents.results import ship_agent
+
+    train("ppo", "cvtgym/CVPST-v0", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
+          progress_bar=False)
+    import shutil
+
+    shutil.copytree(tmp_path / "run" / "final", tmp_path / "run" / "best", dirs_exist_ok=True)
+    meta = ship_agent(tmp_path / "run", "smoke", tmp_path / "pretrained", cycles=("ECE",))
+    shipped = tmp_path / "pretrained" / "smoke"
+    assert sorted(p.name for p in shipped.iterdir()) == ["meta.json", "model.zip", "vecnormalize.pkl"]
+    assert json.loads((shipped / "meta.json").read_text())["scored"] == meta["scored"]
+    res = evaluate(str(shipped / "model.zip"), "cvtgym/CVPST-v0", ["ECE"])
+    assert res["ECE"]["fuel_g"] == pytest.approx(meta["scored"]["ECE"]["fuel_g"], rel=1e-9)
+    with pytest.raises(ValueError, match="has no best/meta.json"):
+        ship_agent(tmp_path / "nowhere", "x", tmp_path / "pretrained")

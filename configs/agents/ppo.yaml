@@ -19,6 +19,6 @@ default:
   checkpoint_every: 100000
   eval_every: 100000
   validation_cycles: [NEDC, WLTC]
-  env: {randomize: true}
+  env: {randomize: true, action_mode: engine_speed}
 cvtgym/CVT-TC-v0: {}
 cvtgym/CVPST-v0: {}

@@ -152,9 +152,25 @@ def ool_economy_rate(pt: Powertrain, state: DrivelineState, demand_power_w: Arra
     set on the transmission input shaft (kinematic target), so the coupling's slip adds to it.
     """
     p = params or RatioControlParams()
-    p_engine = np.maximum(demand_power_w, 0.0) / DriverParams().nominal_eff
-    w_star = np.maximum(pt.engine.economy_speed_radps(p_engine), p.economy_min_speed_radps)
+    w_star = ool_economy_speed_radps(pt, demand_power_w, p)
     return ratio_rate_for_engine_speed(pt, state, w_star, p.gain_ps, accel_mps2, feedback="input")
+
+
+def ool_economy_target_radps(pt: Powertrain, state: DrivelineState, v_ref: Array, a_ref: Array,
+                             params: RatioControlParams | None = None) -> Array:
+    """The economy OOL's input-shaft speed target for a car following ``v_ref`` (m/s) with the
+    reference slope ``a_ref`` (m/s^2): the wheel power ``F_dem max(v_ref, v)`` put through
+    :func:`ool_economy_speed_radps`."""
+    p_dem = demanded_force_n(pt, state, v_ref, a_ref) * np.maximum(v_ref, state.v_mps)
+    return ool_economy_speed_radps(pt, p_dem, params)
+
+
+def ool_economy_speed_radps(pt: Powertrain, demand_power_w: Array, params: RatioControlParams | None = None) -> Array:
+    """The economy OOL's target speed for wheel power ``demand_power_w`` (see
+    :func:`ool_economy_rate`)."""
+    p = params or RatioControlParams()
+    p_engine = np.maximum(demand_power_w, 0.0) / DriverParams().nominal_eff
+    return np.maximum(pt.engine.economy_speed_radps(p_engine), p.economy_min_speed_radps)
 
 
 def ool_performance_rate(pt: Powertrain, state: DrivelineState, pedal: Array,
