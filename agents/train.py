@@ -30,6 +30,7 @@ import platform
 import re
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -153,6 +154,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     from .evaluation import check_env_id
 
     run_dir = Path(out)
+    t_start = time.perf_counter()
     if torch_threads is not None and torch_threads < 1:
         raise ValueError(f"torch_threads = {torch_threads}: must be at least 1")
     torch.set_num_threads(torch_threads or max(1, min(2, os.cpu_count() or 1)))
@@ -205,7 +207,9 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         _atomic_save_pickle(venv_n, folder / "vecnormalize.pkl")
         meta = {"algo": algo, "env_id": env_id, "seed": seed, "num_timesteps": int(model.num_timesteps),
                 "command": (run_dir / "command.txt").read_text().strip(),
-                "env_kwargs": {k: v for k, v in env_over.items() if k != "randomize"}, "metrics": metrics or {}}
+                "env_kwargs": {k: v for k, v in env_over.items() if k != "randomize"},
+                "session_wall_time_s": round(time.perf_counter() - t_start, 1),
+                "resumed_from": ckpt[2] if ckpt else None, "metrics": metrics or {}}
         atomic_write_text(folder / "meta.json", json.dumps(meta, indent=2))
 
     class RunCallback(BaseCallback):

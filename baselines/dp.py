@@ -31,6 +31,11 @@ from envs.physics.units import litres_per_100km
 Array = NDArray[np.float64]
 _STAGE_BATCH = 16
 PROTECTION_LOW_SPEED_RADPS = 900.0 * np.pi / 30.0  # = EnvConfig.protection_low_speed_radps
+# The floor follows the reference exactly. The forward env's driver follows it within its band and
+# anticipates with its 1 s preview (lifting off just before a deceleration), which can put a
+# forward policy slightly below the floor: measured 0.14 % for ool-economy on the CVPST's EUDC.
+# Tests and the scoreboard check "floor <= policy" up to this slack.
+FLOOR_SLACK_FRAC = 0.005
 
 
 @dataclass

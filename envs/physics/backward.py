@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .driveline import Powertrain
+from .interp import interp2
 from .road import road_forces_n
 
 Array = NDArray[np.float64]
@@ -64,27 +65,42 @@ def _solve_tc_engine_speed(pt: Powertrain, w_in: Array, t_in: Array) -> Array:
     return np.where(moving, w_safe / np.maximum(sr, 1e-6), w_stall)
 
 
+# relative input-shaft acceleration (dw_in/dt) / w_in (1/s) the coast table spans
+_COAST_REL_ACCEL = np.linspace(-4.0, 4.0, 161)
+
+
 @lru_cache(maxsize=16)
-def _coast_table(pt: Powertrain) -> tuple[Array, Array]:
+def _coast_table(pt: Powertrain) -> tuple[Array, Array, Array]:
     """Engine speed where a closed-throttle engine balances the converter in coast, tabulated
-    against turbine speed (bisection once per powertrain)."""
+    against turbine speed and the relative acceleration ``k = (dw_in/dt) / w_in`` the engine
+    follows at constant speed ratio (bisection once per powertrain):
+
+        T_ct(w_e) - T_acc(w_e) - J_e k w_e = T_impeller(w_e, w_in)
+
+    The engine's own inertia is part of the balance: when a rising ratio spins it up, the
+    converter has to pass that torque too, so it slips further and brakes the car harder (the
+    forward step integrates the same equation). Where the engine would need no converter torque
+    at all (a decelerating flywheel) the speed is capped at ``w_in`` (SR = 1)."""
     assert pt.tc is not None
     eng, tc = pt.engine, pt.tc
     w_in = np.linspace(0.0, 2.0 * eng.max_speed_radps, 600)
-    lo = np.full_like(w_in, eng.idle_speed_radps)
-    hi = np.maximum(w_in, lo)
+    grid_w, grid_k = np.meshgrid(w_in, _COAST_REL_ACCEL, indexing="ij")
+    win, k = grid_w.ravel(), grid_k.ravel()
+    lo = np.full_like(win, eng.idle_speed_radps)
+    hi = np.maximum(win, lo)
+    j_e = pt.engine_side_inertia_kgm2
     for _ in range(_BISECT_ITERS):
         mid = 0.5 * (lo + hi)
-        t_imp, _, _ = tc.torques(mid, w_in)
-        net = eng.ct_torque_nm(mid) - eng.accessory_torque_nm(mid) - t_imp
+        t_imp, _, _ = tc.torques(mid, win)
+        net = eng.ct_torque_nm(mid) - eng.accessory_torque_nm(mid) - j_e * k * mid - t_imp
         lo = np.where(net > 0.0, mid, lo)
         hi = np.where(net > 0.0, hi, mid)
-    return w_in, 0.5 * (lo + hi)
+    return w_in, _COAST_REL_ACCEL, (0.5 * (lo + hi)).reshape(w_in.size, _COAST_REL_ACCEL.size)
 
 
-def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array) -> Array:
-    grid, w_e = _coast_table(pt)
-    return np.interp(w_in, grid, w_e)
+def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array, rel_accel: Array) -> Array:
+    grid, kg, w_e = _coast_table(pt)
+    return interp2(w_in, rel_accel, grid, kg, w_e)
 
 
 def _solve_tc_partial_coast(pt: Powertrain, w_in: Array, t_in: Array, w_lo: Array) -> Array:
@@ -175,7 +191,8 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
         # coasting: a closed-throttle engine on the converter's coast side brakes with
         # t_tur_ct; where less braking is asked the driver holds some pedal and the engine
         # runs (fuelled) at the speed where the converter passes exactly t_in
-        w_coast = _solve_tc_coast_engine_speed(pt, w_in)
+        rel_accel = np.where(w_in > 1.0, w_in_dot / np.maximum(w_in, 1.0), 0.0)
+        w_coast = _solve_tc_coast_engine_speed(pt, w_in, rel_accel)
         _, t_tur_ct, _ = pt.tc.torques(w_coast, w_in)
         gentle = ~drive & (t_in_slip > t_tur_ct)
         w_gentle = w_coast.copy()

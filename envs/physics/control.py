@@ -8,7 +8,10 @@ Driver (follows a cycle): feedforward of the force the reference asks for plus P
 error, ``F_cmd = F_ff + M_eff (k_p e + k_i \\int e)``, with ``F_ff = M_eff a_ref + F_road(v_ref)``
 and ``a_ref`` the reference slope over the next ``preview_s``. ``F_cmd >= 0`` is turned into a
 pedal by inverting the driveline quasi-statically (ratio, converter torque ratio, efficiency,
-engine torque curve); ``F_cmd < 0`` becomes brake force. Gains are controller choices, not
+engine torque curve). ``F_cmd < 0`` is asked of the engine first: where the closed-throttle
+engine brakes harder than asked and the engine is on overrun (above the fuel cut-off speed), a
+light pedal (engine torque between its closed-throttle curve and zero); the service brakes give
+whatever the drivetrain does not. Gains are controller choices, not
 physical constants (defaults in :class:`DriverParams`).
 """
 
@@ -92,13 +95,20 @@ class DriverModel:
         tr = np.ones_like(w_e)
         if pt.tc is not None and last is not None:
             tr = np.where(state.locked, 1.0, pt.tc.torque_ratio(np.minimum(last.speed_ratio, 1.0)))
-        t_e_req = np.maximum(f_cmd, 0.0) * vp.wheel_radius_m / (p.nominal_eff * big_r * tr)
-        t_e_req = t_e_req + pt.engine.accessory_torque_nm(w_e)
-        pedal = np.where(f_cmd > 0.0, pt.engine.throttle_for_torque(t_e_req, w_e), 0.0)
-        # with the pedal up the driver also brakes against what the drivetrain still pushes
-        # (converter creep, an idling engine behind a slipping clutch)
-        creep = np.zeros_like(f_cmd) if last is None else np.maximum(last.wheel_force_n, 0.0)
-        brake = np.where(f_cmd > 0.0, 0.0, -f_cmd + creep)
+        # engine torque for the force asked; when less braking is asked than the closed-throttle
+        # engine gives, the driver holds a light pedal (partial lift-off) instead of releasing it
+        # and braking, as the backward evaluator's "gentle coast" assumes
+        t_wheel = np.where(f_cmd > 0.0, f_cmd / p.nominal_eff, f_cmd * p.nominal_eff) * vp.wheel_radius_m
+        t_e_req = t_wheel / (big_r * tr) + pt.engine.accessory_torque_nm(w_e)
+        # the light pedal only while on overrun (above the fuel cut-off speed); nearer idle the
+        # pedal comes fully up, so a launch clutch opens and the governor takes the engine
+        overrun = w_e > pt.engine.params.fuel_cutoff_speed_radps
+        pedal = np.where((f_cmd > 0.0) | overrun, pt.engine.throttle_for_torque(t_e_req, w_e), 0.0)
+        # with the pedal up the driver brakes for what the drivetrain does not already do: more
+        # against what it still pushes (converter creep, an idling engine behind a slipping
+        # clutch), less by what engine braking through the coupling already gives
+        drivetrain = np.zeros_like(f_cmd) if last is None else last.wheel_force_n
+        brake = np.where(f_cmd > 0.0, 0.0, np.maximum(-f_cmd + drivetrain, 0.0))
         return pedal, brake, f_ff
 
 

@@ -1,0 +1,41 @@
+"""Shipped agents (agents/pretrained/): they load, reproduce the numbers recorded when they were
+shipped, and meet issue 6's targets against ool-economy."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import pytest
+
+from agents.benchmark import PRETRAINED_DIR, find_agents
+from agents.evaluation import TRANSMISSION_OF, evaluate, run_episode
+from baselines.rule_based import make_baseline
+
+AGENTS = find_agents()
+
+
+def test_every_cvt_env_has_a_shipped_agent():
+    assert sorted({env_id for _, env_id, _ in AGENTS}) == sorted(TRANSMISSION_OF)
+
+
+@pytest.mark.parametrize(("name", "env_id", "model"), AGENTS, ids=[a[0] for a in AGENTS])
+def test_shipped_agent_reproduces_its_recorded_numbers_and_beats_ool_economy(name, env_id, model):
+    meta = json.loads((model.parent / "meta.json").read_text())
+    assert {"algo", "seed", "command", "env_kwargs", "scored"} <= set(meta)
+    assert (model.parent / "vecnormalize.pkl").is_file()
+    cycles = ["ECE", "EUDC"]
+    res = evaluate(str(model), env_id, cycles, with_dp_gap=False)
+    ool = evaluate("baseline:ool-economy", env_id, cycles, with_dp_gap=False)
+    own = gym.make(env_id, **meta["env_kwargs"])  # ool-economy through the agent's own servo too
+    for c in cycles:
+        assert res[c]["fuel_g"] == pytest.approx(meta["scored"][c]["fuel_g"], rel=1e-9), c
+        assert res[c]["within_2kmh_frac"] >= 0.99, c
+        best_ool = min(ool[c]["fuel_g"], run_episode(own, make_baseline("ool-economy", own), c)["fuel_g"])
+        assert res[c]["fuel_g"] < best_ool, (c, res[c]["fuel_g"], best_ool)
+
+
+def test_pretrained_readme_lists_every_agent():
+    text = (PRETRAINED_DIR / "README.md").read_text()
+    for name, _, _ in AGENTS:
+        assert name.split(":", 1)[1] in text
