@@ -25,17 +25,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from envs.physics import Cycle, Powertrain
-from envs.physics.backward import evaluate
+from envs.physics.backward import evaluate, launch_intervals
 from envs.physics.units import litres_per_100km
 
 Array = NDArray[np.float64]
 _STAGE_BATCH = 16
 PROTECTION_LOW_SPEED_RADPS = 900.0 * np.pi / 30.0  # = EnvConfig.protection_low_speed_radps
-# The floor follows the reference exactly. The forward env's driver follows it within its band and
-# anticipates with its 1 s preview (lifting off just before a deceleration), which can put a
-# forward policy slightly below the floor: measured 0.14 % for ool-economy on the CVPST's EUDC.
-# Tests and the scoreboard check "floor <= policy" up to this slack.
-FLOOR_SLACK_FRAC = 0.005
 
 
 @dataclass
@@ -85,6 +80,7 @@ class _StageContext:
     w_in_min: float
     w_e_max: float
     dt_s: float
+    launch: NDArray[np.bool_]  # interval is part of an acceleration from rest
 
     def costs(self, ks: NDArray[np.int64]) -> Array:
         """Stage costs (grams) of every allowed pair for stages ``ks``, shape (len(ks), P)."""
@@ -97,7 +93,7 @@ class _StageContext:
             tt = np.stack([t[moving], t[moving + 1]], axis=-1)[:, None, :]
             vv = np.stack([v[moving], v[moving + 1]], axis=-1)[:, None, :]
             r_pairs = np.stack([grid[ii], grid[jj]], axis=-1)
-            res = evaluate(pt, tt, vv, r_pairs[None, :, :])
+            res = evaluate(pt, tt, vv, r_pairs[None, :, :], launching=self.launch[moving][:, None, None])
             c = res["fuel_rate_gps"][..., 0] * self.dt_s
             # protection acting at the stage start forces the full-rate move toward low ratio
             w_in0 = grid[ii][None, :] * vp.final_drive_ratio * vv[..., 0] / vp.wheel_radius_m
@@ -117,7 +113,7 @@ class _StageContext:
         tt = np.stack([self.t[k], self.t[k + 1]], axis=-1)
         vv = np.stack([self.v[k], self.v[k + 1]], axis=-1)
         rr = np.stack([self.grid[path[:-1]], self.grid[path[1:]]], axis=-1)
-        return evaluate(self.pt, tt, vv, rr)["fuel_rate_gps"][:, 0] * self.dt_s
+        return evaluate(self.pt, tt, vv, rr, launching=self.launch[k][:, None])["fuel_rate_gps"][:, 0] * self.dt_s
 
 
 def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
@@ -148,7 +144,7 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     ii, jj = np.nonzero(allowed)
     # the highest reachable ratio from each i (the protection's forced move)
     top_j = np.array([np.flatnonzero(row).max() for row in allowed])
-    ctx = _StageContext(pt, t, v, grid, ii, jj, jj == top_j[ii], w_in_min, w_e_max, dt_s)
+    ctx = _StageContext(pt, t, v, grid, ii, jj, jj == top_j[ii], w_in_min, w_e_max, dt_s, launch_intervals(v))
     batches = [np.arange(k0, min(k0 + _STAGE_BATCH, m)) for k0 in range(0, m, _STAGE_BATCH)]
     workers = max(1, min(workers or (os.cpu_count() or 1), 2, len(batches)))
     # backward recursion on the pair list (rows grouped by i, as np.nonzero returns them),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from baselines.dp import FLOOR_SLACK_FRAC, DpReplayPolicy, solve_dp
+from baselines.dp import DpReplayPolicy, solve_dp
 from baselines.rule_based import RULE_BASED, make_baseline
 from envs.physics import load_cycle
 
@@ -129,12 +129,9 @@ def dp_runs():
 
 
 def test_dp_is_at_or_below_every_baseline(dp_runs):
-    """The floor follows the trace exactly; the forward driver follows it within its band and
-    anticipates by its 1 s preview, which gives back a little (``FLOOR_SLACK_FRAC``)."""
     for (env_id, cycle), (res, _, base) in dp_runs.items():
         for name, info in base.items():
-            assert res.fuel_g <= info["fuel_g"] * (1 + FLOOR_SLACK_FRAC), (env_id, cycle, name, res.fuel_g,
-                                                                          info["fuel_g"])
+            assert res.fuel_g <= info["fuel_g"], (env_id, cycle, name, res.fuel_g, info["fuel_g"])
 
 
 @pytest.mark.parametrize("key", [(e, c) for e in ENV_IDS for c in ("ECE", "EUDC")])
@@ -147,13 +144,11 @@ def test_dp_replay_in_the_forward_env_reproduces_its_fuel(dp_runs, key):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "key",
-    [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET")
-     if (e, c) not in (("cvtgym/CVT-TC-v0", "HWFET"), ("cvtgym/CVPST-v0", "FTP-75"))]
+    [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET") if (e, c) != ("cvtgym/CVT-TC-v0", "HWFET")]
     + [pytest.param(("cvtgym/CVT-TC-v0", "HWFET"), marks=pytest.mark.xfail(
-        strict=True, reason="known gap: replay +2.04 % (requirement 2 %)")),
-       pytest.param(("cvtgym/CVPST-v0", "FTP-75"), marks=pytest.mark.xfail(
-           strict=True, reason="known gap: replay +3.8 %; the backward model holds a slipping launch clutch at "
-           "its engage speed, the forward clutch lets the engine rev with the pedal (FTP-75's hard launches)"))],
+        strict=True, reason="known gap: replay +2.01 % (requirement 2 %). The DP saws the ratio (fast drops "
+        "that hand engine-flywheel energy to the wheels through a slipping converter); the backward model "
+        "holds the converter speed ratio constant over an interval and prices that too cheaply"))],
 )
 def test_dp_replay_on_the_longer_cycles(key):
     env_id, cycle = key
@@ -162,7 +157,7 @@ def test_dp_replay_on_the_longer_cycles(key):
     res = solve_dp(u.pt, load_cycle(cycle))
     replay = _episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
     base = _episode(env, make_baseline("ool-economy", env), cycle)
-    assert res.fuel_g <= base["fuel_g"] * (1 + FLOOR_SLACK_FRAC)
+    assert res.fuel_g <= base["fuel_g"]
     assert replay["fuel_g"] == pytest.approx(res.fuel_g, rel=0.02), key
 
 

@@ -7,7 +7,6 @@ import json
 import pytest
 
 from agents.cli import main
-from baselines.dp import FLOOR_SLACK_FRAC
 
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
               "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"}
@@ -151,7 +150,7 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             others = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
                       and r["policy"] not in ("dp-floor", "dp-optimal")]
             assert len(others) == 4
-            assert all(r["fuel_g"] * (1 + FLOOR_SLACK_FRAC) >= floor[0]["fuel_g"] for r in others)
+            assert all(r["fuel_g"] >= floor[0]["fuel_g"] for r in others)
     assert {r["policy"] for r in rows} >= {"shift-map", "ideal"}
     md = (tmp_path / "scoreboard.md").read_text()
     assert "| cvt-tc | ool-economy |" in md and "| cvpst | dp-floor |" in md

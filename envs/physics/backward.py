@@ -26,8 +26,11 @@ Coupling, per interval:
   ``T_e = T_impeller + T_acc + J_e dw_e/dt`` with ``dw_e/dt = w_e (dw_in/dt) / w_in`` (speed
   ratio held over the interval).
 * **CVPST launch clutch** slipping while ``w_in`` is below the engage speed and torque is
-  asked: engine held at the engage speed (or the lowest speed whose WOT torque covers the
-  demand), clutch loss ``T_in (w_e - w_in)``; open (engine idling) otherwise below it.
+  asked, and (given ``launching``) during an acceleration from rest until the clutch's launch
+  schedule can carry the torque at synchronous speed: the engine runs at the lowest speed at
+  which the schedule (at the pedal that speed needs) carries the torque, as the forward
+  clutch lets a harder launch rev higher; clutch loss ``T_in (w_e - w_in)``. Open (engine
+  idling) otherwise below the engage speed.
 
 Infeasible intervals (engine torque above the WOT curve, engine speed above the rev limit)
 are flagged; their fuel is ``inf`` in :func:`evaluate`'s ``fuel_rate_gps``.
@@ -103,6 +106,26 @@ def _solve_tc_coast_engine_speed(pt: Powertrain, w_in: Array, rel_accel: Array) 
     return interp2(w_in, rel_accel, grid, kg, w_e)
 
 
+@lru_cache(maxsize=16)
+def _launch_table(pt: Powertrain) -> tuple[Array, Array, Array]:
+    """CVPST slipping launch: the lowest engine speed (at or above the input shaft's and the
+    engage speed) at which the clutch's launch schedule, at the pedal that speed needs, carries
+    the input torque and the WOT curve covers it; tabulated once per powertrain against input
+    torque and input-shaft speed (the maximum engine speed where none does: infeasible)."""
+    eng, p = pt.engine, pt.params.cvpst
+    t_grid = np.linspace(0.0, 1.05 * eng.peak_wot_torque_nm, 128)
+    w_in_grid = np.linspace(0.0, eng.max_speed_radps, 128)
+    w_e = np.linspace(p.clutch_engage_speed_radps, eng.max_speed_radps, 96)
+    t3, win3, we3 = np.meshgrid(t_grid, w_in_grid, w_e, indexing="ij")
+    need = t3 + eng.accessory_torque_nm(we3)
+    u = eng.throttle_for_torque(need, we3)
+    closed = np.zeros(need.shape, dtype=bool)
+    cap = pt.coupling_capacity_nm(u, we3, win3, closed, closed)
+    ok = (eng.wot_torque_nm(we3) >= need) & (cap >= t3) & (we3 >= win3)
+    first = np.where(ok.any(axis=2), np.argmax(ok, axis=2), w_e.size - 1)
+    return t_grid, w_in_grid, w_e[first]
+
+
 def _solve_tc_partial_coast(pt: Powertrain, w_in: Array, t_in: Array, w_lo: Array) -> Array:
     """Engine speed in ``[w_lo, w_in]`` at which the converter's (negative) turbine torque is
     ``t_in``: coasting that asks for less braking than the closed-throttle engine gives, so the
@@ -121,8 +144,8 @@ def _solve_tc_partial_coast(pt: Powertrain, w_in: Array, t_in: Array, w_lo: Arra
 
 def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
              locked: NDArray[np.bool_] | None = None,
-             *, mass_kg: float | None = None, grade_pct: float | None = None,
-             wind_mps: float | None = None) -> dict[str, Array]:
+             *, launching: NDArray[np.bool_] | None = None, mass_kg: float | None = None,
+             grade_pct: float | None = None, wind_mps: float | None = None) -> dict[str, Array]:
     """Quasi-static evaluation over intervals ``[k, k+1]`` of the given samples.
 
     Args:
@@ -134,6 +157,9 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
             (automatic) are derived from it (:meth:`from_overall`) at each interval's mid-point.
         locked: coupling locked per interval (lock-up schedule or agent), default: converter
             open; CVPST clutch decided by speed (module doc).
+        launching: per interval, part of an acceleration from standstill (:func:`launch_intervals`);
+            there the CVPST clutch slips until its launch schedule can carry the torque at
+            synchronous speed, as the forward clutch does. Default: no interval is.
 
     Returns:
         dict of per-interval arrays (shape (..., m)): ``engine_speed_radps``,
@@ -164,6 +190,9 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
     m = vp.mass_kg if mass_kg is None else mass_kg
     aero, rolling, grade = road_forces_n(v_mid, vp, mass_kg=m, grade_pct=grade_pct, wind_mps=wind_mps)
     f_w = vp.rotating_mass_factor * m * a + aero + rolling + grade
+    # at rest the brakes hold the car: no tractive demand (a CVPST clutch stays open, the
+    # engine idles; a converter is at stall with the idling engine), as in the forward env
+    f_w = np.where((v[..., :-1] <= 0.0) & (v[..., 1:] <= 0.0), 0.0, f_w)
 
     j_e, j_in = pt.engine_side_inertia_kgm2, pt.input_side_inertia_kgm2
     # transmission efficiency at the torque it carries (first pass without inertia)
@@ -176,6 +205,16 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
     if pt.transmission == "cvpst":
         p = pt.params.cvpst
         lock = (w_in >= p.clutch_engage_speed_radps) if locked is None else np.broadcast_to(locked, shape)
+        if locked is None and launching is not None:
+            t_sync = t_x + (j_e + j_in) * w_in_dot
+            launch_drive = np.broadcast_to(launching, shape) & (t_sync > 0.0) & lock
+            if np.any(launch_drive):
+                w_s, t_s = w_in[launch_drive], t_sync[launch_drive]
+                u_s = eng.throttle_for_torque(t_s + eng.accessory_torque_nm(w_s), w_s)
+                cap = pt.coupling_capacity_nm(u_s, w_s, w_s, np.zeros(w_s.shape, dtype=bool),
+                                              np.zeros(w_s.shape, dtype=bool))
+                lock = lock.copy()
+                lock[launch_drive] = cap >= t_s
     else:
         lock = np.zeros(shape, dtype=bool) if locked is None else np.broadcast_to(locked, shape)
 
@@ -211,13 +250,11 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
     else:
         p = pt.params.cvpst
         launch = ~lock & (t_in_slip > 0.0)
-        # slipping launch: engine at the engage speed, or the lowest speed whose WOT torque
-        # covers the demand when that is higher
-        grid = np.linspace(p.clutch_engage_speed_radps, eng.max_speed_radps, 64)
-        need = t_in_slip + eng.accessory_torque_nm(grid[0])
-        ok = eng.wot_torque_nm(grid)[None, :] >= need.reshape(-1, 1)
-        first = np.where(ok.any(axis=1), np.argmax(ok, axis=1), grid.size - 1)
-        w_launch = grid[first].reshape(shape)
+        # slipping launch: engine speed from the launch table (see _launch_table)
+        w_launch = np.full(shape, p.clutch_engage_speed_radps)
+        if np.any(launch):
+            tg, wg, table = _launch_table(pt)
+            w_launch[launch] = interp2(t_in_slip[launch], w_in[launch], tg, wg, table)
         w_e = np.where(lock, w_e, np.where(launch, w_launch, eng.idle_speed_radps))
         t_e = np.where(lock, t_e, np.where(launch, t_in_slip, 0.0) + eng.accessory_torque_nm(w_e))
         pedal_up = np.zeros(shape, dtype=bool)
@@ -235,6 +272,21 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
         "engine_speed_radps": w_e, "engine_torque_nm": t_e, "fuel_rate_gps": fuel,
         "feasible": feasible, "dt_s": dt, "fuel_g": np.sum(fuel * dt, axis=-1),
     }
+
+
+def launch_intervals(v_mps: Array) -> NDArray[np.bool_]:
+    """Per interval of a speed trace: part of an acceleration from standstill (from the last
+    interval at rest until the speed first stops rising)."""
+    v = np.asarray(v_mps, dtype=np.float64)
+    out = np.zeros(v.size - 1, dtype=bool)
+    active = False
+    for k in range(v.size - 1):
+        if v[k] <= 0.0:
+            active = True
+        if v[k + 1] <= v[k] + 1e-9:
+            active = False
+        out[k] = active
+    return out
 
 
 def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array) -> float:
