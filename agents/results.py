@@ -47,14 +47,17 @@ def ship_agent(run_dir: str | Path, name: str, dest_root: str | Path,
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{name}."))
     try:
-        for f in BUNDLE_FILES:
-            if (run / "best" / f).is_file():
-                shutil.copy2(run / "best" / f, tmp / f)
+        for name in BUNDLE_FILES:
+            if (run / "best" / name).is_file():
+                shutil.copy2(run / "best" / name, tmp / name)
         scored = evaluate(str(tmp / "model.zip"), meta["env_id"], list(cycles))
         meta["scored"] = {c: {k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac", "trace_rmse_kmh",
                                                  "gap_to_dp_frac")} for c, m in scored.items()}
         meta["source_run"] = run.name
         atomic_write_text(tmp / "meta.json", json.dumps(meta, indent=2))
+        for shipped in tmp.iterdir():  # shipped files are part of the repository: world-readable
+            shipped.chmod(0o644)
+        tmp.chmod(0o755)
         if dest.exists():
             shutil.rmtree(dest)
         tmp.rename(dest)

@@ -29,7 +29,6 @@ import pickle
 import platform
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -40,7 +39,7 @@ import yaml
 from envs.config import ConfigError
 from envs.paths import configs_dir
 
-from .io import atomic_write_text
+from .io import atomic_target, atomic_write_text
 
 ALGOS = ("ppo", "sac", "td3")
 EXTRA_KEYS = ("n_envs", "total_timesteps", "normalize", "env", "checkpoint_every", "eval_every",
@@ -104,21 +103,15 @@ def _sb3_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def _atomic_save_model(model: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    model.save(tmp)
-    os.replace(tmp, path)
+    with atomic_target(path) as tmp:
+        model.save(tmp)
 
 
 def _atomic_save_pickle(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".pkl")
-    with os.fdopen(fd, "wb") as fh:
+    with atomic_target(path) as tmp, open(tmp, "wb") as fh:
         pickle.dump(obj, fh)
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _versions() -> dict[str, str]:
