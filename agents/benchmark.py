@@ -36,6 +36,9 @@ from .io import atomic_write_text
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
 QUICK_CYCLES = ("ECE", "EUDC")
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+# ool-economy commanding its speed target through the speed servo of action_mode "engine_speed" /
+# "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
+SERVO_LABEL = "ool-economy (speed servo)"
 
 
 def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
@@ -56,8 +59,9 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     env = gym.make(env_id)
     pt = unwrap_cvt_env(env).pt
     rows = []
-    policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:dp-optimal", "dp-optimal")]
-    policies += [(path, name) for name, path in agents]
+    policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:ool-economy", SERVO_LABEL)]
+    policies += [("baseline:dp-optimal", "dp-optimal")] + [(path, name) for name, path in agents]
+    servo_env = gym.make(env_id, action_mode="engine_speed")
     for cycle in cycles:
         dp = dp_solution(env_id, cycle)
         floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: trace beyond the powertrain
@@ -65,7 +69,8 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
             if label == "dp-optimal" and floor is None:
                 continue  # no feasible exact-following path to replay
             rec: list[tuple[float, float]] = []
-            penv = make_policy_env(env_id, spec) if label.startswith("agent:") else env
+            penv = (make_policy_env(env_id, spec) if label.startswith("agent:")
+                    else servo_env if label == SERVO_LABEL else env)
             m = run_episode(penv, make_policy(spec, penv, env_id, cycle), cycle, record=rec)
             if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
@@ -154,7 +159,9 @@ def _markdown(result: dict[str, Any]) -> str:
              f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
              f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
              f"2 km/h. The DP floor follows the trace exactly; where the trace asks for more than the powertrain "
-             f"can give (US06 here) no floor exists and gaps are n/a. Agents found: "
+             f"can give (US06 here) no floor exists and gaps are n/a. Agents are scored in the env they were "
+             f"trained in; `{SERVO_LABEL}` is the economy OOL through the same per-substep speed servo as "
+             f"theirs. Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
              "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
              "|---|---|" + "---|" * (len(cycles) + 1)]

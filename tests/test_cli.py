@@ -6,7 +6,9 @@ import json
 
 import pytest
 
+from agents.benchmark import find_agents
 from agents.cli import main
+from agents.evaluation import TRANSMISSION_OF
 
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
               "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"}
@@ -141,6 +143,7 @@ def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
 def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
     code = main(["benchmark", "--quick", "--out", str(tmp_path)])
     assert code == 0
+    n_agents = {drv: sum(TRANSMISSION_OF[e] == drv for _, e, _ in find_agents()) for drv in ("cvt-tc", "cvpst")}
     res = json.loads((tmp_path / "results.json").read_text())
     rows = res["rows"]
     for drv in ("cvt-tc", "cvpst"):
@@ -148,15 +151,19 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             floor = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle and r["policy"] == "dp-floor"]
             assert len(floor) == 1
             others = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
-                      and r["policy"] not in ("dp-floor", "dp-optimal")]
-            assert len(others) == 4
+                      and r["policy"] not in ("dp-floor", "dp-optimal") and not r["policy"].startswith("agent:")]
+            assert len(others) == 5  # four rule-based baselines and ool-economy through the speed servo
             assert all(r["fuel_g"] >= floor[0]["fuel_g"] for r in others)
+            agents = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
+                      and r["policy"].startswith("agent:")]
+            assert len(agents) == n_agents[drv] >= 1
     assert {r["policy"] for r in rows} >= {"shift-map", "ideal"}
     md = (tmp_path / "scoreboard.md").read_text()
     assert "| cvt-tc | ool-economy |" in md and "| cvpst | dp-floor |" in md
     assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,cycle,fuel_l_per_100km")
     assert (tmp_path / "scoreboard.png").stat().st_size > 10_000
-    assert len(list(tmp_path.glob("ops_*.png"))) == 8
+    # operating points of ool-economy, dp-optimal and every agent, per driveline and cycle
+    assert len(list(tmp_path.glob("ops_*.png"))) == 2 * (2 * 2 + sum(n_agents.values()))
 
 
 def test_evaluate_on_a_trace_beyond_the_powertrain_has_no_dp_gap(capsys):
