@@ -24,13 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from envs.env_config import EnvConfig
 from envs.physics import Cycle, Powertrain
 from envs.physics.backward import evaluate, launch_intervals
 from envs.physics.units import litres_per_100km
 
 Array = NDArray[np.float64]
 _STAGE_BATCH = 16
-PROTECTION_LOW_SPEED_RADPS = 900.0 * np.pi / 30.0  # = EnvConfig.protection_low_speed_radps
 
 
 @dataclass
@@ -132,7 +132,7 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     if n_grid < 20:
         raise ValueError(f"n_grid = {n_grid}: need at least 20 ratio points")
     t0 = time.perf_counter()
-    w_in_min = PROTECTION_LOW_SPEED_RADPS if min_input_speed_radps is None else min_input_speed_radps
+    w_in_min = EnvConfig().protection_low_speed_radps if min_input_speed_radps is None else min_input_speed_radps
     w_e_max = (pt.engine.max_speed_radps * (1.0 - 2.0 * pt.params.engine.rev_limiter_band_frac)
                if max_engine_speed_radps is None else max_engine_speed_radps)
     t = np.arange(0.0, cycle.duration_s + 1e-9, dt_s)

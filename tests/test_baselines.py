@@ -7,22 +7,12 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
+from agents.evaluation import run_episode
 from baselines.dp import DpReplayPolicy, solve_dp
 from baselines.rule_based import RULE_BASED, make_baseline
 from envs.physics import load_cycle
 
 ENV_IDS = ["cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0"]
-
-
-def _episode(env, policy, cycle, seed=0):
-    obs, _ = env.reset(seed=seed, options={"cycle": cycle})
-    state, start, done = None, True, False
-    while not done:
-        action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
-        start = False
-        obs, _, te, tr, info = env.step(action)
-        done = te or tr
-    return info
 
 
 @pytest.mark.parametrize("name", RULE_BASED)
@@ -84,7 +74,7 @@ def test_ool_economy_in_engine_speed_mode_holds_its_target(env_id):
         if te or tr:
             break
     assert len(errs) > 30 and np.median(errs) < 0.03, (len(errs), np.median(errs))
-    rate = _episode(gym.make(env_id), make_baseline("ool-economy", gym.make(env_id)), "ECE")
+    rate = run_episode(gym.make(env_id), make_baseline("ool-economy", gym.make(env_id)), "ECE")
     assert info["fuel_g"] == pytest.approx(rate["fuel_g"], rel=0.03)
 
 
@@ -100,9 +90,9 @@ def test_ool_residual_zero_action_is_the_economy_ool(env_id):
             return self.a, state
 
     res_env = gym.make(env_id, action_mode="ool_residual")
-    zero = _episode(res_env, Constant(0.0), "ECE")
+    zero = run_episode(res_env, Constant(0.0), "ECE")
     speed_env = gym.make(env_id, action_mode="engine_speed")
-    ool = _episode(speed_env, make_baseline("ool-economy", speed_env), "ECE")
+    ool = run_episode(speed_env, make_baseline("ool-economy", speed_env), "ECE")
     assert zero["fuel_g"] == pytest.approx(ool["fuel_g"], rel=1e-6)
     obs, _ = res_env.reset(seed=0, options={"cycle": "ECE"})
     pol = make_baseline("ool-economy", res_env)
@@ -110,7 +100,7 @@ def test_ool_residual_zero_action_is_the_economy_ool(env_id):
         a, _ = pol.predict(obs)
         assert abs(float(a[0])) < 0.05
         obs, *_ = res_env.step(a)
-    assert _episode(res_env, Constant(1.0), "ECE")["fuel_g"] > 1.05 * zero["fuel_g"]
+    assert run_episode(res_env, Constant(1.0), "ECE")["fuel_g"] > 1.05 * zero["fuel_g"]
 
 
 @pytest.fixture(scope="module")
@@ -122,8 +112,8 @@ def dp_runs():
         u = env.unwrapped
         for cycle in ("ECE", "EUDC"):
             res = solve_dp(u.pt, load_cycle(cycle))
-            replay = _episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
-            base = {name: _episode(env, make_baseline(name, env), cycle) for name in RULE_BASED}
+            replay = run_episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
+            base = {name: run_episode(env, make_baseline(name, env), cycle) for name in RULE_BASED}
             out[(env_id, cycle)] = (res, replay, base)
     return out
 
@@ -155,8 +145,8 @@ def test_dp_replay_on_the_longer_cycles(key):
     env = gym.make(env_id)
     u = env.unwrapped
     res = solve_dp(u.pt, load_cycle(cycle))
-    replay = _episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
-    base = _episode(env, make_baseline("ool-economy", env), cycle)
+    replay = run_episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
+    base = run_episode(env, make_baseline("ool-economy", env), cycle)
     assert res.fuel_g <= base["fuel_g"]
     assert replay["fuel_g"] == pytest.approx(res.fuel_g, rel=0.02), key
 
