@@ -172,7 +172,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``s`` equals this env seeded ``s``.
 
     ## Version history
-    - v0: initial release.
+    - v0: initial release (package 0.1.0, not yet published). Still inside v0, before any release:
+      the speed action modes (``engine_speed``, ``ool_residual``) were added and the driver model
+      learnt partial lift-off on overrun; agents trained before that must be retrained.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
