@@ -136,9 +136,9 @@ def test_dp_replay_in_the_forward_env_reproduces_its_fuel(dp_runs, key):
     "key",
     [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET") if (e, c) != ("cvtgym/CVT-TC-v0", "HWFET")]
     + [pytest.param(("cvtgym/CVT-TC-v0", "HWFET"), marks=pytest.mark.xfail(
-        strict=True, reason="known gap: replay +2.01 % (requirement 2 %). The DP saws the ratio (fast drops "
-        "that hand engine-flywheel energy to the wheels through a slipping converter); the backward model "
-        "holds the converter speed ratio constant over an interval and prices that too cheaply"))],
+        strict=True, reason="known gap: replay +2.01 % (requirement 2 %). The DP saws the ratio (the engine "
+        "spun up on overrun, then its flywheel energy handed to the wheels); the backward model cuts the fuel "
+        "throughout, the forward driver holds a light pedal and brakes against the push"))],
 )
 def test_dp_replay_on_the_longer_cycles(key):
     env_id, cycle = key
