@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .benchmark import SERVO_LABEL
 from .evaluation import agent_env_kwargs, check_env_id, dp_solution, evaluate, make_policy, run_episode
 from .io import atomic_write_text
 
@@ -83,16 +84,17 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
     for env_id, runs in groups.items():
         per_seed = {int(m["seed"]): evaluate(str(r / "best" / "model.zip"), env_id, list(cycles)) for r, m in runs}
-        entry: dict[str, Any] = {"seeds": sorted(per_seed), "agent": {}, "ool-economy": {}, "dp-floor": {}}
         kwargs = agent_env_kwargs(str(runs[0][0] / "best" / "model.zip"))
         mode = kwargs.get("action_mode", "ratio_rate")
         own_mode: dict[str, Any] = {}
-        if mode != "ratio_rate":
+        entry: dict[str, Any] = {"seeds": sorted(per_seed), "agent": {}, "ool-economy": {}}
+        if mode != "ratio_rate":  # the OOL through the agents' own servo: the like-for-like reference
             import gymnasium as gym
 
             env = gym.make(env_id, **kwargs)
             own_mode = {c: run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c) for c in cycles}
-            entry[f"ool-economy ({mode})"] = {}
+            entry[SERVO_LABEL] = {}
+        entry["dp-floor"] = {}
         base = evaluate("baseline:ool-economy", env_id, list(cycles))
         for c in cycles:
             dp = dp_solution(env_id, c)
@@ -106,7 +108,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
                                        "gap_to_dp_frac": base[c]["gap_to_dp_frac"]}
             if own_mode:
                 m = own_mode[c]
-                entry[f"ool-economy ({mode})"][c] = {"fuel_l_per_100km": m["fuel_l_per_100km"],
+                entry[SERVO_LABEL][c] = {"fuel_l_per_100km": m["fuel_l_per_100km"],
                                                      "within_2kmh_frac": m["within_2kmh_frac"],
                                                      "gap_to_dp_frac": m["fuel_g"] / dp.fuel_g - 1.0}
             entry["dp-floor"][c] = {"fuel_l_per_100km": dp.fuel_l_per_100km, "within_2kmh_frac": 1.0,
