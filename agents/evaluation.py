@@ -24,6 +24,9 @@ from envs.cvt_env import CvtRatioEnv
 from envs.physics import load_cycle
 
 BASELINES = (*RULE_BASED, "dp-optimal")
+# env settings that change what an observation or an action means (a saved agent must match them)
+ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
+               "protection_low_speed_radps")
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v0": "cvt-tc", "cvtgym/CVPST-v0": "cvpst"}
 
 
@@ -74,8 +77,10 @@ def make_policy_env(env_id: str, spec: str) -> gym.Env:
 class SavedAgent:
     """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it.
 
-    When ``meta.json`` records the agent's ``env_kwargs``, the env must have those settings
-    (action mode, preview, control period ...): a mismatch is refused with the differing keys.
+    When ``meta.json`` records the agent's ``env_kwargs``, the env must agree on every setting
+    that changes what an observation or an action means (``ACTING_KEYS``: vehicle, periods,
+    preview, action mode, lock-up, control, protection); training-only settings (cycles,
+    randomisation, reward weights) may differ. A mismatch is refused with the differing keys.
     """
 
     def __init__(self, path: str | Path, env: gym.Env) -> None:
@@ -124,9 +129,9 @@ class SavedAgent:
             return
         from envs.env_config import env_config_from_mapping
 
-        want = dataclasses.asdict(dataclasses.replace(env_config_from_mapping(kwargs), randomize=False))
-        have = dataclasses.asdict(dataclasses.replace(unwrap_cvt_env(env).cfg, randomize=False))
-        diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in want if want[k] != have[k]]
+        want = dataclasses.asdict(env_config_from_mapping(kwargs))
+        have = dataclasses.asdict(unwrap_cvt_env(env).cfg)
+        diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in ACTING_KEYS if want[k] != have[k]]
         if diff:
             raise ValueError(f"model {str(path)!r} was trained in a different env: {'; '.join(diff)}")
 
