@@ -63,9 +63,14 @@ def agent_env_kwargs(spec: str) -> dict[str, Any]:
         data = json.loads(meta.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{meta}: corrupt JSON ({exc.msg} at line {exc.lineno})") from None
-    kwargs = data.get("env_kwargs") or {}
+    return _env_kwargs_of(data, meta)
+
+
+def _env_kwargs_of(meta: dict[str, Any], where: Path) -> dict[str, Any]:
+    """The validated ``env_kwargs`` of a parsed ``meta.json`` (domain randomisation excluded)."""
+    kwargs = meta.get("env_kwargs") or {}
     if not isinstance(kwargs, dict):
-        raise ValueError(f"{meta}: env_kwargs = {kwargs!r}; expected a mapping of env settings")
+        raise ValueError(f"{where}: env_kwargs = {kwargs!r}; expected a mapping of env settings")
     return {k: v for k, v in kwargs.items() if k != "randomize"}
 
 
@@ -124,7 +129,7 @@ class SavedAgent:
                              f"{self.model.observation_space.shape}, env gives {env.observation_space.shape}")
 
     def _check_env_settings(self, path: Path, env: gym.Env) -> None:
-        kwargs = {k: v for k, v in (self.meta.get("env_kwargs") or {}).items() if k != "randomize"}
+        kwargs = _env_kwargs_of(self.meta, path.parent / "meta.json")
         if not kwargs:
             return
         from envs.env_config import env_config_from_mapping

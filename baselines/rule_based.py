@@ -128,8 +128,10 @@ class RuleBasedPolicy:
         if self.action_mode in ("engine_speed", "ool_residual"):
             assert self.span is not None
             w_star = np.sum([wt * w for wt, w, _ in terms], axis=0)
-            return speed_action(self.action_mode, w_star, self.span,
-                                ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"]))
+            # the residual's base is the OOL target the env computes; engine_speed needs none
+            base = (ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"])
+                    if self.action_mode == "ool_residual" else w_star)
+            return speed_action(self.action_mode, w_star, self.span, base)
         rate = np.sum([wt * ratio_rate_for_engine_speed(self.pt, s, w, self.params.gain_ps, feedback=fb)
                        for wt, w, fb in terms], axis=0)
         return rate / self.pt.unit.ratio_rate_limit_ps

@@ -105,6 +105,9 @@ class TaskCore:
         self.episode_distance_m = np.zeros(n)
         self.lock_cmd = np.zeros(n, dtype=bool)
         self._w_base = np.zeros(n)
+        # fixed per car and config; read every substep by the speed action modes
+        self._speed_span = (float(cfg.protection_low_speed_radps),
+                            float(pt.engine.max_power_speed_radps(np.ones(1))[0]))
 
     # ------------------------------------------------------------------ reset
     def _zero_metrics(self, mask: BoolArray) -> None:
@@ -218,8 +221,7 @@ class TaskCore:
     def engine_speed_span(self) -> tuple[float, float]:
         """Input-shaft speeds (rad/s) that ``action_mode="engine_speed"`` maps -1 and +1 to: the
         protection floor and the engine's full-load maximum-power speed."""
-        top = float(self.pt.engine.max_power_speed_radps(np.ones(1))[0])
-        return float(self.cfg.protection_low_speed_radps), top
+        return self._speed_span
 
     def _protect(self, rate: Array) -> tuple[Array, BoolArray]:
         """Transmission-controller protection: keep the engine below the rev limiter and the
