@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .data import shift_schedule_data
 from .driveline import DrivelineState, Powertrain, StepOutputs
 from .interp import clamp
-from .road import total_road_force_n
 
 Array = NDArray[np.float64]
 
@@ -39,15 +39,19 @@ class DriverParams:
     nominal_eff: float = 0.85  # driveline efficiency assumed by the feedforward
     standstill_hold_mps2: float = 2.0  # brake held at rest, as a deceleration of M_eff
 
+    @property
+    def tab(self) -> K.DriverTab:
+        return K.DriverTab(kp=self.kp_per_s, ki=self.ki_per_s2, integral_limit=self.integral_limit_mps_s,
+                           preview=self.preview_s, nominal_eff=self.nominal_eff,
+                           standstill_hold=self.standstill_hold_mps2)
+
+_f64 = K.as_f64
+
 
 def demanded_force_n(pt: Powertrain, state: DrivelineState, v_ref: Array, a_ref: Array) -> Array:
     """Tractive force the reference asks for: ``M_eff a_ref + F_road(v_ref)`` (N)."""
-    vp = pt.params.vehicle
-    m_eff = vp.rotating_mass_factor * state.mass_kg
-    f_road = total_road_force_n(v_ref, vp, mass_kg=state.mass_kg, grade_pct=state.grade_pct,
-                                wind_mps=state.wind_mps, drag_coeff=state.drag_coeff)
-    # no tractive demand while the reference stands still
-    return np.where((v_ref <= 0.0) & (a_ref <= 0.0), -1.0, m_eff * a_ref + f_road)
+    n = state.n
+    return K.demanded_force_batch(pt.tab, state.arrays(), _f64(v_ref, n), _f64(a_ref, n))
 
 
 class DriverModel:
@@ -78,38 +82,13 @@ class DriverModel:
         Returns:
             (pedal in [0, 1], brake force N >= 0, demanded force N) each shape (n,).
         """
-        p, pt = self.params, self.pt
-        vp = pt.params.vehicle
-        a_ref = (v_ref_ahead - v_ref) / p.preview_s
-        err = v_ref - state.v_mps
-        self.integral = clamp(self.integral + err * dt, -p.integral_limit_mps_s, p.integral_limit_mps_s)
-        m_eff = vp.rotating_mass_factor * state.mass_kg
-        f_ff = demanded_force_n(pt, state, v_ref, a_ref)
-        f_cmd = f_ff + m_eff * (p.kp_per_s * err + p.ki_per_s2 * self.integral)
-        stopped = (v_ref <= 0.0) & (v_ref_ahead <= 0.0)
-        # hold the car against converter creep while the reference stands still
-        f_cmd = np.where(stopped, np.minimum(f_cmd, -p.standstill_hold_mps2 * m_eff), f_cmd)
-
-        big_r = pt.overall_ratio(state)
-        w_e = state.engine_speed_radps
-        tr = np.ones_like(w_e)
-        if pt.tc is not None and last is not None:
-            tr = np.where(state.locked, 1.0, pt.tc.torque_ratio(np.minimum(last.speed_ratio, 1.0)))
-        # engine torque for the force asked; when less braking is asked than the closed-throttle
-        # engine gives, the driver holds a light pedal (partial lift-off) instead of releasing it
-        # and braking, as the backward evaluator's "gentle coast" assumes
-        t_wheel = np.where(f_cmd > 0.0, f_cmd / p.nominal_eff, f_cmd * p.nominal_eff) * vp.wheel_radius_m
-        t_e_req = t_wheel / (big_r * tr) + pt.engine.accessory_torque_nm(w_e)
-        # the light pedal only while on overrun (above the fuel cut-off speed); nearer idle the
-        # pedal comes fully up, so a launch clutch opens and the governor takes the engine
-        overrun = w_e > pt.engine.params.fuel_cutoff_speed_radps
-        pedal = np.where((f_cmd > 0.0) | overrun, pt.engine.throttle_for_torque(t_e_req, w_e), 0.0)
-        # with the pedal up the driver brakes for what the drivetrain does not already do: more
-        # against what it still pushes (converter creep, an idling engine behind a slipping
-        # clutch), less by what engine braking through the coupling already gives
-        drivetrain = np.zeros_like(f_cmd) if last is None else last.wheel_force_n
-        brake = np.where(f_cmd > 0.0, 0.0, np.maximum(-f_cmd + drivetrain, 0.0))
-        return pedal, brake, f_ff
+        n = state.n
+        zeros = np.zeros(n)
+        has_last = last is not None
+        sr = last.speed_ratio if last is not None else zeros
+        fw = last.wheel_force_n if last is not None else zeros
+        return K.driver_act_batch(self.pt.tab, self.params.tab, state.arrays(), self.integral, _f64(v_ref, n),
+                                  _f64(v_ref_ahead, n), float(dt), has_last, _f64(sr, n), _f64(fw, n))
 
 
 # ---------------------------------------------------------------------- ratio controllers
@@ -134,21 +113,12 @@ def ratio_rate_for_engine_speed(pt: Powertrain, state: DrivelineState, w_target:
     span (at launch the converter slips and ``R*`` saturates at the low limit). The step clips
     the rate to the hydraulic limit.
     """
-    unit = pt.unit
-    r_tx = unit.overall_ratio(state.variator_ratio, state.gear)
-    lo, hi = unit.overall_ratio_span
-    if feedback == "engine":
-        w_fb = state.engine_speed_radps
-    else:
-        vp = pt.params.vehicle
-        w_fb = r_tx * vp.final_drive_ratio * state.v_mps / vp.wheel_radius_m
-    r_star = clamp(r_tx * w_target / np.maximum(w_fb, 1e-3), lo, hi)
-    dr = gain_ps * (r_star - r_tx)
-    if accel_mps2 is not None:
-        moving = (state.v_mps > 1.0) & (r_star > lo) & (r_star < hi)
-        dr = dr - np.where(moving, r_tx * accel_mps2 / np.maximum(state.v_mps, 1.0), 0.0)
-    dr_di = np.maximum(unit.ratio_derivative(state.variator_ratio, state.gear), 1e-6)
-    return dr / dr_di
+    if feedback not in ("engine", "input"):
+        raise ValueError(f"feedback = {feedback!r}; valid: engine, input")
+    n = state.n
+    acc = np.zeros(n) if accel_mps2 is None else _f64(accel_mps2, n)
+    return K.rate_for_speed_batch(pt.tab, state.arrays(), _f64(w_target, n), float(gain_ps), acc,
+                                  accel_mps2 is not None, feedback == "input")
 
 
 def ool_economy_rate(pt: Powertrain, state: DrivelineState, demand_power_w: Array,
@@ -171,16 +141,18 @@ def ool_economy_target_radps(pt: Powertrain, state: DrivelineState, v_ref: Array
     """The economy OOL's input-shaft speed target for a car following ``v_ref`` (m/s) with the
     reference slope ``a_ref`` (m/s^2): the wheel power ``F_dem max(v_ref, v)`` put through
     :func:`ool_economy_speed_radps`."""
-    p_dem = demanded_force_n(pt, state, v_ref, a_ref) * np.maximum(v_ref, state.v_mps)
-    return ool_economy_speed_radps(pt, p_dem, params)
+    p = params or RatioControlParams()
+    n = state.n
+    return K.ool_target_batch(pt.tab, pt.engine.lines, state.arrays(), _f64(v_ref, n), _f64(a_ref, n),
+                              float(p.economy_min_speed_radps), DriverParams().nominal_eff)
 
 
 def ool_economy_speed_radps(pt: Powertrain, demand_power_w: Array, params: RatioControlParams | None = None) -> Array:
     """The economy OOL's target speed for wheel power ``demand_power_w`` (see
     :func:`ool_economy_rate`)."""
     p = params or RatioControlParams()
-    p_engine = np.maximum(demand_power_w, 0.0) / DriverParams().nominal_eff
-    return np.maximum(pt.engine.economy_speed_radps(p_engine), p.economy_min_speed_radps)
+    return K.vmap(K.ool_speed, pt.engine.lines, demand_power_w, p.economy_min_speed_radps,
+                  DriverParams().nominal_eff)
 
 
 def ool_performance_rate(pt: Powertrain, state: DrivelineState, pedal: Array,

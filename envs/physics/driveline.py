@@ -45,10 +45,10 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .engine import EngineModel
-from .interp import clamp
 from .params import PowertrainParams
-from .road import road_forces_n
+from .road import vehicle_tab
 from .torque_converter import TorqueConverterModel
 from .transmissions import Automatic, BeltCvt, PowerSplitCvt
 
@@ -57,13 +57,12 @@ IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 TRANSMISSIONS = ("cvt-tc", "cvpst", "automatic")
-LOSS_TERMS = (
-    "accessories", "torque_converter", "clutch", "transmission", "final_drive", "brakes",
-    "aero", "rolling", "grade",
-)
-_ENERGY_TERMS = LOSS_TERMS + ("engine", "wheel_drive", "engine_drive")
-_ENGINE_SPEED_FD_RADPS = 0.5
-_NEWTON_ITERS = 2
+LOSS_TERMS = K.ENERGY_TERMS[:9]
+_ENERGY_TERMS = K.ENERGY_TERMS
+STATE_FIELDS = ("t_s", "v_mps", "x_m", "engine_speed_radps", "variator_ratio", "gear", "locked", "dwell_s", "fuel_g",
+                "mass_kg", "grade_pct", "wind_mps", "drag_coeff")
+
+_f64 = K.as_f64
 
 
 def _per_slot(value: Array | float | None, default: float, n: int) -> Array:
@@ -103,6 +102,10 @@ class DrivelineState:
     @property
     def n(self) -> int:
         return int(self.v_mps.shape[0])
+
+    def arrays(self) -> tuple:
+        """The per-slot arrays in :data:`STATE_FIELDS` order (what the compiled step updates in place)."""
+        return tuple(getattr(self, f) for f in STATE_FIELDS)
 
     def select(self, mask: BoolArray, other: DrivelineState) -> DrivelineState:
         """Slots where ``mask`` take ``other``'s values (used for resets)."""
@@ -230,6 +233,24 @@ class Powertrain:
         state.engine_speed_radps = np.maximum(state.engine_speed_radps, w_in)
         return state
 
+    @cached_property
+    def tab(self) -> K.PtTab:
+        """Every table and parameter of the powertrain as the compiled step reads them."""
+        tc = self.tc.tab if self.tc is not None else K.TcTab(
+            sr=np.array([0.0, 1.0]), cap=np.zeros(2), tr=np.ones(2), sr_c=np.array([1.0, 2.0]), cap_c=np.zeros(2),
+            tr_coast=1.0)
+        tcp, cp = self.params.torque_converter, self.params.cvpst
+        lockup = {"never": K.LOCK_NEVER, "schedule": K.LOCK_SCHEDULE, "agent": K.LOCK_AGENT}[self.lockup_mode]
+        return K.PtTab(
+            e=self.engine.tab, tc=tc, u=self.unit.tab, v=vehicle_tab(self.params.vehicle), has_tc=self.tc is not None,
+            lockup=lockup, lk_sr=tcp.lockup_speed_ratio, lk_vmin=tcp.lockup_min_speed_mps,
+            lk_cap=tcp.lockup_capacity_nm, cl_engage=cp.clutch_engage_speed_radps,
+            cl_release=cp.clutch_release_speed_radps, cl_full_idle=cp.clutch_full_speed_idle_radps,
+            cl_full_wot=cp.clutch_full_speed_wot_radps, cl_factor=cp.clutch_capacity_factor,
+            peak_torque=self.engine.peak_wot_torque_nm, j_e=self.engine_side_inertia_kgm2,
+            j_in=self.input_side_inertia_kgm2, span_lo=float(self.unit.overall_ratio_span[0]),
+            span_hi=float(self.unit.overall_ratio_span[1]))
+
     # ------------------------------------------------------------------ coupling
     def coupling_capacity_nm(self, pedal: Array, w_e: Array, w_in: Array, locked: BoolArray,
                              lock: BoolArray) -> Array:
@@ -249,192 +270,34 @@ class Powertrain:
         the clutch opens as the engine nears idle.
         Torque-converter lock-up clutch: its capacity when commanded, 0 otherwise.
         """
-        if self.transmission == "cvpst":
-            p = self.params.cvpst
-            w_full = p.clutch_full_speed_idle_radps + clamp(pedal, 0.0, 1.0) * (
-                p.clutch_full_speed_wot_radps - p.clutch_full_speed_idle_radps)
-            x = clamp((w_e - p.clutch_engage_speed_radps) / (w_full - p.clutch_engage_speed_radps), 0.0, 1.0)
-            w_close = p.clutch_engage_speed_radps + clamp(pedal, 0.0, 1.0) ** 2 * (
-                p.clutch_full_speed_wot_radps - p.clutch_engage_speed_radps)
-            x_in = np.where(pedal > 0.0, clamp(w_in / w_close, 0.0, 1.0), 0.0)
-            x = np.maximum(x, x_in)
-            hold = locked & (w_in > p.clutch_release_speed_radps)
-            return p.clutch_capacity_factor * self.engine.peak_wot_torque_nm * np.where(hold, 1.0, x**2)
-        return np.where(lock, self.params.torque_converter.lockup_capacity_nm, 0.0)
-
-    def lockup_command(self, state: DrivelineState, sr: Array, agent_cmd: BoolArray | None) -> BoolArray:
-        """Lock-up clutch command by mode: never / schedule (speed ratio and vehicle speed with
-        20 % speed hysteresis) / agent."""
-        n = state.n
-        mode = self.lockup_mode
-        if mode == "never":
-            return np.zeros(n, dtype=bool)
-        if mode == "agent":
-            return np.zeros(n, dtype=bool) if agent_cmd is None else np.asarray(agent_cmd, dtype=bool)
-        p = self.params.torque_converter
-        engage = (sr >= p.lockup_speed_ratio) & (state.v_mps >= p.lockup_min_speed_mps)
-        hold = state.locked & (state.v_mps >= 0.8 * p.lockup_min_speed_mps)
-        return engage | hold
+        shape, args = K.flat_args(pedal, w_e, w_in, locked, lock,
+                                  dtypes=(np.float64, np.float64, np.float64, np.bool_, np.bool_))
+        return K.coupling_capacity_map(self.tab, *args).reshape(shape)
 
     # ------------------------------------------------------------------ step
-    def _engine_net_torque(self, pedal: Array, w_e: Array, w_in: Array, t_slip: Array) -> Array:
-        """``T_e - T_acc - T_impeller - T_slip`` at engine speed ``w_e`` (slipping coupling)."""
-        t_e = self.engine.brake_torque_nm(pedal, w_e)
-        net = t_e - self.engine.accessory_torque_nm(w_e) - t_slip
-        if self.tc is not None:
-            t_imp, _, _ = self.tc.torques(w_e, w_in)
-            net = net - t_imp
-        return net
-
     def step(self, s: DrivelineState, inp: StepInputs, dt: float) -> tuple[DrivelineState, StepOutputs]:
         """Advance every slot by ``dt`` seconds. Pure: returns a new state.
+
+        The equations (module doc) are compiled in :func:`envs.physics.kernels.step_slot`.
+        Lock-up modes (``lockup``): never; schedule (speed ratio and vehicle speed, 20 % speed
+        hysteresis); agent (``inp.lock_cmd``).
 
         Args:
             s: state, fields of shape (n,).
             inp: inputs, fields of shape (n,).
             dt: step in seconds (the simulators use 0.01 to 0.05 s substeps).
         """
-        vp = self.params.vehicle
-        r_w, i_fd, eta_fd = vp.wheel_radius_m, vp.final_drive_ratio, vp.final_drive_eff
-        pedal = clamp(inp.pedal_frac, 0.0, 1.0)
-        f_b = np.maximum(inp.brake_force_n, 0.0)
-        var, gear, dwell = s.variator_ratio, s.gear, s.dwell_s + dt
-
-        # 1. ratio state: gear / step-up changes, then the rate-limited variator.
-        if self.transmission == "automatic":
-            assert isinstance(self.unit, Automatic)
-            want = s.gear if inp.gear_cmd is None else np.asarray(inp.gear_cmd, dtype=np.int64)
-            want = np.where(want < 0, gear, clamp(want, 0, self.n_gears - 1))
-            shift = (want != gear) & (dwell >= self.params.automatic.shift_min_dwell_s)
-            gear = np.where(shift, want, gear)
-            dwell = np.where(shift, 0.0, dwell)
-            var = self.unit.gear_ratios[gear]
-            var_new = var
-            rate = np.zeros_like(var)
-        else:
-            lim = self.unit.ratio_rate_limit_ps
-            rate_cmd = clamp(np.nan_to_num(inp.ratio_rate_ps), -lim, lim)
-            if isinstance(self.unit, PowerSplitCvt):
-                var, gear, switched = self.unit.shift_stepup(var, gear, rate_cmd, dwell)
-                dwell = np.where(switched, 0.0, dwell)
-            lo, hi = self.unit.variator_limits(gear)
-            var_new = clamp(var + rate_cmd * dt, lo, hi)
-            rate = (var_new - var) / dt
-        r_tx = self.unit.overall_ratio(var, gear)
-        r_tx_new = self.unit.overall_ratio(var_new, gear)
-        big_r = r_tx * i_fd
-        big_r_dot = (r_tx_new - r_tx) * i_fd / dt
-
-        # 2. coupling at the start of the step; the slip direction is held over the step.
-        v, w0, locked = s.v_mps, s.engine_speed_radps, s.locked
-        w_in = big_r * v / r_w
-        j_e, j_in = self.engine_side_inertia_kgm2, self.input_side_inertia_kgm2
-        lock_cmd = np.zeros_like(locked)
-        if self.tc is not None:
-            lock_cmd = self.lockup_command(s, w_in / np.maximum(w0, 1e-6), inp.lock_cmd)
-        cap = self.coupling_capacity_nm(pedal, w0, w_in, locked, lock_cmd)
-        t_slip = cap * np.sign(w0 - w_in)
-
-        # 3. engine speed from backward Euler, G(w) = w - w0 - dt f(w) = 0, by Newton from w0
-        #    (stiff converter, idle governor and rev limiter); every engine and coupling torque
-        #    is then taken at that speed.
-        w_pred = w0.copy()
-        w_cap = 1.2 * self.engine.max_speed_radps
-        for _ in range(_NEWTON_ITERS):
-            net_a = self._engine_net_torque(pedal, w_pred, w_in, t_slip)
-            net_b = self._engine_net_torque(pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
-            dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
-            resid = w_pred - w0 - dt * net_a / j_e
-            w_pred = clamp(w_pred - resid / np.maximum(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
-        w_e = np.where(locked, w0, np.maximum(w_pred, 1.0))
-        u_eff, t_e, fuel = self.engine.operate(pedal, w_e)
-        t_acc = self.engine.accessory_torque_nm(w_e)
-        if self.tc is not None:
-            t_imp, t_tur, sr = self.tc.torques(w_e, w_in)
-        else:
-            t_imp = t_tur = np.zeros_like(v)
-            sr = w_in / np.maximum(w_e, 1e-6)
-        t_in = np.where(locked, t_e - t_acc, t_tur + t_slip)
-        j = np.where(locked, j_e + j_in, j_in)
-
-        # 4. vehicle: driveline equation (module doc), power-flow direction resolved after.
-        eta_tx = self.unit.efficiency(var, gear, w_in, t_in)
-        eta = eta_tx * eta_fd
-        aero, rolling, grade = road_forces_n(v, vp, mass_kg=s.mass_kg, grade_pct=s.grade_pct,
-                                             wind_mps=s.wind_mps, drag_coeff=s.drag_coeff)
-        m_eff = vp.rotating_mass_factor * s.mass_kg
-        f_res = aero + rolling + grade + f_b
-
-        def accel(e: Array) -> tuple[Array, Array]:
-            a = (e * big_r * t_in / r_w - e * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
-                m_eff + e * j * big_r**2 / r_w**2)
-            t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
-            return a, t_x
-
-        a_d, tx_d = accel(eta)
-        a_c, tx_c = accel(1.0 / eta)
-        a_n, tx_n = accel(np.ones_like(eta))
-        drive = tx_d >= 0.0
-        coast = ~drive & (tx_c <= 0.0)
-        a = np.where(drive, a_d, np.where(coast, a_c, a_n))
-        t_x = np.where(drive, tx_d, np.where(coast, tx_c, tx_n))
-        held = (v <= 0.0) & (a < 0.0)  # brakes / hill holder: no rolling back
-        a = np.where(held, 0.0, a)
-        t_x = np.where(held, t_in - j * big_r_dot * v / r_w, t_x)
-        v_new = np.maximum(v + a * dt, 0.0)
-        v_mid = 0.5 * (v + v_new)
-        w_in_new = r_tx_new * i_fd * v_new / r_w
-
-        # 5. engine speed: locked follows the shaft; slipping integrates with the torques above.
-        w_slip = np.maximum(w0 + dt * (t_e - t_acc - t_imp - t_slip) / j_e, 1.0)
-        closes = ~locked & (cap > 0.0) & ((w_slip - w_in_new) * (w0 - w_in) <= 0.0)
-        t_clutch_req = t_e - t_acc - t_imp - j_e * (w_in_new - w_in) / dt
-        opens = locked & (np.abs(t_clutch_req) > cap)
-        new_locked = np.where(locked, ~opens, closes)
-        w_e_new = np.where(locked | closes, w_in_new, w_slip)
-
-        # 6. energy audit at mid-step speeds (exact for the engine side by construction).
-        w_e_mid = 0.5 * (w0 + np.where(locked, w_in_new, w_slip))
-        w_in_mid = 0.5 * (w_in + w_in_new)
-        p_x = t_x * w_in_mid  # into the ratio unit
-        p_w = np.where(drive, eta * p_x, np.where(coast, p_x / eta, p_x))
-        tx_loss = np.where(drive, (1.0 - eta_tx) * p_x, np.where(coast, -p_w * eta_fd * (1.0 - eta_tx), 0.0))
-        fd_loss = np.where(drive, eta_tx * (1.0 - eta_fd) * p_x, np.where(coast, -p_w * (1.0 - eta_fd), 0.0))
-        slipping = ~locked
-        en = dict(s.energy_j)
-        p_engine = t_e * w_e_mid
-
-        def acc(key: str, power: Array) -> None:
-            en[key] = en[key] + power * dt
-
-        acc("engine", p_engine)
-        acc("accessories", t_acc * w_e_mid)
-        acc("torque_converter", np.where(slipping, t_imp * w_e_mid - t_tur * w_in_mid, 0.0))
-        # a clutch that closes within the step also dissipates the engine's speed jump
-        jump_j = np.where(closes, 0.5 * j_e * (w_slip**2 - w_in_new**2), 0.0)
-        acc("clutch", np.where(slipping, t_slip * (w_e_mid - w_in_mid), 0.0) + jump_j / dt)
-        acc("transmission", tx_loss)
-        acc("final_drive", fd_loss)
-        acc("brakes", f_b * v_mid)
-        acc("aero", aero * v_mid)
-        acc("rolling", rolling * v_mid)
-        acc("grade", grade * v_mid)
-        acc("wheel_drive", np.maximum(p_w, 0.0))
-        acc("engine_drive", np.maximum(p_engine - t_acc * w_e_mid, 0.0))
-
-        new = DrivelineState(
-            t_s=s.t_s + dt, v_mps=v_new, x_m=s.x_m + v_mid * dt, engine_speed_radps=w_e_new,
-            variator_ratio=var_new, gear=gear, locked=new_locked, dwell_s=dwell,
-            fuel_g=s.fuel_g + fuel * dt, mass_kg=s.mass_kg, grade_pct=s.grade_pct,
-            wind_mps=s.wind_mps, drag_coeff=s.drag_coeff, energy_j=en,
-        )
-        out = StepOutputs(
-            engine_torque_nm=t_e, effective_throttle_frac=u_eff, fuel_rate_gps=fuel, accel_mps2=a,
-            speed_ratio=np.where(locked, 1.0, sr), input_speed_radps=w_in, wheel_power_w=p_w,
-            wheel_force_n=np.where(drive, eta, np.where(coast, 1.0 / eta, 1.0)) * big_r * t_x / r_w,
-            transmission_input_power_w=p_x, ratio_rate_ps=rate,
-        )
-        return new, out
+        n = s.n
+        new = s.copy()
+        en = np.stack([new.energy_j[k] for k in _ENERGY_TERMS])
+        out = np.zeros((len(K.OUTPUT_FIELDS), n))
+        gear_cmd = np.full(n, -1, dtype=np.int64) if inp.gear_cmd is None else np.asarray(inp.gear_cmd, np.int64)
+        lock = np.zeros(n, dtype=bool) if inp.lock_cmd is None else np.asarray(inp.lock_cmd, dtype=bool)
+        K.step_batch(self.tab, new.arrays(), en, out, _f64(inp.pedal_frac, n), _f64(inp.brake_force_n, n),
+                     _f64(inp.ratio_rate_ps, n), np.broadcast_to(gear_cmd, (n,)).copy(),
+                     np.broadcast_to(lock, (n,)).copy(), float(dt))
+        new.energy_j = {k: en[i] for i, k in enumerate(_ENERGY_TERMS)}
+        return new, StepOutputs(*out)
 
     # ------------------------------------------------------------------ audit
     def kinetic_energy_j(self, s: DrivelineState) -> Array:

@@ -36,8 +36,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .data import engine_data
-from .interp import clamp, interp1, interp2
 from .params import EngineParams
 
 Array = NDArray[np.float64]
@@ -91,13 +91,34 @@ class EngineModel:
     def idle_speed_radps(self) -> float:
         return float(self.params.idle_speed_radps)
 
+    @cached_property
+    def tab(self) -> K.EngineTab:
+        """The map and parameters as the compiled kernels read them."""
+        p, d = self.params, self._d
+        sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
+        return K.EngineTab(
+            sg=sg, sg_uniform=K.is_uniform(sg), tg=tg, tg_uniform=K.is_uniform(tg), fm=np.ascontiguousarray(fm),
+            fm0=np.ascontiguousarray(fm[:, 0]), willans=self._willans_slope_gpspnm,
+            wot=np.asarray(d["wot_torque_nm"], dtype=np.float64), ct=np.asarray(d["ct_torque_nm"], dtype=np.float64),
+            idle=float(p.idle_speed_radps), gov_gain=float(p.idle_governor_gain_per_radps),
+            max_speed=self.max_speed_radps, limiter_band=float(p.rev_limiter_band_frac) * self.max_speed_radps,
+            cutoff=float(p.fuel_cutoff_speed_radps), acc0=float(p.accessory_torque_nm),
+            acc1=float(p.accessory_torque_slope_nmpradps))
+
+    @cached_property
+    def lines(self) -> K.LinesTab:
+        """The economy line and the maximum-power table as the compiled controllers read them."""
+        line = self.economy_line
+        us, best = self._max_power_table
+        return K.LinesTab(econ_power=line["power_w"], econ_speed=line["speed_radps"], mp_throttle=us, mp_speed=best)
+
     def wot_torque_nm(self, w_radps: Array) -> Array:
         """Wide-open-throttle torque, shape of ``w_radps``."""
-        return interp1(w_radps, self.speed_grid_radps, self._d["wot_torque_nm"])
+        return K.vmap(K.wot_torque, self.tab, w_radps)
 
     def ct_torque_nm(self, w_radps: Array) -> Array:
         """Closed-throttle (motoring, negative) torque."""
-        return interp1(w_radps, self.speed_grid_radps, self._d["ct_torque_nm"])
+        return K.vmap(K.ct_torque, self.tab, w_radps)
 
     @cached_property
     def peak_wot_torque_nm(self) -> float:
@@ -105,28 +126,19 @@ class EngineModel:
 
     def accessory_torque_nm(self, w_radps: Array) -> Array:
         """``T_acc = a0 + a1 * w`` (SPEC 1.2), zero when the engine stands still."""
-        p = self.params
-        return np.where(w_radps > 0.0, p.accessory_torque_nm + p.accessory_torque_slope_nmpradps * w_radps, 0.0)
+        return K.vmap(K.accessory_torque, self.tab, w_radps)
 
     def effective_throttle(self, u_pedal: Array, w_radps: Array) -> Array:
         """Throttle after the idle governor and the soft rev limiter, in [0, 1]."""
-        p = self.params
-        u_gov = clamp(p.idle_governor_gain_per_radps * (p.idle_speed_radps - w_radps), 0.0, 1.0)
-        u = np.maximum(clamp(u_pedal, 0.0, 1.0), u_gov)
-        band = p.rev_limiter_band_frac * self.max_speed_radps
-        fade = clamp((self.max_speed_radps - w_radps) / band, 0.0, 1.0)
-        return u * fade
+        return K.vmap(K.effective_throttle, self.tab, u_pedal, w_radps)
 
     def torque_nm(self, u: Array, w_radps: Array) -> Array:
         """Brake torque at effective throttle ``u`` (SPEC 1.2 throttle model)."""
-        t_ct = self.ct_torque_nm(w_radps)
-        return t_ct + u * (self.wot_torque_nm(w_radps) - t_ct)
+        return K.vmap(K.engine_torque, self.tab, u, w_radps)
 
     def throttle_for_torque(self, t_nm: Array, w_radps: Array) -> Array:
         """Inverse of :meth:`torque_nm`, clipped to [0, 1]."""
-        t_ct = self.ct_torque_nm(w_radps)
-        span = self.wot_torque_nm(w_radps) - t_ct
-        return clamp((t_nm - t_ct) / span, 0.0, 1.0)
+        return K.vmap(K.throttle_for_torque, self.tab, t_nm, w_radps)
 
     @cached_property
     def _willans_slope_gpspnm(self) -> Array:
@@ -137,27 +149,15 @@ class EngineModel:
         for i in range(fm.shape[0]):
             inside = tg <= max(wot[i], tg[1])
             slopes.append(np.polyfit(tg[inside], fm[i, inside], 1)[0])
-        return np.asarray(slopes)
+        return np.asarray(slopes, dtype=np.float64)
 
     def fuel_rate_gps(self, w_radps: Array, t_nm: Array) -> Array:
         """Fuel mass flow at brake torque ``t_nm`` without cut-off logic (see module doc)."""
-        sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
-        w = np.asarray(w_radps, dtype=np.float64)
-        t = np.asarray(t_nm, dtype=np.float64)
-        w_c = clamp(w, sg[0], sg[-1])
-        in_map = interp2(w_c, np.maximum(t, tg[0]), sg, tg, fm)
-        # Willans line below the lowest mapped torque (module doc).
-        f0 = interp1(w_c, sg, fm[:, 0])
-        slope = interp1(w_c, sg, self._willans_slope_gpspnm)
-        willans = f0 + slope * (t - tg[0])
-        fuel = np.where(t < tg[0], willans, in_map)
-        # Constant BSFC below the lowest mapped speed (fuel scales with speed).
-        fuel = fuel * np.where(w < sg[0], np.maximum(w, 0.0) / sg[0], 1.0)
-        return np.maximum(fuel, 0.0)
+        return K.vmap(K.fuel_rate, self.tab, w_radps, t_nm)
 
     def brake_torque_nm(self, u_pedal: Array, w_radps: Array) -> Array:
         """Brake torque at pedal ``u_pedal`` after governor and limiter (no fuel computed)."""
-        return self.torque_nm(self.effective_throttle(u_pedal, w_radps), w_radps)
+        return K.vmap(K.brake_torque, self.tab, u_pedal, w_radps)
 
     def operate(self, u_pedal: Array, w_radps: Array) -> tuple[Array, Array, Array]:
         """Engine at pedal ``u_pedal`` and speed ``w``.
@@ -165,12 +165,8 @@ class EngineModel:
         Returns:
             (effective throttle, brake torque N*m, fuel rate g/s), each shape (n,).
         """
-        u = self.effective_throttle(u_pedal, w_radps)
-        t = self.torque_nm(u, w_radps)
-        cut = (np.asarray(u_pedal) <= 0.0) & (u <= 0.0) & (w_radps > self.params.fuel_cutoff_speed_radps)
-        stalled = w_radps <= 0.0
-        fuel = np.where(cut | stalled, 0.0, self.fuel_rate_gps(w_radps, t))
-        return u, t, fuel
+        shape, (u, w) = K.flat_args(u_pedal, w_radps, dtypes=(np.float64, np.float64))
+        return tuple(a.reshape(shape) for a in K.engine_operate_map(self.tab, u, w))  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ operating lines
     @cached_property
@@ -207,8 +203,7 @@ class EngineModel:
 
     def economy_speed_radps(self, power_w: Array) -> Array:
         """Engine speed on the economy OOL for the given power (clamped to the line's ends)."""
-        line = self.economy_line
-        return interp1(power_w, line["power_w"], line["speed_radps"])
+        return K.vmap(K.economy_speed, self.lines, power_w)
 
     def min_fuel_rate_gps(self, power_w: Array) -> Array:
         """Least fuel rate that delivers ``power_w`` (the ideal car's engine); 0 for P <= 0."""
@@ -231,8 +226,7 @@ class EngineModel:
 
     def max_power_speed_radps(self, u: Array) -> Array:
         """Performance OOL: for throttle ``u``, the speed of maximum power (below the limiter)."""
-        us, best = self._max_power_table
-        return np.interp(np.asarray(u, dtype=np.float64), us, best)
+        return K.vmap(K.max_power_speed, self.lines, u)
 
     def bsfc_g_per_kwh(self, w_radps: Array, t_nm: Array) -> Array:
         """Brake-specific fuel consumption for plots (inf where T <= 0)."""

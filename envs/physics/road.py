@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .params import VehicleParams
-from .units import GRAVITY_MPS2
 
 Array = NDArray[np.float64]
 
@@ -36,18 +38,20 @@ def road_forces_n(
     Returns:
         (aero N, rolling N, grade N), each shape (n,).
     """
-    m = p.mass_kg if mass_kg is None else mass_kg
-    g_pct = p.grade_pct if grade_pct is None else grade_pct
-    wind = p.wind_mps if wind_mps is None else wind_mps
-    cd = p.drag_coeff if drag_coeff is None else drag_coeff
-    v_r = v_mps + wind
-    aero = 0.5 * p.air_density_kgpm3 * cd * p.frontal_area_m2 * v_r * np.abs(v_r)
-    theta = np.arctan(np.asarray(g_pct, dtype=np.float64) / 100.0)
-    weight = np.asarray(m, dtype=np.float64) * GRAVITY_MPS2
-    f_r = p.rolling_coeff_a + p.rolling_coeff_b_spm * v_mps
-    rolling = np.where(v_mps > 0.0, f_r * weight * np.cos(theta), 0.0)
-    grade = weight * np.sin(theta) * np.ones_like(v_mps)
-    return aero, rolling, grade
+    shape, args = K.flat_args(
+        v_mps, p.mass_kg if mass_kg is None else mass_kg, p.grade_pct if grade_pct is None else grade_pct,
+        p.wind_mps if wind_mps is None else wind_mps, p.drag_coeff if drag_coeff is None else drag_coeff,
+        dtypes=(np.float64,) * 5)
+    aero, rolling, grade = K.road_forces_map(vehicle_tab(p), *args)
+    return aero.reshape(shape), rolling.reshape(shape), grade.reshape(shape)
+
+
+@lru_cache(maxsize=64)
+def vehicle_tab(p: VehicleParams) -> K.VehTab:
+    """The vehicle parameters as the compiled kernels read them."""
+    return K.VehTab(r_w=p.wheel_radius_m, i_fd=p.final_drive_ratio, eta_fd=p.final_drive_eff,
+                    rot=p.rotating_mass_factor, rho=p.air_density_kgpm3, area=p.frontal_area_m2,
+                    roll_a=p.rolling_coeff_a, roll_b=p.rolling_coeff_b_spm, brake_decel=p.brake_max_decel_mps2)
 
 
 def total_road_force_n(

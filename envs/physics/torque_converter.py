@@ -27,6 +27,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .data import torque_converter_data
 from .params import TorqueConverterParams
 
@@ -72,18 +73,20 @@ class TorqueConverterModel:
     def coast_torque_ratio(self) -> float:
         return float(self._d["coast_torque_ratio"])
 
+    @cached_property
+    def tab(self) -> K.TcTab:
+        """The characteristic as the compiled kernels read it."""
+        sr_t, cap_t, tr_t = self._drive_table
+        sr_c, cap_c = self._coast_table
+        return K.TcTab(sr=sr_t, cap=cap_t, tr=tr_t, sr_c=sr_c, cap_c=cap_c, tr_coast=self.coast_torque_ratio)
+
     def torque_ratio(self, sr: Array) -> Array:
         """Drive-side torque ratio TR(SR) (SR <= 1)."""
-        sr_t, _, tr_t = self._drive_table
-        return np.interp(sr, sr_t, tr_t)
+        return K.vmap(K.tc_torque_ratio, self.tab, sr)
 
     def capacity(self, sr: Array) -> Array:
         """Signed capacity factor: ``T_impeller = capacity(SR) * w_impeller^2`` (N*m*s^2/rad^2)."""
-        sr_t, cap_t, _ = self._drive_table
-        sr_c, cap_c = self._coast_table
-        drive = np.interp(sr, sr_t, cap_t)
-        coast = -np.interp(sr, sr_c, cap_c)
-        return np.where(sr <= 1.0, drive, coast)
+        return K.vmap(K.tc_capacity, self.tab, sr)
 
     def torques(self, w_impeller_radps: Array, w_turbine_radps: Array) -> tuple[Array, Array, Array]:
         """Impeller and turbine torque for the given shaft speeds.
@@ -95,11 +98,8 @@ class TorqueConverterModel:
         Returns:
             (T_impeller N*m, T_turbine N*m, SR), each shape (n,).
         """
-        w_i = np.maximum(w_impeller_radps, 1e-6)
-        sr = np.maximum(w_turbine_radps, 0.0) / w_i
-        t_imp = self.capacity(sr) * w_i**2
-        tr = np.where(sr <= 1.0, self.torque_ratio(np.minimum(sr, 1.0)), self.coast_torque_ratio)
-        return t_imp, tr * t_imp, sr
+        shape, (wi, wt) = K.flat_args(w_impeller_radps, w_turbine_radps, dtypes=(np.float64, np.float64))
+        return tuple(a.reshape(shape) for a in K.tc_torques_map(self.tab, wi, wt))  # type: ignore[return-value]
 
     def speed_ratio_for_turbine_load(self, load_nm_s2: Array) -> Array:
         """Drive-side SR at which ``T_turbine / w_turbine^2`` equals ``load`` (inverse lookup).

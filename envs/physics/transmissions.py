@@ -22,52 +22,78 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
 from .data import cvt_efficiency_data
-from .interp import clamp, interp3
 from .params import AutomaticParams, CvpstParams, CvtParams
 
 Array = NDArray[np.float64]
+_NONE = np.zeros(2)
+
+
+def unit_tab(kind: int, rate_limit: float, **fields: Any) -> K.UnitTab:
+    """A :class:`~envs.physics.kernels.UnitTab` with the fields of the other kinds inert."""
+    base: dict[str, Any] = {
+        "ratio_min": 0.0, "ratio_max": 0.0, "eff_r": _NONE, "eff_r_uniform": True, "eff_w": _NONE,
+        "eff_w_uniform": True, "eff_t": _NONE, "eff_t_uniform": True, "eff": np.zeros((2, 2, 2)),
+        "sun_ring": 0.0, "countershaft": 1.0, "stepups": np.ones(1), "var_min": 0.0, "var_max": 0.0,
+        "overall_min": 0.0, "overall_max": 0.0, "stepup_eff": 1.0, "stepup_dwell": 0.0, "gears": np.ones(1),
+        "gearbox_eff": 1.0, "shift_dwell": 0.0,
+    }
+    base.update(fields)
+    return K.UnitTab(kind=kind, rate_limit=float(rate_limit), **base)
+
+
+class _Unit:
+    """The array methods every unit shares, over its compiled kernels (``tab``)."""
+
+    tab: K.UnitTab
+
+    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        return K.vmap(K.unit_ratio, self.tab, variator_ratio, gear, dtypes=(np.float64, np.int64))
+
+    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        """d R_tx / d (variator ratio)."""
+        return K.vmap(K.unit_ratio_derivative, self.tab, variator_ratio, gear, dtypes=(np.float64, np.int64))
+
+    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
+                   t_in_nm: Array) -> Array:
+        """Efficiency of the power flowing input -> output (module doc)."""
+        return K.vmap(K.unit_efficiency, self.tab, variator_ratio, gear, w_in_radps, t_in_nm,
+                      dtypes=(np.float64, np.int64, np.float64, np.float64))
+
+    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+        shape, (g,) = K.flat_args(gear, dtypes=(np.int64,))
+        lo, hi = K.variator_limits_map(self.tab, g)
+        return lo.reshape(shape), hi.reshape(shape)
+
+    @property
+    def ratio_rate_limit_ps(self) -> float:
+        return self.tab.rate_limit
 
 
 @dataclass(frozen=True)
-class BeltCvt:
+class BeltCvt(_Unit):
     params: CvtParams
 
     @cached_property
-    def _eff(self) -> dict:
+    def tab(self) -> K.UnitTab:  # type: ignore[override]
         d = cvt_efficiency_data(self.params.efficiency_map)
         eff = np.minimum(d["eff"] / self.params.efficiency_map_final_drive_eff, 1.0)
-        return {**d, "eff": eff}
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return variator_ratio
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        """d R_tx / d i_variator."""
-        return np.ones_like(variator_ratio)
+        p = self.params
+        return unit_tab(K.BELT, p.ratio_rate_limit_ps, ratio_min=p.ratio_min, ratio_max=p.ratio_max,
+                        eff_r=d["ratio"], eff_r_uniform=K.is_uniform(d["ratio"]), eff_w=d["speed_radps"],
+                        eff_w_uniform=K.is_uniform(d["speed_radps"]), eff_t=d["torque_nm"],
+                        eff_t_uniform=K.is_uniform(d["torque_nm"]), eff=np.ascontiguousarray(eff))
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, stage) that realise the overall ratio ``r_tx``."""
         r = np.asarray(r_tx, dtype=np.float64)
         return r, np.zeros(r.shape, dtype=np.int64)
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        d = self._eff
-        return interp3(variator_ratio, w_in_radps, np.abs(t_in_nm), d["ratio"], d["speed_radps"],
-                       d["torque_nm"], d["eff"])
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        n = np.shape(gear)
-        return np.full(n, self.params.ratio_min), np.full(n, self.params.ratio_max)
-
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return self.params.ratio_rate_limit_ps
 
     @property
     def overall_ratio_span(self) -> tuple[float, float]:
@@ -75,38 +101,28 @@ class BeltCvt:
 
 
 @dataclass(frozen=True)
-class PowerSplitCvt:
+class PowerSplitCvt(_Unit):
     params: CvpstParams
+
+    @cached_property
+    def tab(self) -> K.UnitTab:  # type: ignore[override]
+        p = self.params
+        return unit_tab(K.SPLIT, p.ratio_rate_limit_ps, sun_ring=p.sun_ring_ratio, countershaft=p.countershaft_ratio,
+                        stepups=np.asarray(p.stepup_ratios, dtype=np.float64), var_min=p.variator_ratio_min,
+                        var_max=p.variator_ratio_max, overall_min=p.overall_ratio_min,
+                        overall_max=p.overall_ratio_max, stepup_eff=p.stepup_eff, stepup_dwell=p.stepup_min_dwell_s)
 
     def split_ratio(self, variator_ratio: Array) -> Array:
         """``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` (SPEC 1.5; thesis)."""
-        p = self.params
-        return variator_ratio * (1.0 + p.sun_ring_ratio) / (variator_ratio * p.sun_ring_ratio + p.countershaft_ratio)
+        return K.vmap(K.split_ratio, self.tab, variator_ratio)
 
     def variator_for_split(self, split_ratio: Array) -> Array:
         """Inverse: ``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5)."""
-        p = self.params
-        return p.countershaft_ratio * split_ratio / ((1.0 + p.sun_ring_ratio) - split_ratio * p.sun_ring_ratio)
+        return K.vmap(K.variator_for_split, self.tab, split_ratio)
 
-    @cached_property
+    @property
     def stepups(self) -> Array:
-        return np.asarray(self.params.stepup_ratios, dtype=np.float64)
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return self.split_ratio(variator_ratio) * self.stepups[gear]
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        """d R_tx / d i_cvt = s_k (1 + i_g) i_cg / (i_cvt i_g + i_cg)^2."""
-        p = self.params
-        den = variator_ratio * p.sun_ring_ratio + p.countershaft_ratio
-        return self.stepups[gear] * (1.0 + p.sun_ring_ratio) * p.countershaft_ratio / den**2
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        """Thesis polynomial (percent) in variator ratio, clamped to [0.5, 2], times step-up eff."""
-        i = clamp(variator_ratio, 0.5, 2.0)
-        pct = np.where(i <= 1.0, -36.091 * i**2 + 69.84 * i + 59.47, -4.2592 * i**2 + 7.9364 * i + 89.54)
-        return pct / 100.0 * self.params.stepup_eff
+        return self.tab.stepups
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range
@@ -118,19 +134,6 @@ class PowerSplitCvt:
             r_switch = float(self.overall_ratio(lo_prev, np.array([k - 1]))[0])
             gear = np.where(r < r_switch, k, gear)
         return self.variator_for_split(r / self.stepups[gear]), gear
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        """Variator range in each step-up stage, narrowed by the overall span cap."""
-        p = self.params
-        s = self.stepups[gear]
-        lo = np.maximum(p.variator_ratio_min, self.variator_for_split(p.overall_ratio_min / s))
-        hi_split = np.minimum(p.overall_ratio_max / s, (1.0 + p.sun_ring_ratio) / p.sun_ring_ratio * 0.999)
-        hi = np.minimum(p.variator_ratio_max, self.variator_for_split(hi_split))
-        return lo, hi
-
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return self.params.ratio_rate_limit_ps
 
     @property
     def overall_ratio_span(self) -> tuple[float, float]:
@@ -151,51 +154,31 @@ class PowerSplitCvt:
         Returns:
             (new variator ratio, new stage, switched mask).
         """
-        lo, hi = self.variator_limits(gear)
-        ready = dwell_s >= self.params.stepup_min_dwell_s
-        top = self.stepups.size - 1
-        up = ready & (gear < top) & (variator_ratio <= lo + 1e-9) & (rate_ps < 0.0)
-        down = ready & (gear > 0) & (variator_ratio >= hi - 1e-9) & (rate_ps > 0.0)
-        new_gear = gear + up.astype(np.int64) - down.astype(np.int64)
-        switched = up | down
-        r_tx = self.overall_ratio(variator_ratio, gear)
-        target_split = r_tx / self.stepups[new_gear]
-        new_var = np.where(switched, self.variator_for_split(target_split), variator_ratio)
-        lo2, hi2 = self.variator_limits(new_gear)
-        return clamp(new_var, lo2, hi2), new_gear, switched
+        shape, args = K.flat_args(variator_ratio, gear, rate_ps, dwell_s,
+                                  dtypes=(np.float64, np.int64, np.float64, np.float64))
+        var, g, sw = K.shift_stepup_map(self.tab, *args)
+        return var.reshape(shape), g.reshape(shape), sw.reshape(shape)
 
 
 @dataclass(frozen=True)
-class Automatic:
+class Automatic(_Unit):
     params: AutomaticParams
 
     @cached_property
+    def tab(self) -> K.UnitTab:  # type: ignore[override]
+        p = self.params
+        return unit_tab(K.STEPPED, 0.0, gears=np.asarray(p.gear_ratios, dtype=np.float64),
+                        gearbox_eff=p.gearbox_eff, shift_dwell=p.shift_min_dwell_s)
+
+    @property
     def gear_ratios(self) -> Array:
-        return np.asarray(self.params.gear_ratios, dtype=np.float64)
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return self.gear_ratios[gear]
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return np.zeros_like(variator_ratio)
+        return self.tab.gears
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(gear ratio, gear) of the gear nearest to ``r_tx``."""
         r = np.asarray(r_tx, dtype=np.float64)
         gear = np.argmin(np.abs(r[..., None] - self.gear_ratios), axis=-1).astype(np.int64)
         return self.gear_ratios[gear], gear
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        return np.full(np.shape(variator_ratio), self.params.gearbox_eff)
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        r = self.gear_ratios[gear]
-        return r, r
-
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return 0.0
 
     @property
     def overall_ratio_span(self) -> tuple[float, float]:

@@ -1,0 +1,857 @@
+"""The compiled equations of the physics core (numba, ``nopython``; IEEE arithmetic, no fastmath).
+
+Every equation of the forward model is written once, here, as a function of one car (scalars in,
+scalars out) over read-only tables (:class:`typing.NamedTuple` of arrays and floats). Two kinds of
+caller use the same functions:
+
+* the batched forward step (:func:`step_batch`) and the env's control period
+  (``envs.task``), which loop over the slots of the batch-first state arrays in compiled code;
+* the numpy-facing component methods (``EngineModel.fuel_rate_gps`` and friends), used by the
+  backward evaluator, the DP, the rule-based controllers and the plots, which apply a kernel
+  element-wise to arrays of any shape through :func:`vmap`.
+
+The component modules (``engine``, ``torque_converter``, ``transmissions``, ``road``,
+``driveline``) document the models; this module holds their arithmetic. Compiled code is cached
+on disk (``cache=True``, in ``__pycache__``): the first import on a machine compiles (see the
+README's speed section for the cost), later processes load the cache.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from .units import GRAVITY_MPS2
+
+Array = NDArray[np.float64]
+
+JIT: dict[str, Any] = {"cache": True, "nogil": True}
+
+# unit kinds and lock-up modes (ints in the tables)
+BELT, SPLIT, STEPPED = 0, 1, 2
+LOCK_NEVER, LOCK_SCHEDULE, LOCK_AGENT = 0, 1, 2
+ENERGY_TERMS = ("accessories", "torque_converter", "clutch", "transmission", "final_drive", "brakes",
+                "aero", "rolling", "grade", "engine", "wheel_drive", "engine_drive")
+(E_ACC, E_TC, E_CLUTCH, E_TX, E_FD, E_BRAKES, E_AERO, E_ROLL, E_GRADE, E_ENGINE, E_WHEEL_DRIVE,
+ E_ENGINE_DRIVE) = range(len(ENERGY_TERMS))
+OUTPUT_FIELDS = ("engine_torque_nm", "effective_throttle_frac", "fuel_rate_gps", "accel_mps2", "speed_ratio",
+                 "input_speed_radps", "wheel_power_w", "wheel_force_n", "transmission_input_power_w",
+                 "ratio_rate_ps")
+(O_TE, O_THR, O_FUEL, O_ACC, O_SR, O_WIN, O_PW, O_FW, O_PX, O_RATE) = range(len(OUTPUT_FIELDS))
+_ENGINE_SPEED_FD_RADPS = 0.5
+_NEWTON_ITERS = 2
+
+
+# ---------------------------------------------------------------------- tables
+class EngineTab(NamedTuple):
+    sg: Array  # speed grid (rad/s)
+    sg_uniform: bool
+    tg: Array  # torque grid (N*m)
+    tg_uniform: bool
+    fm: Array  # fuel map (g/s), (speed, torque)
+    fm0: Array  # fuel at the lowest mapped torque, per grid speed
+    willans: Array  # Willans slope d(fuel)/d(torque), per grid speed
+    wot: Array
+    ct: Array
+    idle: float
+    gov_gain: float
+    max_speed: float
+    limiter_band: float  # rev_limiter_band_frac * max_speed
+    cutoff: float
+    acc0: float
+    acc1: float
+
+
+class LinesTab(NamedTuple):
+    """Operating lines derived from the map (engine.py computes them)."""
+
+    econ_power: Array
+    econ_speed: Array
+    mp_throttle: Array
+    mp_speed: Array
+
+
+class TcTab(NamedTuple):
+    sr: Array  # drive side: speed ratio grid
+    cap: Array  # capacity factor
+    tr: Array  # torque ratio
+    sr_c: Array  # coast side
+    cap_c: Array
+    tr_coast: float
+
+
+class UnitTab(NamedTuple):
+    kind: int  # BELT | SPLIT | STEPPED
+    rate_limit: float
+    ratio_min: float  # belt
+    ratio_max: float
+    eff_r: Array  # belt efficiency table (ratio, speed, |torque|)
+    eff_r_uniform: bool
+    eff_w: Array
+    eff_w_uniform: bool
+    eff_t: Array
+    eff_t_uniform: bool
+    eff: Array
+    sun_ring: float  # power split
+    countershaft: float
+    stepups: Array
+    var_min: float
+    var_max: float
+    overall_min: float
+    overall_max: float
+    stepup_eff: float
+    stepup_dwell: float
+    gears: Array  # automatic
+    gearbox_eff: float
+    shift_dwell: float
+
+
+class VehTab(NamedTuple):
+    r_w: float
+    i_fd: float
+    eta_fd: float
+    rot: float
+    rho: float
+    area: float
+    roll_a: float
+    roll_b: float
+    brake_decel: float
+
+
+class DriverTab(NamedTuple):
+    kp: float
+    ki: float
+    integral_limit: float
+    preview: float
+    nominal_eff: float
+    standstill_hold: float
+
+
+class PtTab(NamedTuple):
+    e: EngineTab
+    tc: TcTab
+    u: UnitTab
+    v: VehTab
+    has_tc: bool
+    lockup: int
+    lk_sr: float
+    lk_vmin: float
+    lk_cap: float
+    cl_engage: float
+    cl_release: float
+    cl_full_idle: float
+    cl_full_wot: float
+    cl_factor: float
+    peak_torque: float
+    j_e: float
+    j_in: float
+    span_lo: float  # overall transmission ratio span (final drive excluded)
+    span_hi: float
+
+
+def is_uniform(grid: Array) -> bool:
+    """A grid whose cells are all within 1e-9 of the mean step (cells found by arithmetic)."""
+    step = (grid[-1] - grid[0]) / (grid.size - 1)
+    d = np.diff(grid)
+    return bool(max(d.max() - step, step - d.min()) <= 1e-9 * abs(step))
+
+
+# ---------------------------------------------------------------------- lookups
+@njit(**JIT)
+def clampf(x: float, lo: float, hi: float) -> float:
+    """``min(max(x, lo), hi)`` with numpy's semantics (NaN passes through)."""
+    if x < lo:
+        x = lo
+    if x > hi:
+        x = hi
+    return x
+
+
+@njit(**JIT)
+def interp1(x: float, xp: Array, fp: Array) -> float:
+    """``np.interp`` for one point: piecewise linear on increasing ``xp``, ends held."""
+    n = xp.size
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    if x != x:
+        return x
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    return slope * (x - xp[lo]) + fp[lo]
+
+
+@njit(**JIT)
+def _cell(grid: Array, uniform: bool, q: float) -> tuple[int, float]:
+    """Cell index and clamped fractional position of ``q`` on ``grid``."""
+    n = grid.size
+    qc = clampf(q, grid[0], grid[n - 1])
+    if qc != qc:
+        return 0, qc
+    if uniform:
+        i = int((qc - grid[0]) / ((grid[n - 1] - grid[0]) / (n - 1)))
+    else:
+        lo, hi = 0, n  # searchsorted(side="right") - 1
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if grid[mid] <= qc:
+                lo = mid + 1
+            else:
+                hi = mid
+        i = lo - 1
+    if i < 0:
+        i = 0
+    if i > n - 2:
+        i = n - 2
+    return i, (qc - grid[i]) / (grid[i + 1] - grid[i])
+
+
+@njit(**JIT)
+def interp2(x: float, y: float, xg: Array, xu: bool, yg: Array, yu: bool, table: Array) -> float:
+    """Bilinear ``table[x, y]`` on a rectilinear grid, clamped at the edges."""
+    i, fx = _cell(xg, xu, x)
+    j, fy = _cell(yg, yu, y)
+    return ((table[i, j] * (1 - fx) + table[i + 1, j] * fx) * (1 - fy)
+            + (table[i, j + 1] * (1 - fx) + table[i + 1, j + 1] * fx) * fy)
+
+
+@njit(**JIT)
+def interp3(x: float, y: float, z: float, xg: Array, xu: bool, yg: Array, yu: bool, zg: Array, zu: bool,
+            table: Array) -> float:
+    """Trilinear ``table[x, y, z]`` on a rectilinear grid, clamped at the edges."""
+    i, fx = _cell(xg, xu, x)
+    j, fy = _cell(yg, yu, y)
+    k, fz = _cell(zg, zu, z)
+    out = 0.0
+    for di in range(2):
+        wx = fx if di == 1 else 1 - fx
+        for dj in range(2):
+            wy = fy if dj == 1 else 1 - fy
+            out += wx * wy * ((1 - fz) * table[i + di, j + dj, k] + fz * table[i + di, j + dj, k + 1])
+    return out
+
+
+# ---------------------------------------------------------------------- engine (engine.py)
+@njit(**JIT)
+def wot_torque(e: EngineTab, w: float) -> float:
+    return interp1(w, e.sg, e.wot)
+
+
+@njit(**JIT)
+def ct_torque(e: EngineTab, w: float) -> float:
+    return interp1(w, e.sg, e.ct)
+
+
+@njit(**JIT)
+def accessory_torque(e: EngineTab, w: float) -> float:
+    return e.acc0 + e.acc1 * w if w > 0.0 else 0.0
+
+
+@njit(**JIT)
+def effective_throttle(e: EngineTab, u_pedal: float, w: float) -> float:
+    u_gov = clampf(e.gov_gain * (e.idle - w), 0.0, 1.0)
+    u = max(clampf(u_pedal, 0.0, 1.0), u_gov)
+    return u * clampf((e.max_speed - w) / e.limiter_band, 0.0, 1.0)
+
+
+@njit(**JIT)
+def engine_torque(e: EngineTab, u: float, w: float) -> float:
+    t_ct = ct_torque(e, w)
+    return t_ct + u * (wot_torque(e, w) - t_ct)
+
+
+@njit(**JIT)
+def throttle_for_torque(e: EngineTab, t: float, w: float) -> float:
+    t_ct = ct_torque(e, w)
+    return clampf((t - t_ct) / (wot_torque(e, w) - t_ct), 0.0, 1.0)
+
+
+@njit(**JIT)
+def fuel_rate(e: EngineTab, w: float, t: float) -> float:
+    """Fuel rate without cut-off: map, Willans line below it, constant BSFC below its speeds."""
+    sg, tg = e.sg, e.tg
+    w_c = clampf(w, sg[0], sg[sg.size - 1])
+    if t < tg[0]:
+        fuel = interp1(w_c, sg, e.fm0) + interp1(w_c, sg, e.willans) * (t - tg[0])
+    else:
+        fuel = interp2(w_c, t, sg, e.sg_uniform, tg, e.tg_uniform, e.fm)
+    if w < sg[0]:
+        fuel = fuel * (max(w, 0.0) / sg[0])
+    return max(fuel, 0.0)
+
+
+@njit(**JIT)
+def brake_torque(e: EngineTab, u_pedal: float, w: float) -> float:
+    return engine_torque(e, effective_throttle(e, u_pedal, w), w)
+
+
+@njit(**JIT)
+def engine_operate(e: EngineTab, u_pedal: float, w: float) -> tuple[float, float, float]:
+    """(effective throttle, brake torque, fuel rate with overrun cut-off)."""
+    u = effective_throttle(e, u_pedal, w)
+    t = engine_torque(e, u, w)
+    cut = (u_pedal <= 0.0) and (u <= 0.0) and (w > e.cutoff)
+    fuel = 0.0 if (cut or w <= 0.0) else fuel_rate(e, w, t)
+    return u, t, fuel
+
+
+@njit(**JIT)
+def economy_speed(lines: LinesTab, power_w: float) -> float:
+    """Engine speed on the economy OOL for an engine power (ends held)."""
+    return interp1(power_w, lines.econ_power, lines.econ_speed)
+
+
+@njit(**JIT)
+def max_power_speed(lines: LinesTab, u: float) -> float:
+    """Performance OOL: speed of maximum power at throttle ``u``."""
+    return interp1(u, lines.mp_throttle, lines.mp_speed)
+
+
+# ---------------------------------------------------------------------- torque converter
+@njit(**JIT)
+def tc_capacity(c: TcTab, sr: float) -> float:
+    if sr <= 1.0:
+        return interp1(sr, c.sr, c.cap)
+    return -interp1(sr, c.sr_c, c.cap_c)
+
+
+@njit(**JIT)
+def tc_torque_ratio(c: TcTab, sr: float) -> float:
+    return interp1(sr, c.sr, c.tr)
+
+
+@njit(**JIT)
+def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, float]:
+    """(impeller torque, turbine torque, speed ratio)."""
+    w_i = max(w_imp, 1e-6)
+    sr = max(w_tur, 0.0) / w_i
+    t_imp = tc_capacity(c, sr) * w_i**2
+    tr = tc_torque_ratio(c, min(sr, 1.0)) if sr <= 1.0 else c.tr_coast
+    return t_imp, tr * t_imp, sr
+
+
+# ---------------------------------------------------------------------- ratio units
+@njit(**JIT)
+def split_ratio(u: UnitTab, var: float) -> float:
+    return var * (1.0 + u.sun_ring) / (var * u.sun_ring + u.countershaft)
+
+
+@njit(**JIT)
+def variator_for_split(u: UnitTab, split: float) -> float:
+    return u.countershaft * split / ((1.0 + u.sun_ring) - split * u.sun_ring)
+
+
+@njit(**JIT)
+def unit_ratio(u: UnitTab, var: float, gear: int) -> float:
+    """Overall transmission ratio ``R_tx`` (final drive excluded)."""
+    if u.kind == BELT:
+        return var
+    if u.kind == SPLIT:
+        return split_ratio(u, var) * u.stepups[gear]
+    return u.gears[gear]
+
+
+@njit(**JIT)
+def unit_ratio_derivative(u: UnitTab, var: float, gear: int) -> float:
+    """d R_tx / d (variator ratio)."""
+    if u.kind == BELT:
+        return 1.0
+    if u.kind == SPLIT:
+        den = var * u.sun_ring + u.countershaft
+        return u.stepups[gear] * (1.0 + u.sun_ring) * u.countershaft / den**2
+    return 0.0
+
+
+@njit(**JIT)
+def variator_limits(u: UnitTab, gear: int) -> tuple[float, float]:
+    if u.kind == BELT:
+        return u.ratio_min, u.ratio_max
+    if u.kind == SPLIT:
+        s = u.stepups[gear]
+        lo = max(u.var_min, variator_for_split(u, u.overall_min / s))
+        hi_split = min(u.overall_max / s, (1.0 + u.sun_ring) / u.sun_ring * 0.999)
+        return lo, min(u.var_max, variator_for_split(u, hi_split))
+    r = u.gears[gear]
+    return r, r
+
+
+@njit(**JIT)
+def unit_efficiency(u: UnitTab, var: float, gear: int, w_in: float, t_in: float) -> float:
+    if u.kind == BELT:
+        return interp3(var, w_in, abs(t_in), u.eff_r, u.eff_r_uniform, u.eff_w, u.eff_w_uniform,
+                       u.eff_t, u.eff_t_uniform, u.eff)
+    if u.kind == SPLIT:
+        i = clampf(var, 0.5, 2.0)
+        pct = -36.091 * i**2 + 69.84 * i + 59.47 if i <= 1.0 else -4.2592 * i**2 + 7.9364 * i + 89.54
+        return pct / 100.0 * u.stepup_eff
+    return u.gearbox_eff
+
+
+@njit(**JIT)
+def shift_stepup(u: UnitTab, var: float, gear: int, rate: float, dwell: float) -> tuple[float, int, bool]:
+    """CVPST step-up switch at the variator's ends, overall ratio continuous (transmissions.py)."""
+    lo, hi = variator_limits(u, gear)
+    ready = dwell >= u.stepup_dwell
+    top = u.stepups.size - 1
+    up = ready and gear < top and var <= lo + 1e-9 and rate < 0.0
+    down = ready and gear > 0 and var >= hi - 1e-9 and rate > 0.0
+    if not (up or down):
+        lo2, hi2 = variator_limits(u, gear)
+        return clampf(var, lo2, hi2), gear, False
+    new_gear = gear + 1 if up else gear - 1
+    new_var = variator_for_split(u, unit_ratio(u, var, gear) / u.stepups[new_gear])
+    lo2, hi2 = variator_limits(u, new_gear)
+    return clampf(new_var, lo2, hi2), new_gear, True
+
+
+# ---------------------------------------------------------------------- road (road.py)
+@njit(**JIT)
+def road_forces(v: VehTab, speed: float, mass: float, grade_pct: float, wind: float,
+                cd: float) -> tuple[float, float, float]:
+    """(aero, rolling, grade) resisting forces (N)."""
+    v_r = speed + wind
+    aero = 0.5 * v.rho * cd * v.area * v_r * abs(v_r)
+    theta = np.arctan(grade_pct / 100.0)
+    weight = mass * GRAVITY_MPS2
+    rolling = (v.roll_a + v.roll_b * speed) * weight * np.cos(theta) if speed > 0.0 else 0.0
+    return aero, rolling, weight * np.sin(theta)
+
+
+# ---------------------------------------------------------------------- coupling (driveline.py)
+@njit(**JIT)
+def coupling_capacity(p: PtTab, pedal: float, w_e: float, w_in: float, locked: bool, lock: bool) -> float:
+    if p.u.kind == SPLIT:
+        u = clampf(pedal, 0.0, 1.0)
+        w_full = p.cl_full_idle + u * (p.cl_full_wot - p.cl_full_idle)
+        x = clampf((w_e - p.cl_engage) / (w_full - p.cl_engage), 0.0, 1.0)
+        w_close = p.cl_engage + u**2 * (p.cl_full_wot - p.cl_engage)
+        x_in = clampf(w_in / w_close, 0.0, 1.0) if pedal > 0.0 else 0.0
+        x = max(x, x_in)
+        hold = locked and w_in > p.cl_release
+        return p.cl_factor * p.peak_torque * (1.0 if hold else x**2)
+    return p.lk_cap if lock else 0.0
+
+
+@njit(**JIT)
+def lockup_command(p: PtTab, v: float, locked: bool, sr: float, agent_cmd: bool) -> bool:
+    if p.lockup == LOCK_NEVER:
+        return False
+    if p.lockup == LOCK_AGENT:
+        return agent_cmd
+    engage = sr >= p.lk_sr and v >= p.lk_vmin
+    return engage or (locked and v >= 0.8 * p.lk_vmin)
+
+
+@njit(**JIT)
+def _engine_net_torque(p: PtTab, pedal: float, w_e: float, w_in: float, t_slip: float) -> float:
+    net = brake_torque(p.e, pedal, w_e) - accessory_torque(p.e, w_e) - t_slip
+    if p.has_tc:
+        net = net - tc_torques(p.tc, w_e, w_in)[0]
+    return net
+
+
+@njit(**JIT)
+def overall_ratio(p: PtTab, var: float, gear: int) -> float:
+    """``R = R_tx i_fd``."""
+    return unit_ratio(p.u, var, gear) * p.v.i_fd
+
+
+@njit(**JIT)
+def step_slot(p: PtTab, st: tuple, en: Array, out: Array, i: int, pedal_in: float, brake_in: float,
+              rate_in: float, gear_cmd: int, agent_lock: bool, dt: float) -> None:
+    """Advance slot ``i`` of the state ``st`` (t, v, x, w_e, var, gear, locked, dwell, fuel, mass,
+    grade, wind, cd), its energy ledger ``en`` (terms, n) and write its outputs ``out`` (fields, n),
+    in place. The equations are documented in driveline.py."""
+    t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_a, mass_a, grade_a, wind_a, cd_a = st
+    u, vp = p.u, p.v
+    r_w, i_fd, eta_fd = vp.r_w, vp.i_fd, vp.eta_fd
+    pedal = clampf(pedal_in, 0.0, 1.0)
+    f_b = max(brake_in, 0.0)
+    var = var_a[i]
+    gear = gear_a[i]
+    dwell = dwell_a[i] + dt
+
+    # 1. ratio state
+    if u.kind == STEPPED:
+        want = gear if gear_cmd < 0 else min(max(gear_cmd, 0), u.gears.size - 1)
+        if want != gear and dwell >= u.shift_dwell:
+            gear = want
+            dwell = 0.0
+        var = u.gears[gear]
+        var_new = var
+        rate = 0.0
+    else:
+        lim = u.rate_limit
+        rate_cmd = clampf(rate_in if rate_in == rate_in else 0.0, -lim, lim)
+        if u.kind == SPLIT:
+            var, gear, switched = shift_stepup(u, var, gear, rate_cmd, dwell)
+            if switched:
+                dwell = 0.0
+        lo, hi = variator_limits(u, gear)
+        var_new = clampf(var + rate_cmd * dt, lo, hi)
+        rate = (var_new - var) / dt
+    r_tx = unit_ratio(u, var, gear)
+    r_tx_new = unit_ratio(u, var_new, gear)
+    big_r = r_tx * i_fd
+    big_r_dot = (r_tx_new - r_tx) * i_fd / dt
+
+    # 2. coupling at the start of the step
+    v = v_mps[i]
+    w0 = w_eng[i]
+    locked = locked_a[i]
+    w_in = big_r * v / r_w
+    j_e, j_in = p.j_e, p.j_in
+    lock_cmd = False
+    if p.has_tc:
+        lock_cmd = lockup_command(p, v, locked, w_in / max(w0, 1e-6), agent_lock)
+    cap = coupling_capacity(p, pedal, w0, w_in, locked, lock_cmd)
+    t_slip = cap * np.sign(w0 - w_in)
+
+    # 3. engine speed by backward Euler, Newton from w0
+    w_pred = w0
+    w_cap = 1.2 * p.e.max_speed
+    for _ in range(_NEWTON_ITERS):
+        net_a = _engine_net_torque(p, pedal, w_pred, w_in, t_slip)
+        net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
+        dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
+        resid = w_pred - w0 - dt * net_a / j_e
+        w_pred = clampf(w_pred - resid / max(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
+    w_e = w0 if locked else max(w_pred, 1.0)
+    u_eff, t_e, fuel = engine_operate(p.e, pedal, w_e)
+    t_acc = accessory_torque(p.e, w_e)
+    if p.has_tc:
+        t_imp, t_tur, sr = tc_torques(p.tc, w_e, w_in)
+    else:
+        t_imp = t_tur = 0.0
+        sr = w_in / max(w_e, 1e-6)
+    t_in = t_e - t_acc if locked else t_tur + t_slip
+    j = j_e + j_in if locked else j_in
+
+    # 4. vehicle: driveline equation, power-flow direction resolved after
+    eta_tx = unit_efficiency(u, var, gear, w_in, t_in)
+    eta = eta_tx * eta_fd
+    aero, rolling, grade = road_forces(vp, v, mass_a[i], grade_a[i], wind_a[i], cd_a[i])
+    m_eff = vp.rot * mass_a[i]
+    f_res = aero + rolling + grade + f_b
+    a = 0.0
+    t_x = 0.0
+    drive = False
+    coast = False
+    for mode in range(3):  # drive (eta), coast (1 / eta), neither (1)
+        k_eta = eta if mode == 0 else (1.0 / eta if mode == 1 else 1.0)
+        a = (k_eta * big_r * t_in / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
+            m_eff + k_eta * j * big_r**2 / r_w**2)
+        t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
+        if mode == 0 and t_x >= 0.0:
+            drive = True
+            break
+        if mode == 1 and t_x <= 0.0:
+            coast = True
+            break
+    if v <= 0.0 and a < 0.0:  # brakes / hill holder: no rolling back
+        a = 0.0
+        t_x = t_in - j * big_r_dot * v / r_w
+    v_new = max(v + a * dt, 0.0)
+    v_mid = 0.5 * (v + v_new)
+    w_in_new = r_tx_new * i_fd * v_new / r_w
+
+    # 5. engine speed and coupling state
+    w_slip = max(w0 + dt * (t_e - t_acc - t_imp - t_slip) / j_e, 1.0)
+    closes = (not locked) and cap > 0.0 and (w_slip - w_in_new) * (w0 - w_in) <= 0.0
+    opens = locked and abs(t_e - t_acc - t_imp - j_e * (w_in_new - w_in) / dt) > cap
+    new_locked = (not opens) if locked else closes
+    w_e_new = w_in_new if (locked or closes) else w_slip
+
+    # 6. energy audit at mid-step speeds
+    w_e_mid = 0.5 * (w0 + (w_in_new if locked else w_slip))
+    w_in_mid = 0.5 * (w_in + w_in_new)
+    p_x = t_x * w_in_mid
+    if drive:
+        p_w = eta * p_x
+        tx_loss = (1.0 - eta_tx) * p_x
+        fd_loss = eta_tx * (1.0 - eta_fd) * p_x
+        k_w = eta
+    elif coast:
+        p_w = p_x / eta
+        tx_loss = -p_w * eta_fd * (1.0 - eta_tx)
+        fd_loss = -p_w * (1.0 - eta_fd)
+        k_w = 1.0 / eta
+    else:
+        p_w = p_x
+        tx_loss = 0.0
+        fd_loss = 0.0
+        k_w = 1.0
+    p_engine = t_e * w_e_mid
+    en[E_ENGINE, i] += p_engine * dt
+    en[E_ACC, i] += t_acc * w_e_mid * dt
+    en[E_TC, i] += ((t_imp * w_e_mid - t_tur * w_in_mid) if not locked else 0.0) * dt
+    jump = 0.5 * j_e * (w_slip**2 - w_in_new**2) if closes else 0.0
+    en[E_CLUTCH, i] += ((t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) + jump / dt) * dt
+    en[E_TX, i] += tx_loss * dt
+    en[E_FD, i] += fd_loss * dt
+    en[E_BRAKES, i] += f_b * v_mid * dt
+    en[E_AERO, i] += aero * v_mid * dt
+    en[E_ROLL, i] += rolling * v_mid * dt
+    en[E_GRADE, i] += grade * v_mid * dt
+    en[E_WHEEL_DRIVE, i] += max(p_w, 0.0) * dt
+    en[E_ENGINE_DRIVE, i] += max(p_engine - t_acc * w_e_mid, 0.0) * dt
+
+    t_s[i] = t_s[i] + dt
+    v_mps[i] = v_new
+    x_m[i] = x_m[i] + v_mid * dt
+    w_eng[i] = w_e_new
+    var_a[i] = var_new
+    gear_a[i] = gear
+    locked_a[i] = new_locked
+    dwell_a[i] = dwell
+    fuel_a[i] = fuel_a[i] + fuel * dt
+    out[O_TE, i] = t_e
+    out[O_THR, i] = u_eff
+    out[O_FUEL, i] = fuel
+    out[O_ACC, i] = a
+    out[O_SR, i] = 1.0 if locked else sr
+    out[O_WIN, i] = w_in
+    out[O_PW, i] = p_w
+    out[O_FW, i] = k_w * big_r * t_x / r_w
+    out[O_PX, i] = p_x
+    out[O_RATE, i] = rate
+
+
+@njit(**JIT)
+def step_batch(p: PtTab, st: tuple, en: Array, out: Array, pedal: Array, brake: Array, rate: Array,
+               gear_cmd: NDArray[np.int64], lock: NDArray[np.bool_], dt: float) -> None:
+    """:func:`step_slot` for every slot."""
+    for i in range(pedal.size):
+        step_slot(p, st, en, out, i, pedal[i], brake[i], rate[i], gear_cmd[i], lock[i], dt)
+
+
+# ---------------------------------------------------------------------- driver and ratio controllers (control.py)
+@njit(**JIT)
+def demanded_force(p: PtTab, mass: float, grade: float, wind: float, cd: float, v_ref: float,
+                   a_ref: float) -> float:
+    """``M_eff a_ref + F_road(v_ref)``; -1 N (no tractive demand) while the reference stands still."""
+    if v_ref <= 0.0 and a_ref <= 0.0:
+        return -1.0
+    aero, rolling, grade_f = road_forces(p.v, v_ref, mass, grade, wind, cd)
+    return p.v.rot * mass * a_ref + (aero + rolling + grade_f)
+
+
+@njit(**JIT)
+def driver_act(p: PtTab, d: DriverTab, st: tuple, i: int, integral: float, v_ref: float, v_ahead: float,
+               dt: float, has_last: bool, last_sr: float, last_fw: float) -> tuple[float, float, float, float]:
+    """(pedal, brake force, feedforward force, new integrator) of slot ``i`` (control.py)."""
+    mass, grade, wind, cd = st[9][i], st[10][i], st[11][i], st[12][i]
+    v, w_e, locked = st[1][i], st[3][i], st[6][i]
+    a_ref = (v_ahead - v_ref) / d.preview
+    err = v_ref - v
+    integ = clampf(integral + err * dt, -d.integral_limit, d.integral_limit)
+    m_eff = p.v.rot * mass
+    f_ff = demanded_force(p, mass, grade, wind, cd, v_ref, a_ref)
+    f_cmd = f_ff + m_eff * (d.kp * err + d.ki * integ)
+    if v_ref <= 0.0 and v_ahead <= 0.0:
+        f_cmd = min(f_cmd, -d.standstill_hold * m_eff)
+    big_r = overall_ratio(p, st[4][i], st[5][i])
+    tr = 1.0
+    if p.has_tc and has_last:
+        tr = 1.0 if locked else tc_torque_ratio(p.tc, min(last_sr, 1.0))
+    t_wheel = (f_cmd / d.nominal_eff if f_cmd > 0.0 else f_cmd * d.nominal_eff) * p.v.r_w
+    t_e_req = t_wheel / (big_r * tr) + accessory_torque(p.e, w_e)
+    pedal = throttle_for_torque(p.e, t_e_req, w_e) if (f_cmd > 0.0 or w_e > p.e.cutoff) else 0.0
+    drivetrain = last_fw if has_last else 0.0
+    brake = 0.0 if f_cmd > 0.0 else max(-f_cmd + drivetrain, 0.0)
+    return pedal, brake, f_ff, integ
+
+
+@njit(**JIT)
+def driver_act_batch(p: PtTab, d: DriverTab, st: tuple, integral: Array, v_ref: Array, v_ahead: Array, dt: float,
+                     has_last: bool, last_sr: Array, last_fw: Array) -> tuple[Array, Array, Array]:
+    n = v_ref.size
+    pedal, brake, f_ff = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        pedal[i], brake[i], f_ff[i], integral[i] = driver_act(p, d, st, i, integral[i], v_ref[i], v_ahead[i], dt,
+                                                              has_last, last_sr[i], last_fw[i])
+    return pedal, brake, f_ff
+
+
+@njit(**JIT)
+def rate_for_speed(p: PtTab, var: float, gear: int, v: float, w_e: float, w_target: float, gain: float,
+                   accel: float, has_accel: bool, input_feedback: bool) -> float:
+    """Variator rate moving the engine (or the input shaft) toward ``w_target`` (control.py)."""
+    r_tx = unit_ratio(p.u, var, gear)
+    lo, hi = p.span_lo, p.span_hi
+    w_fb = r_tx * p.v.i_fd * v / p.v.r_w if input_feedback else w_e
+    r_star = clampf(r_tx * w_target / max(w_fb, 1e-3), lo, hi)
+    dr = gain * (r_star - r_tx)
+    if has_accel and v > 1.0 and r_star > lo and r_star < hi:
+        dr = dr - r_tx * accel / max(v, 1.0)
+    return dr / max(unit_ratio_derivative(p.u, var, gear), 1e-6)
+
+
+@njit(**JIT)
+def rate_for_speed_batch(p: PtTab, st: tuple, w_target: Array, gain: float, accel: Array, has_accel: bool,
+                         input_feedback: bool) -> Array:
+    n = w_target.size
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = rate_for_speed(p, st[4][i], st[5][i], st[1][i], st[3][i], w_target[i], gain, accel[i], has_accel,
+                                input_feedback)
+    return out
+
+
+@njit(**JIT)
+def ool_speed(lines: LinesTab, demand_power_w: float, min_speed: float, nominal_eff: float) -> float:
+    """Economy OOL target for a wheel power: least-fuel speed of ``P / eta_nominal``, floored."""
+    return max(economy_speed(lines, max(demand_power_w, 0.0) / nominal_eff), min_speed)
+
+
+@njit(**JIT)
+def ool_target(p: PtTab, lines: LinesTab, st: tuple, i: int, v_ref: float, a_ref: float, min_speed: float,
+               nominal_eff: float) -> float:
+    """Economy OOL target of slot ``i`` following ``v_ref`` with slope ``a_ref``."""
+    f = demanded_force(p, st[9][i], st[10][i], st[11][i], st[12][i], v_ref, a_ref)
+    return ool_speed(lines, f * max(v_ref, st[1][i]), min_speed, nominal_eff)
+
+
+@njit(**JIT)
+def ool_target_batch(p: PtTab, lines: LinesTab, st: tuple, v_ref: Array, a_ref: Array, min_speed: float,
+                     nominal_eff: float) -> Array:
+    out = np.empty(v_ref.size)
+    for i in range(v_ref.size):
+        out[i] = ool_target(p, lines, st, i, v_ref[i], a_ref[i], min_speed, nominal_eff)
+    return out
+
+
+@njit(**JIT)
+def demanded_force_batch(p: PtTab, st: tuple, v_ref: Array, a_ref: Array) -> Array:
+    out = np.empty(v_ref.size)
+    for i in range(v_ref.size):
+        out[i] = demanded_force(p, st[9][i], st[10][i], st[11][i], st[12][i], v_ref[i], a_ref[i])
+    return out
+
+
+# ---------------------------------------------------------------------- element-wise maps
+@njit(**JIT)
+def _map1(f: Any, tab: Any, x: Array) -> Array:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = f(tab, x[i])
+    return out
+
+
+@njit(**JIT)
+def _map2(f: Any, tab: Any, x: Array, y: Array) -> Array:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = f(tab, x[i], y[i])
+    return out
+
+
+@njit(**JIT)
+def _map3(f: Any, tab: Any, x: Array, y: Array, z: Array) -> Array:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = f(tab, x[i], y[i], z[i])
+    return out
+
+
+@njit(**JIT)
+def _map4(f: Any, tab: Any, x: Array, y: Array, z: Array, w: Array) -> Array:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = f(tab, x[i], y[i], z[i], w[i])
+    return out
+
+
+_MAPS = {1: _map1, 2: _map2, 3: _map3, 4: _map4}
+
+
+def vmap(kernel: Any, tab: Any, *args: Any, dtypes: tuple[Any, ...] | None = None) -> Array:
+    """Apply a scalar kernel ``kernel(tab, *scalars) -> float`` element-wise to broadcast arrays.
+
+    ``dtypes`` gives each argument's dtype (default float64; step-up stages are int64).
+    Returns a float64 array of the broadcast shape (a 0-d array for scalar inputs)."""
+    shape, flat = flat_args(*args, dtypes=dtypes or (np.float64,) * len(args))
+    return _MAPS[len(flat)](kernel, tab, *flat).reshape(shape)
+
+
+@njit(**JIT)
+def tc_torques_map(c: TcTab, w_imp: Array, w_tur: Array) -> tuple[Array, Array, Array]:
+    n = w_imp.size
+    t_imp, t_tur, sr = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        t_imp[i], t_tur[i], sr[i] = tc_torques(c, w_imp[i], w_tur[i])
+    return t_imp, t_tur, sr
+
+
+@njit(**JIT)
+def engine_operate_map(e: EngineTab, u_pedal: Array, w: Array) -> tuple[Array, Array, Array]:
+    n = w.size
+    u, t, fuel = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        u[i], t[i], fuel[i] = engine_operate(e, u_pedal[i], w[i])
+    return u, t, fuel
+
+
+@njit(**JIT)
+def variator_limits_map(u: UnitTab, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+    lo, hi = np.empty(gear.size), np.empty(gear.size)
+    for i in range(gear.size):
+        lo[i], hi[i] = variator_limits(u, gear[i])
+    return lo, hi
+
+
+@njit(**JIT)
+def shift_stepup_map(u: UnitTab, var: Array, gear: NDArray[np.int64], rate: Array, dwell: Array
+                     ) -> tuple[Array, NDArray[np.int64], NDArray[np.bool_]]:
+    n = var.size
+    v2, g2, sw = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        v2[i], g2[i], sw[i] = shift_stepup(u, var[i], gear[i], rate[i], dwell[i])
+    return v2, g2, sw
+
+
+@njit(**JIT)
+def road_forces_map(v: VehTab, speed: Array, mass: Array, grade: Array, wind: Array, cd: Array
+                    ) -> tuple[Array, Array, Array]:
+    n = speed.size
+    a, r, g = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        a[i], r[i], g[i] = road_forces(v, speed[i], mass[i], grade[i], wind[i], cd[i])
+    return a, r, g
+
+
+@njit(**JIT)
+def coupling_capacity_map(p: PtTab, pedal: Array, w_e: Array, w_in: Array, locked: NDArray[np.bool_],
+                          lock: NDArray[np.bool_]) -> Array:
+    out = np.empty(pedal.size)
+    for i in range(pedal.size):
+        out[i] = coupling_capacity(p, pedal[i], w_e[i], w_in[i], locked[i], lock[i])
+    return out
+
+
+def flat_args(*args: Any, dtypes: tuple[Any, ...]) -> tuple[tuple[int, ...], list[Any]]:
+    """Broadcast, cast and flatten arguments for the multi-output maps; returns (shape, arrays)."""
+    arrs = [np.asarray(a, dtype=d) for a, d in zip(args, dtypes, strict=True)]
+    shape = np.broadcast_shapes(*[a.shape for a in arrs])
+    return shape, [_contiguous(a, shape).reshape(-1) for a in arrs]
+
+
+def _contiguous(a: NDArray[Any], shape: tuple[int, ...]) -> NDArray[Any]:
+    if a.shape == shape and a.flags.c_contiguous:
+        return a
+    return np.broadcast_to(a, shape).copy()
+
+
+def as_f64(x: Any, n: int) -> Array:
+    """``x`` as a contiguous float64 array of shape (n,) (broadcast and copied when needed)."""
+    return _contiguous(np.asarray(x, dtype=np.float64), (n,))
