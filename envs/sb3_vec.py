@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from . import ENV_IDS
 from .batch import SlotRunner
-from .task import observation_names, slot_info
+from .task import observation_names, slot_infos
 
 
 class CvtSb3VecEnv(VecEnv):
@@ -74,7 +74,7 @@ class CvtSb3VecEnv(VecEnv):
         obs, reward, term, trunc, info = runner.step(self._actions)
         self._actions = None
         done = term | trunc
-        infos = [slot_info(info, i, bool(done[i]), runner.cycle_names[i]) for i in range(self.num_envs)]
+        infos = slot_infos(info, done, list(runner.cycle_names))
         if done.any():
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = obs[i].copy()

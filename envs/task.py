@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -126,8 +127,22 @@ class TaskCore:
             servo_gain=float(rc.gain_ps), economy_min_speed=float(rc.economy_min_speed_radps),
             nominal_eff=self.driver.params.nominal_eff, fuel_density=e.fuel_density_gpl,
             stall_speed=0.5 * e.idle_speed_radps)
+        self._arrays = self.state.arrays()  # the state's arrays, updated in place by the compiled period
+        self._period: Any = None  # compiled entry points, bound on first use (K.bind)
+        self._observe: Any = None
         self._scales = np.array([SPEED_SCALE_MPS, ACCEL_SCALE_MPS2, RATIO_SCALE, FUEL_SCALE_GPS, GRADE_SCALE_PCT,
                                  ERROR_SCALE_MPS])
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_period"] = state["_observe"] = None  # compiled entry points are bound again on use
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        # pickle copies views: make the ledger dict read the compiled step's array again
+        self.state.energy_j = {k: self._energy[i] for i, k in enumerate(K.ENERGY_TERMS)}
+        self._arrays = self.state.arrays()
 
     @property
     def last(self) -> StepOutputs | None:
@@ -184,8 +199,11 @@ class TaskCore:
     def observe(self) -> NDArray[np.float32]:
         """A fresh (n, D) float32 observation (module doc)."""
         obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
-        TK.observe(self.pt.tab, self.tk, self.state.arrays(), self._last, self._has_last, self.ref, self.ref_len,
-                   self.cfg.preview_s, self._scales, self.obs_low, self.obs_high, obs)
+        args = (self.pt.tab, self.tk, self._arrays, self._last, self._has_last, self.ref, self.ref_len,
+                self.cfg.preview_s, self._scales, self.obs_low, self.obs_high, obs)
+        if self._observe is None:
+            self._observe = K.bind(TK.observe, *args)
+        self._observe(*args)
         return obs
 
     # ------------------------------------------------------------------ step
@@ -210,10 +228,16 @@ class TaskCore:
             ``engine_stalled``), all fresh arrays.
         """
         res = np.empty((len(TK.RESULT_ROWS), self.n))
-        TK.period(self.pt.tab, self.driver.params.tab, self.pt.engine.lines, self.tk, self.state.arrays(),
-                  self._energy, self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
-                  np.ascontiguousarray(actions, dtype=np.float64), self.lock_cmd, self._w_base, self.steps,
-                  self._metrics, res)
+        args = (self.pt.tab, self.driver.params.tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
+                self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
+                np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
+                self._w_base, self.steps, self._metrics, res)
+        if self._period is None:
+            self._period = K.bind(TK.period, *args)
+        threads = 1 if self.n < TK.PARALLEL_MIN_SLOTS else numba.config.NUMBA_NUM_THREADS
+        if numba.get_num_threads() != threads:
+            numba.set_num_threads(threads)
+        self._period(*args)
         self._has_last = True
         rows = dict(zip(TK.RESULT_ROWS, res, strict=True))
         info: dict[str, NDArray[Any]] = {f"reward_{t}": rows[f"reward_{t}"] for t in REWARD_TERMS}
@@ -235,7 +259,7 @@ def speed_target(mode: str, action: Array, span: tuple[float, float], w_base: Ar
     linearly onto ``span``; ``ool_residual`` scales the OOL target ``w_base`` by
     ``RESIDUAL_SPAN ** a``. Either is clipped to ``span``."""
     tab = (TK.ACTION_MODES[mode], float(span[0]), float(span[1]), RESIDUAL_SPAN)
-    return K.vmap(TK.speed_target_of, tab, action, w_base)
+    return K.vmap(TK.speed_target_of, (tab,), action, w_base)  # vmap reads tab[0]
 
 
 def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Array) -> Array:
@@ -251,12 +275,52 @@ def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Ar
 def slot_info(info: dict[str, NDArray[Any]], i: int, done: bool, cycle: str) -> dict[str, Any]:
     """The single env's ``info`` dict for slot ``i`` of a core step (Python scalars): reward
     terms and protection every step, the episode metrics and end reasons when ``done``."""
-    out: dict[str, Any] = {"reward_terms": {t: float(info[f"reward_{t}"][i]) for t in REWARD_TERMS},
-                           "protection_frac": float(info["protection_frac"][i]), "cycle": cycle}
-    if done:
-        out.update({k: float(info[k][i]) for k in METRIC_KEYS})
-        out["trace_lost"] = bool(info["trace_lost"][i])
-        out["engine_stalled"] = bool(info["engine_stalled"][i])
+    return slot_infos(info, np.array([done]), [cycle], np.array([i]))[0]
+
+
+_END_KEYS = (*METRIC_KEYS, "trace_lost", "engine_stalled")
+
+
+def slot_infos(info: dict[str, NDArray[Any]], done: NDArray[np.bool_], cycles: list[str],
+               slots: NDArray[np.int64] | None = None) -> list[dict[str, Any]]:
+    """:func:`slot_info` for many slots at once (all, or ``slots``; ``done`` and ``cycles`` per
+    listed slot)."""
+    idx = np.arange(len(cycles)) if slots is None else slots
+    terms = [info[f"reward_{t}"][idx].tolist() for t in REWARD_TERMS]
+    prot = info["protection_frac"][idx].tolist()
+    out: list[dict[str, Any]] = [
+        {"reward_terms": dict(zip(REWARD_TERMS, row, strict=True)), "protection_frac": pf, "cycle": c}
+        for row, pf, c in zip(zip(*terms, strict=True), prot, cycles, strict=True)]
+    for j in np.flatnonzero(done):
+        i = int(idx[j])
+        out[j].update({k: float(info[k][i]) for k in METRIC_KEYS})
+        out[j]["trace_lost"] = bool(info["trace_lost"][i])
+        out[j]["engine_stalled"] = bool(info["engine_stalled"][i])
+    return out
+
+
+def stacked_infos(info: dict[str, NDArray[Any]], present: NDArray[np.bool_], done: NDArray[np.bool_],
+                  cycles: list[str]) -> dict[str, Any]:
+    """Gymnasium's dict-of-arrays form of :func:`slot_info` for the slots in ``present`` (each
+    key with its ``_key`` mask; the end keys only where ``present & done``)."""
+
+    def col(x: NDArray[Any], m: NDArray[np.bool_]) -> NDArray[Any]:
+        return np.where(m, x, np.zeros((), dtype=x.dtype))
+
+    rt: dict[str, Any] = {}
+    for t in REWARD_TERMS:
+        rt[t] = col(info[f"reward_{t}"], present)
+        rt[f"_{t}"] = present.copy()
+    cyc = np.zeros(present.size, dtype=object)
+    cyc[present] = np.asarray(cycles, dtype=object)[present]
+    out: dict[str, Any] = {"reward_terms": rt, "_reward_terms": present.copy(),
+                           "protection_frac": col(info["protection_frac"], present),
+                           "_protection_frac": present.copy(), "cycle": cyc, "_cycle": present.copy()}
+    ended = present & done
+    if ended.any():
+        for k in _END_KEYS:
+            out[k] = col(info[k], ended)
+            out[f"_{k}"] = ended.copy()
     return out
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
 
 from .physics import kernels as K
@@ -86,10 +86,10 @@ def speed_target_of(tab: tuple[int, float, float, float], a: float, w_base: floa
 
 
 @njit(**JIT)
-def _ratio_rate(p: K.PtTab, tk: TaskTab, st: tuple, i: int, a: float, w_base: float) -> float:
+def _ratio_rate(p: K.PtTab, tk: TaskTab, var: float, gear: int, v: float, w_e: float, a: float,
+                w_base: float) -> float:
     u = p.u
     lim = u.rate_limit
-    var, gear = st[4][i], st[5][i]
     if tk.mode == MODE_RATE:
         return a * lim
     if tk.mode == MODE_TARGET:
@@ -97,15 +97,15 @@ def _ratio_rate(p: K.PtTab, tk: TaskTab, st: tuple, i: int, a: float, w_base: fl
         dr_di = max(K.unit_ratio_derivative(u, var, gear), 1e-6)
         return clampf(4.0 * (target - K.unit_ratio(u, var, gear)) / dr_di, -lim, lim)  # 4 /s servo
     w_star = speed_target(tk.mode, a, tk.span_lo, tk.span_hi, w_base, tk.residual_span)
-    rate = K.rate_for_speed(p, var, gear, st[1][i], st[3][i], w_star, tk.servo_gain, 0.0, False, True)
+    rate = K.rate_for_speed(p, var, gear, v, w_e, w_star, tk.servo_gain, 0.0, False, True)
     return clampf(rate, -lim, lim)
 
 
 @njit(**JIT)
-def _protect(p: K.PtTab, tk: TaskTab, st: tuple, i: int, rate: float) -> tuple[float, bool]:
+def _protect(p: K.PtTab, tk: TaskTab, var: float, gear: int, v: float, w_e: float, rate: float
+             ) -> tuple[float, bool]:
     lim = p.u.rate_limit
-    v, w_e = st[1][i], st[3][i]
-    w_in = K.overall_ratio(p, st[4][i], st[5][i]) * v / p.v.r_w
+    w_in = K.overall_ratio(p, var, gear) * v / p.v.r_w
     if w_e > tk.w_hi and rate > -lim:
         return -lim, True
     if v > 2.0 and w_in < tk.protection_low and rate < lim:
@@ -114,83 +114,104 @@ def _protect(p: K.PtTab, tk: TaskTab, st: tuple, i: int, rate: float) -> tuple[f
 
 
 @njit(**JIT)
-def period(p: K.PtTab, d: K.DriverTab, lines: K.LinesTab, tk: TaskTab, st: tuple, en: Array, last: Array,
-           has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
+def _period_slot(p: K.PtTab, lines: K.LinesTab, d: K.DriverTab, tk: TaskTab, st: tuple, en: Array, last: Array,
+                 has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
+                 lock_cmd: NDArray[np.bool_], w_base: Array, steps: NDArray[np.int64], metrics: Array, res: Array,
+                 i: int) -> None:
+    """:func:`period` for slot ``i``."""
+    t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_g, mass_a, grade_a, wind_a, cd_a = st
+    k_sub = tk.substeps
+    lim = p.u.rate_limit
+    a0 = clampf(actions[i, 0], -1.0, 1.0)
+    col = 1
+    if tk.agent_lock:
+        lock_cmd[i] = clampf(actions[i, col], -1.0, 1.0) > 0.0
+        col += 1
+    pedal_a = clampf(actions[i, col], -1.0, 1.0) if tk.has_pedal else 0.0
+    road = K.road_of(mass_a[i], grade_a[i], wind_a[i], cd_a[i])
+    if tk.mode == MODE_RESIDUAL:  # the OOL target the residual acts on, held for the period
+        v_ref = ref_speed(tk, ref, ref_len, i, t_s[i])
+        w_base[i] = K.ool_target(p, lines, v_mps[i], road, v_ref,
+                                 ref_speed(tk, ref, ref_len, i, t_s[i] + 1.0) - v_ref, tk.economy_min_speed,
+                                 tk.nominal_eff)
+    fuel0, x0 = fuel_g[i], x_m[i]
+    err_sq = 0.0
+    rate_sq = 0.0
+    protect = 0.0
+    brake_max = p.v.brake_decel * (p.v.rot * mass_a[i])
+    hl = has_last
+    for _ in range(k_sub):
+        if tk.launch:
+            pedal, brake = 1.0, 0.0
+        else:
+            v_ref = ref_speed(tk, ref, ref_len, i, t_s[i])
+            v_ahead = ref_speed(tk, ref, ref_len, i, t_s[i] + d.preview)
+            pedal, brake, _, integral[i] = K.driver_act(
+                p, d, v_mps[i], w_eng[i], locked_a[i], var_a[i], gear_a[i], road, integral[i], v_ref, v_ahead,
+                tk.dt, hl, last[K.O_SR, i], last[K.O_FW, i])
+            if tk.has_pedal:
+                pedal = max(pedal_a, 0.0)
+                brake = max(-pedal_a, 0.0) * brake_max
+        var, gear, v, w_e = var_a[i], gear_a[i], v_mps[i], w_eng[i]
+        rate, overridden = _protect(p, tk, var, gear, v, w_e, _ratio_rate(p, tk, var, gear, v, w_e, a0, w_base[i]))
+        K.step_slot(p, t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_g, mass_a, grade_a, wind_a,
+                    cd_a, en, last, i, road, pedal, brake, rate, -1, lock_cmd[i] and tk.agent_lock, tk.dt)
+        hl = True
+        rate_sq += (last[K.O_RATE, i] / lim) ** 2
+        protect += overridden
+        if not tk.launch:
+            err_sq += ((v_mps[i] - ref_speed(tk, ref, ref_len, i, t_s[i])) / tk.band) ** 2
+    steps[i] += 1
+    fuel_step = fuel_g[i] - fuel0
+    dist_step = x_m[i] - x0
+    metrics[M_FUEL, i] += fuel_step
+    metrics[M_DIST, i] += dist_step
+    r_fuel = 0.0 if tk.launch else -tk.w_fuel * fuel_step
+    r_track = 0.0 if tk.launch else -tk.w_tracking * err_sq / k_sub
+    r_rate = -tk.w_ratio_rate * rate_sq / k_sub
+    r_prot = -tk.w_protection * protect / k_sub
+    r_prog = tk.w_progress * dist_step if tk.launch else 0.0
+    err_now = v_mps[i] - ref_speed(tk, ref, ref_len, i, t_s[i])
+    if not tk.launch:
+        metrics[M_ERR_SQ_SUM, i] += err_now**2
+        metrics[M_WITHIN, i] += abs(err_now) <= 2.0 * KMH_TO_MPS + 1e-12  # the metric's fixed band
+        metrics[M_SAMPLES, i] += 1.0
+    horizon = tk.launch_duration if tk.launch else ref_len[i] - 1.0
+    lost = (not tk.launch) and abs(err_now) > tk.max_error
+    stalled = w_eng[i] < tk.stall_speed
+    terminated = lost or stalled
+    res[R_REWARD, i] = r_fuel + r_track + r_rate + r_prot + r_prog
+    res[R_FUEL, i] = r_fuel
+    res[R_TRACK, i] = r_track
+    res[R_RATE, i] = r_rate
+    res[R_PROT, i] = r_prot
+    res[R_PROG, i] = r_prog
+    res[R_PROT_FRAC, i] = protect / k_sub
+    res[R_TERM, i] = terminated
+    res[R_TRUNC, i] = (t_s[i] >= horizon - 1e-9) and not terminated
+    res[R_LOST, i] = lost
+    res[R_STALL, i] = stalled
+
+
+@njit(parallel=True, **JIT)
+def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], tk: TaskTab, st: tuple, en: Array,
+           last: Array, has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
            lock_cmd: NDArray[np.bool_], w_base: Array, steps: NDArray[np.int64], metrics: Array,
            res: Array) -> None:
     """One control period for every slot: state, ledger, last outputs, driver integrators, lock
     commands, residual bases, step counters and episode metrics are updated in place; the
     step's results go to ``res`` (:data:`RESULT_ROWS`, n)."""
-    n = actions.shape[0]
-    t_s, v_mps, x_m, w_eng, fuel_g = st[0], st[1], st[2], st[3], st[8]
-    lim = p.u.rate_limit
-    k_sub = tk.substeps
-    for i in range(n):
-        a0 = clampf(actions[i, 0], -1.0, 1.0)
-        col = 1
-        if tk.agent_lock:
-            lock_cmd[i] = clampf(actions[i, col], -1.0, 1.0) > 0.0
-            col += 1
-        pedal_a = clampf(actions[i, col], -1.0, 1.0) if tk.has_pedal else 0.0
-        if tk.mode == MODE_RESIDUAL:  # the OOL target the residual acts on, held for the period
-            v_ref = ref_speed(tk, ref, ref_len, i, t_s[i])
-            w_base[i] = K.ool_target(p, lines, st, i, v_ref, ref_speed(tk, ref, ref_len, i, t_s[i] + 1.0) - v_ref,
-                                     tk.economy_min_speed, tk.nominal_eff)
-        fuel0, x0 = fuel_g[i], x_m[i]
-        err_sq = 0.0
-        rate_sq = 0.0
-        protect = 0.0
-        brake_max = p.v.brake_decel * (p.v.rot * st[9][i])
-        hl = has_last
-        for _ in range(k_sub):
-            if tk.launch:
-                pedal, brake = 1.0, 0.0
-            else:
-                v_ref = ref_speed(tk, ref, ref_len, i, t_s[i])
-                v_ahead = ref_speed(tk, ref, ref_len, i, t_s[i] + d.preview)
-                pedal, brake, _, integral[i] = K.driver_act(p, d, st, i, integral[i], v_ref, v_ahead, tk.dt, hl,
-                                                            last[K.O_SR, i], last[K.O_FW, i])
-                if tk.has_pedal:
-                    pedal = max(pedal_a, 0.0)
-                    brake = max(-pedal_a, 0.0) * brake_max
-            rate, overridden = _protect(p, tk, st, i, _ratio_rate(p, tk, st, i, a0, w_base[i]))
-            K.step_slot(p, st, en, last, i, pedal, brake, rate, -1, lock_cmd[i] and tk.agent_lock, tk.dt)
-            hl = True
-            rate_sq += (last[K.O_RATE, i] / lim) ** 2
-            protect += overridden
-            if not tk.launch:
-                err_sq += ((v_mps[i] - ref_speed(tk, ref, ref_len, i, t_s[i])) / tk.band) ** 2
-        steps[i] += 1
-        fuel_step = fuel_g[i] - fuel0
-        dist_step = x_m[i] - x0
-        metrics[M_FUEL, i] += fuel_step
-        metrics[M_DIST, i] += dist_step
-        r_fuel = 0.0 if tk.launch else -tk.w_fuel * fuel_step
-        r_track = 0.0 if tk.launch else -tk.w_tracking * err_sq / k_sub
-        r_rate = -tk.w_ratio_rate * rate_sq / k_sub
-        r_prot = -tk.w_protection * protect / k_sub
-        r_prog = tk.w_progress * dist_step if tk.launch else 0.0
-        err_now = v_mps[i] - ref_speed(tk, ref, ref_len, i, t_s[i])
-        if not tk.launch:
-            metrics[M_ERR_SQ_SUM, i] += err_now**2
-            metrics[M_WITHIN, i] += abs(err_now) <= 2.0 * KMH_TO_MPS + 1e-12  # the metric's fixed band
-            metrics[M_SAMPLES, i] += 1.0
-        horizon = tk.launch_duration if tk.launch else ref_len[i] - 1.0
-        lost = (not tk.launch) and abs(err_now) > tk.max_error
-        stalled = w_eng[i] < tk.stall_speed
-        terminated = lost or stalled
-        res[R_REWARD, i] = r_fuel + r_track + r_rate + r_prot + r_prog
-        res[R_FUEL, i] = r_fuel
-        res[R_TRACK, i] = r_track
-        res[R_RATE, i] = r_rate
-        res[R_PROT, i] = r_prot
-        res[R_PROG, i] = r_prog
-        res[R_PROT_FRAC, i] = protect / k_sub
-        res[R_TERM, i] = terminated
-        res[R_TRUNC, i] = (t_s[i] >= horizon - 1e-9) and not terminated
-        res[R_LOST, i] = lost
-        res[R_STALL, i] = stalled
+    for i in prange(actions.shape[0]):  # slots are independent; prange is range unless compiled parallel
+        # (the records are read inside the loop: numba's parallel loops cannot capture them)
+        _period_slot(tab[0], lines_tab[0], d, tk, st, en, last, has_last, integral, ref, ref_len, actions, lock_cmd,
+                     w_base, steps, metrics, res, i)
     episode_metrics(metrics, tk.fuel_density, res)
+
+
+# Large batches run on numba's thread pool (a thread hand-off costs more than one car's period,
+# so the caller asks for one thread below PARALLEL_MIN_SLOTS slots). Compiled with
+# parallel=True even on one thread: the outlined loop body also comes out faster (measured).
+PARALLEL_MIN_SLOTS = 64
 
 
 @njit(**JIT)
@@ -206,34 +227,36 @@ def episode_metrics(metrics: Array, density: float, res: Array) -> None:
 
 
 @njit(**JIT)
-def observe(p: K.PtTab, tk: TaskTab, st: tuple, last: Array, has_last: bool, ref: Array,
+def observe(tab: NDArray[np.void], tk: TaskTab, st: tuple, last: Array, has_last: bool, ref: Array,
             ref_len: NDArray[np.int64], preview: int, scales: Array, low: NDArray[np.float32],
             high: NDArray[np.float32], obs: NDArray[np.float32]) -> None:
     """The observation (task.py's table) of every slot into ``obs`` (n, D)."""
+    p = tab[0]
     s_speed, s_accel, s_ratio, s_fuel, s_grade, s_err = scales
     split = p.u.kind == K.SPLIT
+    t_s, v_mps, w_eng, var_a, gear_a, locked_a, grade_a = st[0], st[1], st[3], st[4], st[5], st[6], st[10]
+    row = np.empty(obs.shape[1])
     for i in range(obs.shape[0]):
-        t, v, w_e = st[0][i], st[1][i], st[3][i]
+        t, v, w_e = t_s[i], v_mps[i], w_eng[i]
         v_ref = ref_speed(tk, ref, ref_len, i, t)
-        row = np.empty(obs.shape[1])
         row[0] = v / s_speed
         for k in range(preview + 1):
             row[1 + k] = ref_speed(tk, ref, ref_len, i, t + k) / s_speed
         j = preview + 2
         row[j] = (ref_speed(tk, ref, ref_len, i, t + 1.0) - v_ref) / s_accel
         row[j + 1] = w_e / p.e.max_speed
-        row[j + 2] = K.unit_ratio(p.u, st[4][i], st[5][i]) / s_ratio
-        row[j + 3] = float(st[5][i]) if split else 0.0
+        row[j + 2] = K.unit_ratio(p.u, var_a[i], gear_a[i]) / s_ratio
+        row[j + 3] = float(gear_a[i]) if split else 0.0
         sr = last[K.O_SR, i] if has_last else 0.0
         thr = last[K.O_THR, i] if has_last else 0.0
         t_e = last[K.O_TE, i] if has_last else 0.0
         fuel = last[K.O_FUEL, i] if has_last else 0.0
         row[j + 4] = sr
-        row[j + 5] = 1.0 if st[6][i] else 0.0
+        row[j + 5] = 1.0 if locked_a[i] else 0.0
         row[j + 6] = thr
         row[j + 7] = t_e / K.wot_torque(p.e, w_e)
         row[j + 8] = fuel / s_fuel
-        row[j + 9] = st[10][i] / s_grade
+        row[j + 9] = grade_a[i] / s_grade
         row[j + 10] = (v - v_ref) / s_err
         for c in range(obs.shape[1]):
             x = row[c]

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from .batch import SlotRunner
-from .task import observation_names, slot_info
+from .task import observation_names, stacked_infos
 
 
 def _stack_infos(dicts: list[dict[str, Any]], mask: NDArray[np.bool_]) -> dict[str, Any]:
@@ -103,29 +103,38 @@ class CvtRatioVectorEnv(VectorEnv):
         pending = self._pending.copy()
         obs, reward, term, trunc, info = runner.step(actions)
         done = term | trunc
-        per_slot = [slot_info(info, i, bool(done[i]), runner.cycle_names[i]) for i in range(self.num_envs)]
+        n = self.num_envs
+        cycles = list(runner.cycle_names)
+        reset_mask = np.zeros(n, dtype=bool)
+        reset_infos: list[dict[str, Any]] = []
+        extra: dict[str, Any] = {}
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and pending.any():
             # slots that ended last step start over now; their action was ignored
-            reset_infos = iter(runner.reset(pending))
+            reset_infos = runner.reset(pending)
+            reset_mask = pending
             obs = runner.observe()
             reward = np.where(pending, 0.0, reward)
             term = term & ~pending
             trunc = trunc & ~pending
             done = term | trunc
-            for i in np.flatnonzero(pending):
-                per_slot[i] = next(reset_infos)
-        extra: dict[str, Any] = {}
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final_obs = np.zeros_like(obs)
             final_obs[done] = obs[done]
             extra["final_obs"] = final_obs
             extra["_final_obs"] = done.copy()
-            extra["final_info"] = _stack_infos([per_slot[i] for i in np.flatnonzero(done)], done)
+            extra["final_info"] = stacked_infos(info, done, done, cycles)
             extra["_final_info"] = done.copy()
             # the info of a slot that started over is its reset info (Gymnasium's convention)
-            for i, reset_info in zip(np.flatnonzero(done), runner.reset(done), strict=True):
-                per_slot[i] = reset_info
+            reset_infos = runner.reset(done)
+            reset_mask = done
             obs = runner.observe()
-        infos = {**_stack_infos(per_slot, np.ones(self.num_envs, dtype=bool)), **extra}
+        infos = stacked_infos(info, ~reset_mask, done, cycles)
+        if reset_mask.any():
+            for k, v in _stack_infos(reset_infos, reset_mask).items():
+                if k in infos:  # "cycle" and its mask: step slots and reset slots side by side
+                    infos[k] = np.where(reset_mask, v, infos[k])
+                else:
+                    infos[k] = v
+        infos.update(extra)
         self._pending = done.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(done)
         return obs, reward.astype(np.float64), term.copy(), trunc.copy(), infos

@@ -234,15 +234,20 @@ class Powertrain:
         return state
 
     @cached_property
-    def tab(self) -> K.PtTab:
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return K.as_record(self.table)
+
+    @cached_property
+    def table(self) -> K.PtTab:
         """Every table and parameter of the powertrain as the compiled step reads them."""
-        tc = self.tc.tab if self.tc is not None else K.TcTab(
+        tc = self.tc.table if self.tc is not None else K.TcTab(
             sr=np.array([0.0, 1.0]), cap=np.zeros(2), tr=np.ones(2), sr_c=np.array([1.0, 2.0]), cap_c=np.zeros(2),
             tr_coast=1.0)
         tcp, cp = self.params.torque_converter, self.params.cvpst
         lockup = {"never": K.LOCK_NEVER, "schedule": K.LOCK_SCHEDULE, "agent": K.LOCK_AGENT}[self.lockup_mode]
         return K.PtTab(
-            e=self.engine.tab, tc=tc, u=self.unit.tab, v=vehicle_tab(self.params.vehicle), has_tc=self.tc is not None,
+            e=self.engine.table, tc=tc, u=self.unit.table, v=vehicle_tab(self.params.vehicle), has_tc=self.tc is not None,
             lockup=lockup, lk_sr=tcp.lockup_speed_ratio, lk_vmin=tcp.lockup_min_speed_mps,
             lk_cap=tcp.lockup_capacity_nm, cl_engage=cp.clutch_engage_speed_radps,
             cl_release=cp.clutch_release_speed_radps, cl_full_idle=cp.clutch_full_speed_idle_radps,

@@ -92,7 +92,12 @@ class EngineModel:
         return float(self.params.idle_speed_radps)
 
     @cached_property
-    def tab(self) -> K.EngineTab:
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return K.as_record(self.table)
+
+    @cached_property
+    def table(self) -> K.EngineTab:
         """The map and parameters as the compiled kernels read them."""
         p, d = self.params, self._d
         sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
@@ -106,11 +111,12 @@ class EngineModel:
             acc1=float(p.accessory_torque_slope_nmpradps))
 
     @cached_property
-    def lines(self) -> K.LinesTab:
-        """The economy line and the maximum-power table as the compiled controllers read them."""
+    def lines(self) -> NDArray[np.void]:
+        """The economy line and the maximum-power table as the record the compiled controllers read."""
         line = self.economy_line
         us, best = self._max_power_table
-        return K.LinesTab(econ_power=line["power_w"], econ_speed=line["speed_radps"], mp_throttle=us, mp_speed=best)
+        return K.as_record(K.LinesTab(econ_power=line["power_w"], econ_speed=line["speed_radps"], mp_throttle=us,
+                                      mp_speed=best))
 
     def wot_torque_nm(self, w_radps: Array) -> Array:
         """Wide-open-throttle torque, shape of ``w_radps``."""

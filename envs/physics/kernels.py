@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -150,6 +151,41 @@ class PtTab(NamedTuple):
     j_in: float
     span_lo: float  # overall transmission ratio span (final drive excluded)
     span_hi: float
+
+
+def as_record(tab: Any) -> NDArray[np.void]:
+    """A (1,) numpy structured array holding a table :class:`~typing.NamedTuple` (floats, ints,
+    bools, float arrays and nested tables). The kernels read tables as records: their array
+    fields are views without reference counting, which a tuple of arrays would pay for at
+    every field access."""
+
+    def dtype_of(v: Any) -> Any:
+        if hasattr(v, "_fields"):
+            return np.dtype([(f, *_field(getattr(v, f))) for f in v._fields])
+        raise TypeError(f"not a table: {v!r}")
+
+    def _field(v: Any) -> tuple[Any, ...]:
+        if hasattr(v, "_fields"):
+            return (dtype_of(v),)
+        if isinstance(v, np.ndarray):
+            return (np.float64, v.shape)
+        if isinstance(v, (bool, np.bool_)):
+            return (np.bool_,)
+        if isinstance(v, (int, np.integer)):
+            return (np.int64,)
+        return (np.float64,)
+
+    def fill(view: NDArray[np.void], v: Any) -> None:
+        for f in v._fields:
+            x = getattr(v, f)
+            if hasattr(x, "_fields"):
+                fill(view[f], x)
+            else:
+                view[f][0] = x
+
+    rec = np.zeros(1, dtype_of(tab))
+    fill(rec, tab)
+    return rec
 
 
 def is_uniform(grid: Array) -> bool:
@@ -416,15 +452,23 @@ def shift_stepup(u: UnitTab, var: float, gear: int, rate: float, dwell: float) -
 
 # ---------------------------------------------------------------------- road (road.py)
 @njit(**JIT)
-def road_forces(v: VehTab, speed: float, mass: float, grade_pct: float, wind: float,
-                cd: float) -> tuple[float, float, float]:
-    """(aero, rolling, grade) resisting forces (N)."""
+def road_of(mass: float, grade_pct: float, wind: float, cd: float) -> tuple[float, float, float, float, float]:
+    """One car's road: (mass, cos theta, sin theta, headwind, C_D) with ``theta = atan(G / 100)``
+    (fixed over an episode, so the callers compute it once per period)."""
+    theta = np.arctan(grade_pct / 100.0)
+    return mass, np.cos(theta), np.sin(theta), wind, cd
+
+
+@njit(**JIT)
+def road_forces(v: VehTab, speed: float, road: tuple[float, float, float, float, float]
+                ) -> tuple[float, float, float]:
+    """(aero, rolling, grade) resisting forces (N) on the road :func:`road_of`."""
+    mass, cos_t, sin_t, wind, cd = road
     v_r = speed + wind
     aero = 0.5 * v.rho * cd * v.area * v_r * abs(v_r)
-    theta = np.arctan(grade_pct / 100.0)
     weight = mass * GRAVITY_MPS2
-    rolling = (v.roll_a + v.roll_b * speed) * weight * np.cos(theta) if speed > 0.0 else 0.0
-    return aero, rolling, weight * np.sin(theta)
+    rolling = (v.roll_a + v.roll_b * speed) * weight * cos_t if speed > 0.0 else 0.0
+    return aero, rolling, weight * sin_t
 
 
 # ---------------------------------------------------------------------- coupling (driveline.py)
@@ -467,12 +511,13 @@ def overall_ratio(p: PtTab, var: float, gear: int) -> float:
 
 
 @njit(**JIT)
-def step_slot(p: PtTab, st: tuple, en: Array, out: Array, i: int, pedal_in: float, brake_in: float,
-              rate_in: float, gear_cmd: int, agent_lock: bool, dt: float) -> None:
-    """Advance slot ``i`` of the state ``st`` (t, v, x, w_e, var, gear, locked, dwell, fuel, mass,
-    grade, wind, cd), its energy ledger ``en`` (terms, n) and write its outputs ``out`` (fields, n),
-    in place. The equations are documented in driveline.py."""
-    t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_a, mass_a, grade_a, wind_a, cd_a = st
+def step_slot(p: PtTab, t_s: Array, v_mps: Array, x_m: Array, w_eng: Array, var_a: Array, gear_a: NDArray[np.int64],
+              locked_a: NDArray[np.bool_], dwell_a: Array, fuel_a: Array, mass_a: Array, grade_a: Array,
+              wind_a: Array, cd_a: Array, en: Array, out: Array, i: int, road: tuple, pedal_in: float,
+              brake_in: float, rate_in: float, gear_cmd: int, agent_lock: bool, dt: float) -> None:
+    """Advance slot ``i`` of the state arrays (:data:`~envs.physics.driveline.STATE_FIELDS`), its
+    energy ledger ``en`` (terms, n) and write its outputs ``out`` (fields, n), in place; ``road``
+    is the slot's :func:`road_of`. The equations are documented in driveline.py."""
     u, vp = p.u, p.v
     r_w, i_fd, eta_fd = vp.r_w, vp.i_fd, vp.eta_fd
     pedal = clampf(pedal_in, 0.0, 1.0)
@@ -540,7 +585,7 @@ def step_slot(p: PtTab, st: tuple, en: Array, out: Array, i: int, pedal_in: floa
     # 4. vehicle: driveline equation, power-flow direction resolved after
     eta_tx = unit_efficiency(u, var, gear, w_in, t_in)
     eta = eta_tx * eta_fd
-    aero, rolling, grade = road_forces(vp, v, mass_a[i], grade_a[i], wind_a[i], cd_a[i])
+    aero, rolling, grade = road_forces(vp, v, road)
     m_eff = vp.rot * mass_a[i]
     f_res = aero + rolling + grade + f_b
     a = 0.0
@@ -628,39 +673,42 @@ def step_slot(p: PtTab, st: tuple, en: Array, out: Array, i: int, pedal_in: floa
 
 
 @njit(**JIT)
-def step_batch(p: PtTab, st: tuple, en: Array, out: Array, pedal: Array, brake: Array, rate: Array,
+def step_batch(tab: Any, st: tuple, en: Array, out: Array, pedal: Array, brake: Array, rate: Array,
                gear_cmd: NDArray[np.int64], lock: NDArray[np.bool_], dt: float) -> None:
-    """:func:`step_slot` for every slot."""
+    """:func:`step_slot` for every slot of the state tuple ``st``."""
+    p = tab[0]
+    t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_a, mass_a, grade_a, wind_a, cd_a = st
     for i in range(pedal.size):
-        step_slot(p, st, en, out, i, pedal[i], brake[i], rate[i], gear_cmd[i], lock[i], dt)
+        road = road_of(mass_a[i], grade_a[i], wind_a[i], cd_a[i])
+        step_slot(p, t_s, v_mps, x_m, w_eng, var_a, gear_a, locked_a, dwell_a, fuel_a, mass_a, grade_a, wind_a, cd_a,
+                  en, out, i, road, pedal[i], brake[i], rate[i], gear_cmd[i], lock[i], dt)
 
 
 # ---------------------------------------------------------------------- driver and ratio controllers (control.py)
 @njit(**JIT)
-def demanded_force(p: PtTab, mass: float, grade: float, wind: float, cd: float, v_ref: float,
-                   a_ref: float) -> float:
+def demanded_force(p: PtTab, road: tuple, v_ref: float, a_ref: float) -> float:
     """``M_eff a_ref + F_road(v_ref)``; -1 N (no tractive demand) while the reference stands still."""
     if v_ref <= 0.0 and a_ref <= 0.0:
         return -1.0
-    aero, rolling, grade_f = road_forces(p.v, v_ref, mass, grade, wind, cd)
-    return p.v.rot * mass * a_ref + (aero + rolling + grade_f)
+    aero, rolling, grade_f = road_forces(p.v, v_ref, road)
+    return p.v.rot * road[0] * a_ref + (aero + rolling + grade_f)
 
 
 @njit(**JIT)
-def driver_act(p: PtTab, d: DriverTab, st: tuple, i: int, integral: float, v_ref: float, v_ahead: float,
-               dt: float, has_last: bool, last_sr: float, last_fw: float) -> tuple[float, float, float, float]:
-    """(pedal, brake force, feedforward force, new integrator) of slot ``i`` (control.py)."""
-    mass, grade, wind, cd = st[9][i], st[10][i], st[11][i], st[12][i]
-    v, w_e, locked = st[1][i], st[3][i], st[6][i]
+def driver_act(p: PtTab, d: DriverTab, v: float, w_e: float, locked: bool, var: float, gear: int, road: tuple,
+               integral: float, v_ref: float, v_ahead: float, dt: float, has_last: bool, last_sr: float,
+               last_fw: float) -> tuple[float, float, float, float]:
+    """(pedal, brake force, feedforward force, new integrator) of one car on ``road``
+    (:func:`road_of`) (control.py)."""
     a_ref = (v_ahead - v_ref) / d.preview
     err = v_ref - v
     integ = clampf(integral + err * dt, -d.integral_limit, d.integral_limit)
-    m_eff = p.v.rot * mass
-    f_ff = demanded_force(p, mass, grade, wind, cd, v_ref, a_ref)
+    m_eff = p.v.rot * road[0]
+    f_ff = demanded_force(p, road, v_ref, a_ref)
     f_cmd = f_ff + m_eff * (d.kp * err + d.ki * integ)
     if v_ref <= 0.0 and v_ahead <= 0.0:
         f_cmd = min(f_cmd, -d.standstill_hold * m_eff)
-    big_r = overall_ratio(p, st[4][i], st[5][i])
+    big_r = overall_ratio(p, var, gear)
     tr = 1.0
     if p.has_tc and has_last:
         tr = 1.0 if locked else tc_torque_ratio(p.tc, min(last_sr, 1.0))
@@ -673,13 +721,17 @@ def driver_act(p: PtTab, d: DriverTab, st: tuple, i: int, integral: float, v_ref
 
 
 @njit(**JIT)
-def driver_act_batch(p: PtTab, d: DriverTab, st: tuple, integral: Array, v_ref: Array, v_ahead: Array, dt: float,
-                     has_last: bool, last_sr: Array, last_fw: Array) -> tuple[Array, Array, Array]:
+def driver_act_batch(tab: Any, d: DriverTab, st: tuple, integral: Array, v_ref: Array, v_ahead: Array,
+                     dt: float, has_last: bool, last_sr: Array, last_fw: Array) -> tuple[Array, Array, Array]:
+    p = tab[0]
+    v_a, w_a, locked_a, var_a, gear_a = st[1], st[3], st[6], st[4], st[5]
+    mass_a, grade_a, wind_a, cd_a = st[9], st[10], st[11], st[12]
     n = v_ref.size
     pedal, brake, f_ff = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
-        pedal[i], brake[i], f_ff[i], integral[i] = driver_act(p, d, st, i, integral[i], v_ref[i], v_ahead[i], dt,
-                                                              has_last, last_sr[i], last_fw[i])
+        pedal[i], brake[i], f_ff[i], integral[i] = driver_act(
+            p, d, v_a[i], w_a[i], locked_a[i], var_a[i], gear_a[i], road_of(mass_a[i], grade_a[i], wind_a[i], cd_a[i]),
+            integral[i], v_ref[i], v_ahead[i], dt, has_last, last_sr[i], last_fw[i])
     return pedal, brake, f_ff
 
 
@@ -698,8 +750,9 @@ def rate_for_speed(p: PtTab, var: float, gear: int, v: float, w_e: float, w_targ
 
 
 @njit(**JIT)
-def rate_for_speed_batch(p: PtTab, st: tuple, w_target: Array, gain: float, accel: Array, has_accel: bool,
+def rate_for_speed_batch(tab: Any, st: tuple, w_target: Array, gain: float, accel: Array, has_accel: bool,
                          input_feedback: bool) -> Array:
+    p = tab[0]
     n = w_target.size
     out = np.empty(n)
     for i in range(n):
@@ -715,60 +768,78 @@ def ool_speed(lines: LinesTab, demand_power_w: float, min_speed: float, nominal_
 
 
 @njit(**JIT)
-def ool_target(p: PtTab, lines: LinesTab, st: tuple, i: int, v_ref: float, a_ref: float, min_speed: float,
+def ool_target(p: PtTab, lines: LinesTab, v: float, road: tuple, v_ref: float, a_ref: float, min_speed: float,
                nominal_eff: float) -> float:
-    """Economy OOL target of slot ``i`` following ``v_ref`` with slope ``a_ref``."""
-    f = demanded_force(p, st[9][i], st[10][i], st[11][i], st[12][i], v_ref, a_ref)
-    return ool_speed(lines, f * max(v_ref, st[1][i]), min_speed, nominal_eff)
+    """Economy OOL target of a car at ``v`` on ``road`` following ``v_ref`` with slope ``a_ref``."""
+    f = demanded_force(p, road, v_ref, a_ref)
+    return ool_speed(lines, f * max(v_ref, v), min_speed, nominal_eff)
 
 
 @njit(**JIT)
-def ool_target_batch(p: PtTab, lines: LinesTab, st: tuple, v_ref: Array, a_ref: Array, min_speed: float,
+def ool_target_batch(tab: Any, lines_tab: Any, st: tuple, v_ref: Array, a_ref: Array, min_speed: float,
                      nominal_eff: float) -> Array:
+    p, lines = tab[0], lines_tab[0]
     out = np.empty(v_ref.size)
     for i in range(v_ref.size):
-        out[i] = ool_target(p, lines, st, i, v_ref[i], a_ref[i], min_speed, nominal_eff)
+        out[i] = ool_target(p, lines, st[1][i], road_of(st[9][i], st[10][i], st[11][i], st[12][i]), v_ref[i],
+                            a_ref[i], min_speed, nominal_eff)
     return out
 
 
 @njit(**JIT)
-def demanded_force_batch(p: PtTab, st: tuple, v_ref: Array, a_ref: Array) -> Array:
+def demanded_force_batch(tab: Any, st: tuple, v_ref: Array, a_ref: Array) -> Array:
+    p = tab[0]
     out = np.empty(v_ref.size)
     for i in range(v_ref.size):
-        out[i] = demanded_force(p, st[9][i], st[10][i], st[11][i], st[12][i], v_ref[i], a_ref[i])
+        out[i] = demanded_force(p, road_of(st[9][i], st[10][i], st[11][i], st[12][i]), v_ref[i], a_ref[i])
     return out
+
+
+# ---------------------------------------------------------------------- calling from Python
+def bind(dispatcher: Any, *args: Any) -> Any:
+    """The compiled entry point of ``dispatcher`` for the types of ``args`` (compiled if needed).
+
+    Calling it skips numba's per-call type resolution, which costs several microseconds for the
+    table arguments (a single env's whole control period is about 15 us). The caller must go
+    on passing arguments of exactly these types (wrong dtypes raise ``TypeError``; a wrong
+    number of dimensions is not checked), so only the env core, which owns its arrays, uses it."""
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 # ---------------------------------------------------------------------- element-wise maps
 @njit(**JIT)
 def _map1(f: Any, tab: Any, x: Array) -> Array:
     out = np.empty(x.size)
+    t = tab[0]
     for i in range(x.size):
-        out[i] = f(tab, x[i])
+        out[i] = f(t, x[i])
     return out
 
 
 @njit(**JIT)
 def _map2(f: Any, tab: Any, x: Array, y: Array) -> Array:
     out = np.empty(x.size)
+    t = tab[0]
     for i in range(x.size):
-        out[i] = f(tab, x[i], y[i])
+        out[i] = f(t, x[i], y[i])
     return out
 
 
 @njit(**JIT)
 def _map3(f: Any, tab: Any, x: Array, y: Array, z: Array) -> Array:
     out = np.empty(x.size)
+    t = tab[0]
     for i in range(x.size):
-        out[i] = f(tab, x[i], y[i], z[i])
+        out[i] = f(t, x[i], y[i], z[i])
     return out
 
 
 @njit(**JIT)
 def _map4(f: Any, tab: Any, x: Array, y: Array, z: Array, w: Array) -> Array:
     out = np.empty(x.size)
+    t = tab[0]
     for i in range(x.size):
-        out[i] = f(tab, x[i], y[i], z[i], w[i])
+        out[i] = f(t, x[i], y[i], z[i], w[i])
     return out
 
 
@@ -785,7 +856,8 @@ def vmap(kernel: Any, tab: Any, *args: Any, dtypes: tuple[Any, ...] | None = Non
 
 
 @njit(**JIT)
-def tc_torques_map(c: TcTab, w_imp: Array, w_tur: Array) -> tuple[Array, Array, Array]:
+def tc_torques_map(tab: Any, w_imp: Array, w_tur: Array) -> tuple[Array, Array, Array]:
+    c = tab[0]
     n = w_imp.size
     t_imp, t_tur, sr = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
@@ -794,7 +866,8 @@ def tc_torques_map(c: TcTab, w_imp: Array, w_tur: Array) -> tuple[Array, Array, 
 
 
 @njit(**JIT)
-def engine_operate_map(e: EngineTab, u_pedal: Array, w: Array) -> tuple[Array, Array, Array]:
+def engine_operate_map(tab: Any, u_pedal: Array, w: Array) -> tuple[Array, Array, Array]:
+    e = tab[0]
     n = w.size
     u, t, fuel = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
@@ -803,7 +876,8 @@ def engine_operate_map(e: EngineTab, u_pedal: Array, w: Array) -> tuple[Array, A
 
 
 @njit(**JIT)
-def variator_limits_map(u: UnitTab, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+def variator_limits_map(tab: Any, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+    u = tab[0]
     lo, hi = np.empty(gear.size), np.empty(gear.size)
     for i in range(gear.size):
         lo[i], hi[i] = variator_limits(u, gear[i])
@@ -811,8 +885,9 @@ def variator_limits_map(u: UnitTab, gear: NDArray[np.int64]) -> tuple[Array, Arr
 
 
 @njit(**JIT)
-def shift_stepup_map(u: UnitTab, var: Array, gear: NDArray[np.int64], rate: Array, dwell: Array
+def shift_stepup_map(tab: Any, var: Array, gear: NDArray[np.int64], rate: Array, dwell: Array
                      ) -> tuple[Array, NDArray[np.int64], NDArray[np.bool_]]:
+    u = tab[0]
     n = var.size
     v2, g2, sw = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
     for i in range(n):
@@ -821,18 +896,20 @@ def shift_stepup_map(u: UnitTab, var: Array, gear: NDArray[np.int64], rate: Arra
 
 
 @njit(**JIT)
-def road_forces_map(v: VehTab, speed: Array, mass: Array, grade: Array, wind: Array, cd: Array
+def road_forces_map(tab: Any, speed: Array, mass: Array, grade: Array, wind: Array, cd: Array
                     ) -> tuple[Array, Array, Array]:
+    v = tab[0]
     n = speed.size
     a, r, g = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
-        a[i], r[i], g[i] = road_forces(v, speed[i], mass[i], grade[i], wind[i], cd[i])
+        a[i], r[i], g[i] = road_forces(v, speed[i], road_of(mass[i], grade[i], wind[i], cd[i]))
     return a, r, g
 
 
 @njit(**JIT)
-def coupling_capacity_map(p: PtTab, pedal: Array, w_e: Array, w_in: Array, locked: NDArray[np.bool_],
+def coupling_capacity_map(tab: Any, pedal: Array, w_e: Array, w_in: Array, locked: NDArray[np.bool_],
                           lock: NDArray[np.bool_]) -> Array:
+    p = tab[0]
     out = np.empty(pedal.size)
     for i in range(pedal.size):
         out[i] = coupling_capacity(p, pedal[i], w_e[i], w_in[i], locked[i], lock[i])

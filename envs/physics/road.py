@@ -42,8 +42,13 @@ def road_forces_n(
         v_mps, p.mass_kg if mass_kg is None else mass_kg, p.grade_pct if grade_pct is None else grade_pct,
         p.wind_mps if wind_mps is None else wind_mps, p.drag_coeff if drag_coeff is None else drag_coeff,
         dtypes=(np.float64,) * 5)
-    aero, rolling, grade = K.road_forces_map(vehicle_tab(p), *args)
+    aero, rolling, grade = K.road_forces_map(_vehicle_record(p), *args)
     return aero.reshape(shape), rolling.reshape(shape), grade.reshape(shape)
+
+
+@lru_cache(maxsize=64)
+def _vehicle_record(p: VehicleParams) -> NDArray[np.void]:
+    return K.as_record(vehicle_tab(p))
 
 
 @lru_cache(maxsize=64)

@@ -74,7 +74,12 @@ class TorqueConverterModel:
         return float(self._d["coast_torque_ratio"])
 
     @cached_property
-    def tab(self) -> K.TcTab:
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return K.as_record(self.table)
+
+    @cached_property
+    def table(self) -> K.TcTab:
         """The characteristic as the compiled kernels read it."""
         sr_t, cap_t, tr_t = self._drive_table
         sr_c, cap_c = self._coast_table

@@ -51,7 +51,12 @@ def unit_tab(kind: int, rate_limit: float, **fields: Any) -> K.UnitTab:
 class _Unit:
     """The array methods every unit shares, over its compiled kernels (``tab``)."""
 
-    tab: K.UnitTab
+    table: K.UnitTab
+
+    @cached_property
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return K.as_record(self.table)
 
     def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
         return K.vmap(K.unit_ratio, self.tab, variator_ratio, gear, dtypes=(np.float64, np.int64))
@@ -73,7 +78,7 @@ class _Unit:
 
     @property
     def ratio_rate_limit_ps(self) -> float:
-        return self.tab.rate_limit
+        return self.table.rate_limit
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,7 @@ class BeltCvt(_Unit):
     params: CvtParams
 
     @cached_property
-    def tab(self) -> K.UnitTab:  # type: ignore[override]
+    def table(self) -> K.UnitTab:  # type: ignore[override]
         d = cvt_efficiency_data(self.params.efficiency_map)
         eff = np.minimum(d["eff"] / self.params.efficiency_map_final_drive_eff, 1.0)
         p = self.params
@@ -105,7 +110,7 @@ class PowerSplitCvt(_Unit):
     params: CvpstParams
 
     @cached_property
-    def tab(self) -> K.UnitTab:  # type: ignore[override]
+    def table(self) -> K.UnitTab:  # type: ignore[override]
         p = self.params
         return unit_tab(K.SPLIT, p.ratio_rate_limit_ps, sun_ring=p.sun_ring_ratio, countershaft=p.countershaft_ratio,
                         stepups=np.asarray(p.stepup_ratios, dtype=np.float64), var_min=p.variator_ratio_min,
@@ -122,7 +127,7 @@ class PowerSplitCvt(_Unit):
 
     @property
     def stepups(self) -> Array:
-        return self.tab.stepups
+        return self.table.stepups
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range
@@ -165,14 +170,14 @@ class Automatic(_Unit):
     params: AutomaticParams
 
     @cached_property
-    def tab(self) -> K.UnitTab:  # type: ignore[override]
+    def table(self) -> K.UnitTab:  # type: ignore[override]
         p = self.params
         return unit_tab(K.STEPPED, 0.0, gears=np.asarray(p.gear_ratios, dtype=np.float64),
                         gearbox_eff=p.gearbox_eff, shift_dwell=p.shift_min_dwell_s)
 
     @property
     def gear_ratios(self) -> Array:
-        return self.tab.gears
+        return self.table.gears
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(gear ratio, gear) of the gear nearest to ``r_tx``."""
