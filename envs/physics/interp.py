@@ -36,22 +36,9 @@ def interp1(x: Array | float, xp: Array, fp: Array) -> Array:
     return np.asarray(np.interp(x, xp, fp), dtype=np.float64)
 
 
-def _cell(grid: Array, q: Array) -> tuple[NDArray[np.intp], Array]:
-    """Cell index and clamped fractional position of ``q`` on ``grid`` (uniform grids by
-    arithmetic, others by binary search)."""
-    qc = clamp(q, grid[0], grid[-1])
-    step = (grid[-1] - grid[0]) / (grid.size - 1)
-    d = np.diff(grid)  # uniform when every cell is within 1e-9 of the mean step (cheaper than allclose)
-    if max(d.max() - step, step - d.min()) <= 1e-9 * abs(step):
-        i = clamp(((qc - grid[0]) / step).astype(np.intp), 0, grid.size - 2)
-    else:
-        i = clamp(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
-    frac = (qc - grid[i]) / (grid[i + 1] - grid[i])
-    return i, frac
-
-
 def interp2(x: Array, y: Array, xg: Array, yg: Array, table: Array) -> Array:
-    """Bilinear lookup ``table[x, y]`` on a rectilinear grid, clamped at the edges.
+    """Bilinear lookup ``table[x, y]`` on a rectilinear grid, clamped at the edges (the compiled
+    :func:`envs.physics.kernels.interp2`, element-wise).
 
     Args:
         x: first coordinate, shape (n,) (or broadcastable with ``y``).
@@ -63,41 +50,10 @@ def interp2(x: Array, y: Array, xg: Array, yg: Array, table: Array) -> Array:
     Returns:
         Array of shape ``np.broadcast(x, y).shape``.
     """
-    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
-    i, fx = _cell(xg, x)
-    j, fy = _cell(yg, y)
-    t00 = table[i, j]
-    t10 = table[i + 1, j]
-    t01 = table[i, j + 1]
-    t11 = table[i + 1, j + 1]
-    return (t00 * (1 - fx) + t10 * fx) * (1 - fy) + (t01 * (1 - fx) + t11 * fx) * fy
+    from . import kernels as K
 
-
-def interp3(
-    x: Array, y: Array, z: Array, xg: Array, yg: Array, zg: Array, table: Array
-) -> Array:
-    """Trilinear lookup ``table[x, y, z]`` on a rectilinear grid, clamped at the edges.
-
-    Args:
-        x, y, z: coordinates, broadcastable to one shape.
-        xg, yg, zg: increasing grids, shapes (kx,), (ky,), (kz,).
-        table: values, shape (kx, ky, kz).
-    """
-    x, y, z = np.broadcast_arrays(
-        np.asarray(x, dtype=np.float64),
-        np.asarray(y, dtype=np.float64),
-        np.asarray(z, dtype=np.float64),
-    )
-    i, fx = _cell(xg, x)
-    j, fy = _cell(yg, y)
-    k, fz = _cell(zg, z)
-    ny, nz = table.shape[1], table.shape[2]
-    flat = table.ravel()
-    base = (i * ny + j) * nz + k
-    out = np.zeros(x.shape)
-    for di, wx in ((0, 1 - fx), (1, fx)):
-        for dj, wy in ((0, 1 - fy), (1, fy)):
-            w_xy = wx * wy
-            off = (di * ny + dj) * nz
-            out += w_xy * ((1 - fz) * flat.take(base + off) + fz * flat.take(base + off + 1))
-    return out
+    shape, (xf, yf) = K.flat_args(x, y, dtypes=(np.float64, np.float64))
+    xg, yg = np.asarray(xg, dtype=np.float64), np.asarray(yg, dtype=np.float64)
+    out = K.interp2_map(xf, yf, xg, K.is_uniform(xg), yg, K.is_uniform(yg),
+                        np.ascontiguousarray(table, dtype=np.float64))
+    return out.reshape(shape)

@@ -18,6 +18,7 @@ README's speed section for the cost), later processes load the cache.
 
 from __future__ import annotations
 
+import os
 from typing import Any, NamedTuple
 
 import numba
@@ -30,6 +31,12 @@ from .units import GRAVITY_MPS2
 Array = NDArray[np.float64]
 
 JIT: dict[str, Any] = {"cache": True, "nogil": True}
+# The env's parallel period uses numba's "workqueue" thread pool unless NUMBA_THREADING_LAYER says
+# otherwise: GNU OpenMP (numba's first choice here) kills a process that forks after using it,
+# and the benchmark, the DP and the thesis runs fork worker pools. workqueue is fork-safe but not
+# thread-safe: do not step batched envs of >= 64 slots from several Python threads at once.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 # unit kinds and lock-up modes (ints in the tables)
 BELT, SPLIT, STEPPED = 0, 1, 2
@@ -913,6 +920,14 @@ def coupling_capacity_map(tab: Any, pedal: Array, w_e: Array, w_in: Array, locke
     out = np.empty(pedal.size)
     for i in range(pedal.size):
         out[i] = coupling_capacity(p, pedal[i], w_e[i], w_in[i], locked[i], lock[i])
+    return out
+
+
+@njit(**JIT)
+def interp2_map(x: Array, y: Array, xg: Array, xu: bool, yg: Array, yu: bool, table: Array) -> Array:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = interp2(x[i], y[i], xg, xu, yg, yu, table)
     return out
 
 
