@@ -33,7 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -233,10 +232,7 @@ class TaskCore:
                 np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
                 self._w_base, self.steps, self._metrics, res)
         if self._period is None:
-            self._period = K.bind(TK.period, *args)
-        threads = 1 if self.n < TK.PARALLEL_MIN_SLOTS else numba.config.NUMBA_NUM_THREADS
-        if numba.get_num_threads() != threads:
-            numba.set_num_threads(threads)
+            self._period = K.bind(TK.period_parallel if self.n >= TK.PARALLEL_MIN_SLOTS else TK.period, *args)
         self._period(*args)
         self._has_last = True
         rows = dict(zip(TK.RESULT_ROWS, res, strict=True))

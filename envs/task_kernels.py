@@ -4,6 +4,7 @@ each piece; the physics come from :mod:`envs.physics.kernels`)."""
 
 from __future__ import annotations
 
+import types
 from typing import NamedTuple
 
 import numpy as np
@@ -193,7 +194,7 @@ def _period_slot(p: K.PtTab, lines: K.LinesTab, d: K.DriverTab, tk: TaskTab, st:
     res[R_STALL, i] = stalled
 
 
-@njit(parallel=True, **JIT)
+@njit(**JIT)
 def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], tk: TaskTab, st: tuple, en: Array,
            last: Array, has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
            lock_cmd: NDArray[np.bool_], w_base: Array, steps: NDArray[np.int64], metrics: Array,
@@ -208,10 +209,14 @@ def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], t
     episode_metrics(metrics, tk.fuel_density, res)
 
 
-# Large batches run on numba's thread pool (a thread hand-off costs more than one car's period,
-# so the caller asks for one thread below PARALLEL_MIN_SLOTS slots). Compiled with
-# parallel=True even on one thread: the outlined loop body also comes out faster (measured).
+# Large batches run the same function on numba's thread pool (a thread hand-off costs more than
+# one car's period, so below PARALLEL_MIN_SLOTS slots the serial compilation runs). A renamed copy
+# of the function object, so that the on-disk cache keeps the two compilations apart (it keys
+# them by qualified name).
 PARALLEL_MIN_SLOTS = 64
+_period_parallel = types.FunctionType(period.py_func.__code__, period.py_func.__globals__, "period_parallel")
+_period_parallel.__qualname__ = "period_parallel"
+period_parallel = njit(parallel=True, **JIT)(_period_parallel)
 
 
 @njit(**JIT)

@@ -30,7 +30,9 @@ from .units import GRAVITY_MPS2
 
 Array = NDArray[np.float64]
 
-JIT: dict[str, Any] = {"cache": True, "nogil": True}
+# error_model="numpy": a division by zero gives inf / nan as numpy does (the numpy core this
+# replaced), not a ZeroDivisionError check on every division (which also slows the code).
+JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 # The env's parallel period uses numba's "workqueue" thread pool unless NUMBA_THREADING_LAYER says
 # otherwise: GNU OpenMP (numba's first choice here) kills a process that forks after using it,
 # and the benchmark, the DP and the thesis runs fork worker pools. workqueue is fork-safe but not
