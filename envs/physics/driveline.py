@@ -247,8 +247,8 @@ class Powertrain:
         tcp, cp = self.params.torque_converter, self.params.cvpst
         lockup = {"never": K.LOCK_NEVER, "schedule": K.LOCK_SCHEDULE, "agent": K.LOCK_AGENT}[self.lockup_mode]
         return K.PtTab(
-            e=self.engine.table, tc=tc, u=self.unit.table, v=vehicle_tab(self.params.vehicle), has_tc=self.tc is not None,
-            lockup=lockup, lk_sr=tcp.lockup_speed_ratio, lk_vmin=tcp.lockup_min_speed_mps,
+            e=self.engine.table, tc=tc, u=self.unit.table, v=vehicle_tab(self.params.vehicle),
+            has_tc=self.tc is not None, lockup=lockup, lk_sr=tcp.lockup_speed_ratio, lk_vmin=tcp.lockup_min_speed_mps,
             lk_cap=tcp.lockup_capacity_nm, cl_engage=cp.clutch_engage_speed_radps,
             cl_release=cp.clutch_release_speed_radps, cl_full_idle=cp.clutch_full_speed_idle_radps,
             cl_full_wot=cp.clutch_full_speed_wot_radps, cl_factor=cp.clutch_capacity_factor,

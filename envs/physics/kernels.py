@@ -38,7 +38,7 @@ JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 # and the benchmark, the DP and the thesis runs fork worker pools. workqueue is fork-safe but not
 # thread-safe: do not step batched envs of >= 64 slots from several Python threads at once.
 if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
 
 # unit kinds and lock-up modes (ints in the tables)
 BELT, SPLIT, STEPPED = 0, 1, 2

@@ -1,0 +1,110 @@
+"""The compiled core: one set of kernels behind every face, safe to fork, fed only what it expects."""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401
+from envs.batch import SlotRunner
+from envs.physics import Powertrain, StepInputs
+from envs.physics import kernels as K
+
+
+def _big_batch_sum(n: int) -> float:
+    r = SlotRunner(n, "cvt-tc", "cycle")
+    r.seed(list(range(n)))
+    r.reset(np.ones(n, dtype=bool))
+    for _ in range(3):
+        r.step(np.zeros((n, 1)))
+    return float(r.core.state.v_mps.sum())
+
+
+def test_a_process_that_ran_the_parallel_period_can_fork_workers():
+    """The benchmark, the DP and the thesis runs fork pools after the parent stepped big batches
+    (GNU OpenMP would kill the children)."""
+    n = 96  # above PARALLEL_MIN_SLOTS: the thread pool has run in this process
+    here = _big_batch_sum(n)
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        there = pool.submit(_big_batch_sum, n).result(timeout=120)
+    assert there == here
+
+
+def test_parallel_and_serial_periods_agree_bit_for_bit():
+    n = 80
+    big = SlotRunner(n, "cvpst", "cycle", action_mode="ool_residual", randomize=True)
+    big.seed(list(range(n)))
+    big.reset(np.ones(n, dtype=bool))
+    small = [SlotRunner(1, "cvpst", "cycle", action_mode="ool_residual", randomize=True) for _ in (0, 41, 79)]
+    for s, seed in zip(small, (0, 41, 79), strict=True):
+        s.seed([seed])
+        s.reset(np.ones(1, dtype=bool))
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        a = rng.uniform(-1, 1, (n, 1))
+        obs, rew, *_ = big.step(a)
+        for s, i in zip(small, (0, 41, 79), strict=True):
+            o1, r1, *_ = s.step(a[i : i + 1])
+            assert np.array_equal(o1[0], obs[i]) and r1[0] == rew[i]
+
+
+def test_batched_step_equals_one_slot_at_a_time(thesis):
+    pt = Powertrain(thesis, "cvt-tc")
+    n = 5
+    s = pt.initial_state(n, v_mps=np.linspace(0.0, 25.0, n))
+    inp = StepInputs(np.linspace(0.0, 1.0, n), np.linspace(0.0, 500.0, n), np.linspace(-1.0, 1.0, n))
+    for _ in range(30):
+        s_new, out = pt.step(s, inp, 0.05)
+        for i in range(n):
+            one = pt.initial_state(1, v_mps=s.v_mps[i])
+            for f, arr in zip(("t_s", "v_mps", "x_m", "engine_speed_radps", "variator_ratio", "gear", "locked",
+                               "dwell_s", "fuel_g"), s.arrays()[:9], strict=True):
+                getattr(one, f)[0] = arr[i]
+            for k in one.energy_j:
+                one.energy_j[k][0] = s.energy_j[k][i]
+            one_new, one_out = pt.step(one, StepInputs(inp.pedal_frac[i : i + 1], inp.brake_force_n[i : i + 1],
+                                                       inp.ratio_rate_ps[i : i + 1]), 0.05)
+            assert one_new.v_mps[0] == s_new.v_mps[i]
+            assert one_new.fuel_g[0] == s_new.fuel_g[i]
+            assert one_out.engine_torque_nm[0] == out.engine_torque_nm[i]
+        s = s_new
+
+
+def test_component_methods_use_the_step_kernels(thesis):
+    """The numpy-facing engine methods are the kernels applied element-wise (any shape)."""
+    pt = Powertrain(thesis, "cvt-tc")
+    w = np.linspace(50.0, 650.0, 24).reshape(4, 6)
+    t = np.linspace(-30.0, 160.0, 24).reshape(4, 6)
+    f = pt.engine.fuel_rate_gps(w, t)
+    assert f.shape == (4, 6)
+    tab = pt.engine.tab[0]
+    for i in range(4):
+        for j in range(6):
+            assert f[i, j] == K.fuel_rate(tab, w[i, j], t[i, j])
+    assert pt.engine.fuel_rate_gps(300.0, 50.0).shape == ()
+
+
+def test_actions_of_other_dtypes_and_layouts_step_the_same():
+    """The bound compiled entry point only ever sees contiguous float64 (n, k) actions."""
+    base = gym.make_vec("cvtgym/CVT-TC-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    other = gym.make_vec("cvtgym/CVT-TC-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    base.reset(seed=3)
+    other.reset(seed=3)
+    wide = np.tile(np.array([[0.25, -9.0]], dtype=np.float32), (4, 1))
+    for _ in range(5):
+        o1, *_ = base.step(np.full((4, 1), 0.25))
+        o2, *_ = other.step(wide[:, :1])  # a float32, non-contiguous view
+        assert np.array_equal(o1, o2)
+
+
+@pytest.mark.parametrize("bad", [np.array([[np.nan]]), np.array([[0.0, 1.0]]), "fast"])
+def test_bad_actions_are_refused_before_the_compiled_code(bad):
+    env = gym.make("cvtgym/CVPST-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    obs, *_ = env.step(np.zeros(1, dtype=np.float32))  # the env still works
+    assert np.all(np.isfinite(obs))
