@@ -39,12 +39,11 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
     ref = run("CartPole-v1", None)
     print(f"{'CartPole-v1 (reference)':<40}{ref:8.2f} s")
-    with tempfile.TemporaryDirectory() as cache:
-        for env_id in ("cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0"):
+    for env_id in ("cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0"):
+        with tempfile.TemporaryDirectory() as cache:
             for label in ("empty cache (compiles)", "warm cache"):
                 t = run(env_id, cache)
                 print(f"{env_id + ', ' + label:<40}{t:8.2f} s  ({t / ref:.1f}x CartPole)")
-    print("(the CVT-TC empty-cache line compiles the shared kernels; CVPST then adds only its own types)")
 
 
 if __name__ == "__main__":
