@@ -30,7 +30,15 @@ from envs.physics.backward import ideal_fuel_g
 from envs.physics.simulate import History, simulate_cycle
 from envs.physics.units import litres_per_100km
 
-from .evaluation import TRANSMISSION_OF, dp_solution, make_policy, make_policy_env, run_episode, unwrap_cvt_env
+from .evaluation import (
+    TRANSMISSION_OF,
+    cycle_specific,
+    dp_solution,
+    make_policy,
+    make_policy_env,
+    run_episode,
+    unwrap_cvt_env,
+)
 from .io import atomic_write_text
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
@@ -62,6 +70,7 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:ool-economy", SERVO_LABEL)]
     policies += [("baseline:dp-optimal", "dp-optimal")] + [(path, name) for name, path in agents]
     servo_env = gym.make(env_id, action_mode="engine_speed")
+    built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)
     for cycle in cycles:
         dp = dp_solution(env_id, cycle)
         floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: trace beyond the powertrain
@@ -71,7 +80,9 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
             rec: list[tuple[float, float]] = []
             penv = (make_policy_env(env_id, spec) if label.startswith("agent:")
                     else servo_env if label == SERVO_LABEL else env)
-            m = run_episode(penv, make_policy(spec, penv, env_id, cycle), cycle, record=rec)
+            if label not in built or cycle_specific(spec):
+                built[label] = make_policy(spec, penv, env_id, cycle)
+            m = run_episode(penv, built[label], cycle, record=rec)
             if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",

@@ -148,6 +148,12 @@ class SavedAgent:
         return self.model.predict(obs, state, episode_start, deterministic)
 
 
+def cycle_specific(spec: str) -> bool:
+    """Whether :func:`make_policy` builds a different policy per cycle (the DP replay does; a
+    rule-based controller or a saved model is built once and reused)."""
+    return spec == "baseline:dp-optimal"
+
+
 def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
     """``baseline:NAME`` or a path to a saved model."""
     if spec.startswith("baseline:"):
@@ -195,9 +201,11 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec)
+    policy = None
     for cycle in cycles:
         load_cycle(cycle)  # validate the name before any work
-        policy = make_policy(spec, env, env_id, cycle)
+        if policy is None or cycle_specific(spec):
+            policy = make_policy(spec, env, env_id, cycle)
         m = run_episode(env, policy, cycle)
         if with_dp_gap:
             dp = dp_solution(env_id, cycle)

@@ -254,8 +254,9 @@ def speed_target(mode: str, action: Array, span: tuple[float, float], w_base: Ar
     """Input-shaft speed target (rad/s) of the speed action modes: ``engine_speed`` maps [-1, 1]
     linearly onto ``span``; ``ool_residual`` scales the OOL target ``w_base`` by
     ``RESIDUAL_SPAN ** a``. Either is clipped to ``span``."""
-    tab = (TK.ACTION_MODES[mode], float(span[0]), float(span[1]), RESIDUAL_SPAN)
-    return K.vmap(TK.speed_target_of, (tab,), action, w_base)  # vmap reads tab[0]
+    shape, (a, base) = K.flat_args(action, w_base, dtypes=(np.float64, np.float64))
+    return TK.speed_target_map(TK.ACTION_MODES[mode], a, float(span[0]), float(span[1]), base,
+                               RESIDUAL_SPAN).reshape(shape)
 
 
 def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Array) -> Array:

@@ -81,9 +81,12 @@ def speed_target(mode: int, a: float, w_lo: float, w_hi: float, w_base: float, r
 
 
 @njit(**JIT)
-def speed_target_of(tab: tuple[int, float, float, float], a: float, w_base: float) -> float:
-    """:func:`speed_target` over ``tab = (mode, w_lo, w_hi, residual_span)`` (for :func:`K.vmap`)."""
-    return speed_target(tab[0], a, tab[1], tab[2], w_base, tab[3])
+def speed_target_map(mode: int, a: Array, w_lo: float, w_hi: float, w_base: Array, residual_span: float) -> Array:
+    """:func:`speed_target` element-wise."""
+    out = np.empty(a.size)
+    for i in range(a.size):
+        out[i] = speed_target(mode, a[i], w_lo, w_hi, w_base[i], residual_span)
+    return out
 
 
 @njit(**JIT)

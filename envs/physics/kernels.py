@@ -816,52 +816,106 @@ def bind(dispatcher: Any, *args: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- element-wise maps
+# One cached loop per table type, with an operation code: numba's on-disk cache is unreliable for
+# functions that take other compiled functions as arguments (a cached key can refer to a
+# dispatcher that no longer exists), so the kernel is chosen by number inside the loop instead.
+(OP_WOT, OP_CT, OP_ACC, OP_EFF_THROTTLE, OP_TORQUE, OP_THROTTLE_FOR_TORQUE, OP_FUEL, OP_BRAKE_TORQUE, OP_ECONOMY,
+ OP_MAX_POWER, OP_OOL, OP_TC_CAPACITY, OP_TC_TR, OP_RATIO, OP_RATIO_DERIV, OP_EFFICIENCY, OP_SPLIT,
+ OP_VAR_FOR_SPLIT) = range(18)
+
+
 @njit(**JIT)
-def _map1(f: Any, tab: Any, x: Array) -> Array:
+def engine_map(op: int, tab: Any, x: Array, y: Array) -> Array:
+    e = tab[0]
     out = np.empty(x.size)
-    t = tab[0]
     for i in range(x.size):
-        out[i] = f(t, x[i])
+        a, b = x[i], y[i]
+        if op == OP_WOT:
+            out[i] = wot_torque(e, a)
+        elif op == OP_CT:
+            out[i] = ct_torque(e, a)
+        elif op == OP_ACC:
+            out[i] = accessory_torque(e, a)
+        elif op == OP_EFF_THROTTLE:
+            out[i] = effective_throttle(e, a, b)
+        elif op == OP_TORQUE:
+            out[i] = engine_torque(e, a, b)
+        elif op == OP_THROTTLE_FOR_TORQUE:
+            out[i] = throttle_for_torque(e, a, b)
+        elif op == OP_FUEL:
+            out[i] = fuel_rate(e, a, b)
+        else:
+            out[i] = brake_torque(e, a, b)
     return out
 
 
 @njit(**JIT)
-def _map2(f: Any, tab: Any, x: Array, y: Array) -> Array:
+def lines_map(op: int, tab: Any, x: Array, y: Array, z: Array) -> Array:
+    lines = tab[0]
     out = np.empty(x.size)
-    t = tab[0]
     for i in range(x.size):
-        out[i] = f(t, x[i], y[i])
+        if op == OP_ECONOMY:
+            out[i] = economy_speed(lines, x[i])
+        elif op == OP_MAX_POWER:
+            out[i] = max_power_speed(lines, x[i])
+        else:
+            out[i] = ool_speed(lines, x[i], y[i], z[i])
     return out
 
 
 @njit(**JIT)
-def _map3(f: Any, tab: Any, x: Array, y: Array, z: Array) -> Array:
+def tc_map(op: int, tab: Any, x: Array) -> Array:
+    c = tab[0]
     out = np.empty(x.size)
-    t = tab[0]
     for i in range(x.size):
-        out[i] = f(t, x[i], y[i], z[i])
+        out[i] = tc_capacity(c, x[i]) if op == OP_TC_CAPACITY else tc_torque_ratio(c, x[i])
     return out
 
 
 @njit(**JIT)
-def _map4(f: Any, tab: Any, x: Array, y: Array, z: Array, w: Array) -> Array:
-    out = np.empty(x.size)
-    t = tab[0]
-    for i in range(x.size):
-        out[i] = f(t, x[i], y[i], z[i], w[i])
+def unit_map(op: int, tab: Any, var: Array, gear: NDArray[np.int64], w: Array, t: Array) -> Array:
+    u = tab[0]
+    out = np.empty(var.size)
+    for i in range(var.size):
+        if op == OP_RATIO:
+            out[i] = unit_ratio(u, var[i], gear[i])
+        elif op == OP_RATIO_DERIV:
+            out[i] = unit_ratio_derivative(u, var[i], gear[i])
+        elif op == OP_EFFICIENCY:
+            out[i] = unit_efficiency(u, var[i], gear[i], w[i], t[i])
+        elif op == OP_SPLIT:
+            out[i] = split_ratio(u, var[i])
+        else:
+            out[i] = variator_for_split(u, var[i])
     return out
 
 
-_MAPS = {1: _map1, 2: _map2, 3: _map3, 4: _map4}
+_F, _I = np.float64, np.int64
+# kernel -> (loop, operation code, dtypes of the loop's array arguments)
+_OPS: dict[Any, tuple[Any, int, tuple[Any, ...]]] = {
+    wot_torque: (engine_map, OP_WOT, (_F, _F)), ct_torque: (engine_map, OP_CT, (_F, _F)),
+    accessory_torque: (engine_map, OP_ACC, (_F, _F)),
+    effective_throttle: (engine_map, OP_EFF_THROTTLE, (_F, _F)), engine_torque: (engine_map, OP_TORQUE, (_F, _F)),
+    throttle_for_torque: (engine_map, OP_THROTTLE_FOR_TORQUE, (_F, _F)), fuel_rate: (engine_map, OP_FUEL, (_F, _F)),
+    brake_torque: (engine_map, OP_BRAKE_TORQUE, (_F, _F)),
+    economy_speed: (lines_map, OP_ECONOMY, (_F, _F, _F)), max_power_speed: (lines_map, OP_MAX_POWER, (_F, _F, _F)),
+    ool_speed: (lines_map, OP_OOL, (_F, _F, _F)),
+    tc_capacity: (tc_map, OP_TC_CAPACITY, (_F,)), tc_torque_ratio: (tc_map, OP_TC_TR, (_F,)),
+    unit_ratio: (unit_map, OP_RATIO, (_F, _I, _F, _F)),
+    unit_ratio_derivative: (unit_map, OP_RATIO_DERIV, (_F, _I, _F, _F)),
+    unit_efficiency: (unit_map, OP_EFFICIENCY, (_F, _I, _F, _F)), split_ratio: (unit_map, OP_SPLIT, (_F, _I, _F, _F)),
+    variator_for_split: (unit_map, OP_VAR_FOR_SPLIT, (_F, _I, _F, _F)),
+}
 
 
-def vmap(kernel: Any, tab: Any, *args: Any, dtypes: tuple[Any, ...] | None = None) -> Array:
-    """Apply a scalar kernel ``kernel(tab, *scalars) -> float`` element-wise to broadcast arrays.
-
-    ``dtypes`` gives each argument's dtype (default float64; step-up stages are int64).
-    Returns a float64 array of the broadcast shape (a 0-d array for scalar inputs)."""
-    shape, flat = flat_args(*args, dtypes=dtypes or (np.float64,) * len(args))
-    return _MAPS[len(flat)](kernel, tab, *flat).reshape(shape)
+def vmap(kernel: Any, tab: NDArray[np.void], *args: Any) -> Array:
+    """Apply a scalar kernel ``kernel(table, *scalars) -> float`` element-wise to broadcast arrays
+    (``tab`` is the table's record, :func:`as_record`). Returns a float64 array of the broadcast
+    shape (0-d for scalar inputs)."""
+    loop, op, dtypes = _OPS[kernel]
+    shape, flat = flat_args(*args, dtypes=dtypes[: len(args)])
+    pad = [np.zeros(flat[0].size, dtype=d) for d in dtypes[len(args):]]  # unused trailing arguments
+    return loop(op, tab, *flat, *pad).reshape(shape)
 
 
 @njit(**JIT)

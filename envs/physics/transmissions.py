@@ -59,17 +59,16 @@ class _Unit:
         return K.as_record(self.table)
 
     def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return K.vmap(K.unit_ratio, self.tab, variator_ratio, gear, dtypes=(np.float64, np.int64))
+        return K.vmap(K.unit_ratio, self.tab, variator_ratio, gear)
 
     def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
         """d R_tx / d (variator ratio)."""
-        return K.vmap(K.unit_ratio_derivative, self.tab, variator_ratio, gear, dtypes=(np.float64, np.int64))
+        return K.vmap(K.unit_ratio_derivative, self.tab, variator_ratio, gear)
 
     def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
                    t_in_nm: Array) -> Array:
         """Efficiency of the power flowing input -> output (module doc)."""
-        return K.vmap(K.unit_efficiency, self.tab, variator_ratio, gear, w_in_radps, t_in_nm,
-                      dtypes=(np.float64, np.int64, np.float64, np.float64))
+        return K.vmap(K.unit_efficiency, self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
 
     def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
         shape, (g,) = K.flat_args(gear, dtypes=(np.int64,))
