@@ -75,3 +75,10 @@ def test_broken_yaml_file_is_refused(tmp_path):
     path.write_text("source: x\nvehicle: [1, 2\n")
     with pytest.raises(ConfigError, match=r"broken\.yaml: line \d+ is not valid YAML"):
         load_vehicle(str(path))
+
+
+def test_the_default_env_file_is_the_documented_defaults():
+    """configs/envs/default.yaml spells out EnvConfig's defaults; the two must not drift apart."""
+    from envs.env_config import EnvConfig, load_env_config
+
+    assert load_env_config("default") == EnvConfig()

@@ -117,7 +117,9 @@ def test_sigkill_then_resume_continues_the_step_count(tmp_path):
         time.sleep(0.2)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    done = sorted(int(p.stem.split("_")[1]) for p in run.glob("checkpoints/model_*.zip"))
+    # a checkpoint is a model with its normalisation stats (the kill may fall between the two files)
+    done = sorted(int(p.stem.split("_")[1]) for p in run.glob("checkpoints/model_*.zip")
+                  if (run / "checkpoints" / f"vecnormalize_{p.stem.split('_')[1]}.pkl").is_file())
     assert done and max(done) < 6144, "the run must be killed before it finishes"
     res = train("", "", run, resume=True, progress_bar=False)
     assert res["resumed_from"] == max(done)

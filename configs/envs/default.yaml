@@ -4,7 +4,7 @@ vehicle: thesis                    # configs/vehicles/NAME.yaml
 control_period_s: 1.0              # agent decision period (0.1 ... 10 s)
 physics_dt_s: 0.05                 # integrator substep inside a control period
 preview_s: 5                       # reference preview horizon H (s), 1 Hz samples
-action_mode: ratio_rate            # ratio_rate | ratio_target
+action_mode: ratio_rate            # ratio_rate | ratio_target | engine_speed | ool_residual
 lockup: never                      # never | schedule | agent (torque converter lock-up)
 control: ratio                     # ratio | ratio+throttle
 reward:
