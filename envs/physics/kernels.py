@@ -828,24 +828,31 @@ def bind(dispatcher: Any, *args: Any) -> Any:
 def engine_map(op: int, tab: Any, x: Array, y: Array) -> Array:
     e = tab[0]
     out = np.empty(x.size)
-    for i in range(x.size):
-        a, b = x[i], y[i]
-        if op == OP_WOT:
-            out[i] = wot_torque(e, a)
-        elif op == OP_CT:
-            out[i] = ct_torque(e, a)
-        elif op == OP_ACC:
-            out[i] = accessory_torque(e, a)
-        elif op == OP_EFF_THROTTLE:
-            out[i] = effective_throttle(e, a, b)
-        elif op == OP_TORQUE:
-            out[i] = engine_torque(e, a, b)
-        elif op == OP_THROTTLE_FOR_TORQUE:
-            out[i] = throttle_for_torque(e, a, b)
-        elif op == OP_FUEL:
-            out[i] = fuel_rate(e, a, b)
-        else:
-            out[i] = brake_torque(e, a, b)
+    n = x.size
+    if op == OP_FUEL:  # (one loop per operation: a branch inside the loop would keep it slow)
+        for i in range(n):
+            out[i] = fuel_rate(e, x[i], y[i])
+    elif op == OP_WOT:
+        for i in range(n):
+            out[i] = wot_torque(e, x[i])
+    elif op == OP_CT:
+        for i in range(n):
+            out[i] = ct_torque(e, x[i])
+    elif op == OP_ACC:
+        for i in range(n):
+            out[i] = accessory_torque(e, x[i])
+    elif op == OP_EFF_THROTTLE:
+        for i in range(n):
+            out[i] = effective_throttle(e, x[i], y[i])
+    elif op == OP_TORQUE:
+        for i in range(n):
+            out[i] = engine_torque(e, x[i], y[i])
+    elif op == OP_THROTTLE_FOR_TORQUE:
+        for i in range(n):
+            out[i] = throttle_for_torque(e, x[i], y[i])
+    else:
+        for i in range(n):
+            out[i] = brake_torque(e, x[i], y[i])
     return out
 
 
@@ -876,16 +883,21 @@ def tc_map(op: int, tab: Any, x: Array) -> Array:
 def unit_map(op: int, tab: Any, var: Array, gear: NDArray[np.int64], w: Array, t: Array) -> Array:
     u = tab[0]
     out = np.empty(var.size)
-    for i in range(var.size):
-        if op == OP_RATIO:
-            out[i] = unit_ratio(u, var[i], gear[i])
-        elif op == OP_RATIO_DERIV:
-            out[i] = unit_ratio_derivative(u, var[i], gear[i])
-        elif op == OP_EFFICIENCY:
+    n = var.size
+    if op == OP_EFFICIENCY:
+        for i in range(n):
             out[i] = unit_efficiency(u, var[i], gear[i], w[i], t[i])
-        elif op == OP_SPLIT:
+    elif op == OP_RATIO:
+        for i in range(n):
+            out[i] = unit_ratio(u, var[i], gear[i])
+    elif op == OP_RATIO_DERIV:
+        for i in range(n):
+            out[i] = unit_ratio_derivative(u, var[i], gear[i])
+    elif op == OP_SPLIT:
+        for i in range(n):
             out[i] = split_ratio(u, var[i])
-        else:
+    else:
+        for i in range(n):
             out[i] = variator_for_split(u, var[i])
     return out
 
