@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -10,11 +11,12 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from . import task_kernels as TK
 from .config import load_vehicle
 from .env_config import EnvConfig, load_env_config
 from .physics import Powertrain, load_cycle, synthetic_cycle
 from .physics.cycles import Cycle
-from .task import SlotSetup, TaskCore, observation_names, slot_info
+from .task import SlotSetup, TaskCore, observation_names, raw_slot_info
 
 
 def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
@@ -67,11 +69,12 @@ def check_actions(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     except (TypeError, ValueError):
         raise ValueError(f"action {action!r} is not numeric; expected shape {shape} in [-1, 1]") from None
     if a.shape != shape:
-        if a.size == int(np.prod(shape)) and a.ndim <= len(shape):
+        if a.size == math.prod(shape) and a.ndim <= len(shape):
             a = a.reshape(shape)
         else:
             raise ValueError(f"action has shape {a.shape}; expected {shape} in [-1, 1]")
-    if not np.all(np.isfinite(a)):
+    finite = all(map(math.isfinite, a.ravel().tolist())) if a.size <= 8 else bool(np.isfinite(a).all())
+    if not finite:
         bad = a[~np.isfinite(a)].ravel()[0]
         raise ValueError(f"action contains {bad} (NaN or inf); expected finite values in [-1, 1]")
     return a
@@ -210,9 +213,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
         a = check_actions(action, (1, self.core.action_dim))
-        obs, reward, terminated, truncated, info = self.core.step(a)
-        term, trunc = bool(terminated[0]), bool(truncated[0])
-        out = slot_info(info, 0, term or trunc, self._cycle_name)
+        obs, res = self.core.step_raw(a)
+        values = res[:, 0].tolist()
+        term, trunc = values[TK.R_TERM] > 0.5, values[TK.R_TRUNC] > 0.5
+        out = raw_slot_info(values, term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state
             last = self.core.last
@@ -220,7 +224,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._history.append((float(s.t_s[0]), float(s.v_mps[0]), float(self.core.ref_speed(s.t_s)[0]),
                                   float(self.pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
                                   float(s.engine_speed_radps[0]), float(last.engine_torque_nm[0])))
-        return obs[0], float(reward[0]), term, trunc, out
+        return obs[0], values[TK.R_REWARD], term, trunc, out
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array":

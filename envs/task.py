@@ -127,6 +127,7 @@ class TaskCore:
             nominal_eff=self.driver.params.nominal_eff, fuel_density=e.fuel_density_gpl,
             stall_speed=0.5 * e.idle_speed_radps)
         self._arrays = self.state.arrays()  # the state's arrays, updated in place by the compiled period
+        self._driver_tab = self.driver.params.tab
         self._period: Any = None  # compiled entry points, bound on first use (K.bind)
         self._observe: Any = None
         self._scales = np.array([SPEED_SCALE_MPS, ACCEL_SCALE_MPS2, RATIO_SCALE, FUEL_SCALE_GPS, GRADE_SCALE_PCT,
@@ -226,8 +227,21 @@ class TaskCore:
             arrays: ``reward_<term>``, ``protection_frac``, the metrics, ``trace_lost`` and
             ``engine_stalled``), all fresh arrays.
         """
+        obs, res = self.step_raw(actions)
+        rows = dict(zip(TK.RESULT_ROWS, res, strict=True))
+        info: dict[str, NDArray[Any]] = {f"reward_{t}": rows[f"reward_{t}"] for t in REWARD_TERMS}
+        info["protection_frac"] = rows["protection_frac"]
+        info.update({k: rows[k] for k in METRIC_KEYS})
+        info["trace_lost"] = rows["trace_lost"] > 0.5
+        info["engine_stalled"] = rows["engine_stalled"] > 0.5
+        return obs, rows["reward"], rows["terminated"] > 0.5, rows["truncated"] > 0.5, info
+
+    def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], Array]:
+        """:meth:`step` without the dict: (obs, results (len(RESULT_ROWS), n) float64, rows named
+        by :data:`envs.task_kernels.RESULT_ROWS`, flags as 0 / 1). For faces that build their own
+        info (the single env)."""
         res = np.empty((len(TK.RESULT_ROWS), self.n))
-        args = (self.pt.tab, self.driver.params.tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
+        args = (self.pt.tab, self._driver_tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
                 self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
                 np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
                 self._w_base, self.steps, self._metrics, res)
@@ -235,13 +249,7 @@ class TaskCore:
             self._period = K.bind(TK.period_parallel if self.n >= TK.PARALLEL_MIN_SLOTS else TK.period, *args)
         self._period(*args)
         self._has_last = True
-        rows = dict(zip(TK.RESULT_ROWS, res, strict=True))
-        info: dict[str, NDArray[Any]] = {f"reward_{t}": rows[f"reward_{t}"] for t in REWARD_TERMS}
-        info["protection_frac"] = rows["protection_frac"]
-        info.update({k: rows[k] for k in METRIC_KEYS})
-        info["trace_lost"] = rows["trace_lost"] > 0.5
-        info["engine_stalled"] = rows["engine_stalled"] > 0.5
-        return self.observe(), rows["reward"], rows["terminated"] > 0.5, rows["truncated"] > 0.5, info
+        return self.observe(), res
 
     def metrics(self) -> dict[str, Array]:
         """Episode-so-far metrics per slot (the ``simulate`` keys; errors at control steps)."""
@@ -267,6 +275,22 @@ def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Ar
     else:
         a = np.log(np.maximum(w_star, 1e-3) / np.maximum(w_base, 1e-3)) / np.log(RESIDUAL_SPAN)
     return clamp(a, -1.0, 1.0)
+
+
+_ROW = {k: i for i, k in enumerate(TK.RESULT_ROWS)}
+_TERM_ROWS = [(t, _ROW[f"reward_{t}"]) for t in REWARD_TERMS]
+
+
+def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]:
+    """:func:`slot_info` from one slot's column of :meth:`TaskCore.step_raw` results (as a list)."""
+    out: dict[str, Any] = {"reward_terms": {t: values[r] for t, r in _TERM_ROWS},
+                           "protection_frac": values[_ROW["protection_frac"]], "cycle": cycle}
+    if done:
+        for k in METRIC_KEYS:
+            out[k] = values[_ROW[k]]
+        out["trace_lost"] = values[_ROW["trace_lost"]] > 0.5
+        out["engine_stalled"] = values[_ROW["engine_stalled"]] > 0.5
+    return out
 
 
 def slot_info(info: dict[str, NDArray[Any]], i: int, done: bool, cycle: str) -> dict[str, Any]:
