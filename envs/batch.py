@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
+from . import task_kernels as TK
 from .cvt_env import check_actions, draw_setup, make_powertrain
 from .env_config import load_env_config
 from .task import TaskCore
@@ -61,6 +62,15 @@ class SlotRunner:
 
     def observe(self) -> NDArray[np.float32]:
         return self.core.observe()
+
+    def step_raw(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+        """:meth:`TaskCore.step_raw` with the time limit applied to the ``truncated`` row."""
+        a = check_actions(actions, (self.n, self.action_dim))
+        obs, res = self.core.step_raw(a)
+        if self.max_episode_steps is not None:
+            limit = (self.core.steps >= self.max_episode_steps) & (res[TK.R_TERM] < 0.5)
+            res[TK.R_TRUNC] = np.where(limit, 1.0, res[TK.R_TRUNC])
+        return obs, res
 
     def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
                                           NDArray[np.bool_], dict[str, NDArray[Any]]]:

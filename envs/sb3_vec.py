@@ -21,8 +21,9 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from . import ENV_IDS
+from . import task_kernels as TK
 from .batch import SlotRunner
-from .task import observation_names, slot_infos
+from .task import observation_names, raw_slot_info
 
 
 class CvtSb3VecEnv(VecEnv):
@@ -71,10 +72,13 @@ class CvtSb3VecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait() called before step_async()")
         runner = self.runner
-        obs, reward, term, trunc, info = runner.step(self._actions)
+        obs, res = runner.step_raw(self._actions)
         self._actions = None
+        term, trunc = res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5
+        reward = res[TK.R_REWARD]
         done = term | trunc
-        infos = slot_infos(info, done, list(runner.cycle_names))
+        infos = [raw_slot_info(col, d, c) for col, d, c in zip(res.T.tolist(), done.tolist(), runner.cycle_names,
+                                                               strict=True)]
         if done.any():
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = obs[i].copy()

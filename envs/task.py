@@ -282,7 +282,9 @@ _TERM_ROWS = [(t, _ROW[f"reward_{t}"]) for t in REWARD_TERMS]
 
 
 def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]:
-    """:func:`slot_info` from one slot's column of :meth:`TaskCore.step_raw` results (as a list)."""
+    """The single env's ``info`` for one slot, from its column of :meth:`TaskCore.step_raw` results
+    (as a list of floats): reward terms and protection every step, the episode metrics and end
+    reasons when ``done`` (Python scalars)."""
     out: dict[str, Any] = {"reward_terms": {t: values[r] for t, r in _TERM_ROWS},
                            "protection_frac": values[_ROW["protection_frac"]], "cycle": cycle}
     if done:
@@ -293,36 +295,12 @@ def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]
     return out
 
 
-def slot_info(info: dict[str, NDArray[Any]], i: int, done: bool, cycle: str) -> dict[str, Any]:
-    """The single env's ``info`` dict for slot ``i`` of a core step (Python scalars): reward
-    terms and protection every step, the episode metrics and end reasons when ``done``."""
-    return slot_infos(info, np.array([done]), [cycle], np.array([i]))[0]
-
-
 _END_KEYS = (*METRIC_KEYS, "trace_lost", "engine_stalled")
-
-
-def slot_infos(info: dict[str, NDArray[Any]], done: NDArray[np.bool_], cycles: list[str],
-               slots: NDArray[np.int64] | None = None) -> list[dict[str, Any]]:
-    """:func:`slot_info` for many slots at once (all, or ``slots``; ``done`` and ``cycles`` per
-    listed slot)."""
-    idx = np.arange(len(cycles)) if slots is None else slots
-    terms = [info[f"reward_{t}"][idx].tolist() for t in REWARD_TERMS]
-    prot = info["protection_frac"][idx].tolist()
-    out: list[dict[str, Any]] = [
-        {"reward_terms": dict(zip(REWARD_TERMS, row, strict=True)), "protection_frac": pf, "cycle": c}
-        for row, pf, c in zip(zip(*terms, strict=True), prot, cycles, strict=True)]
-    for j in np.flatnonzero(done):
-        i = int(idx[j])
-        out[j].update({k: float(info[k][i]) for k in METRIC_KEYS})
-        out[j]["trace_lost"] = bool(info["trace_lost"][i])
-        out[j]["engine_stalled"] = bool(info["engine_stalled"][i])
-    return out
 
 
 def stacked_infos(info: dict[str, NDArray[Any]], present: NDArray[np.bool_], done: NDArray[np.bool_],
                   cycles: list[str]) -> dict[str, Any]:
-    """Gymnasium's dict-of-arrays form of :func:`slot_info` for the slots in ``present`` (each
+    """Gymnasium's dict-of-arrays form of :func:`raw_slot_info` for the slots in ``present`` (each
     key with its ``_key`` mask; the end keys only where ``present & done``)."""
 
     def col(x: NDArray[Any], m: NDArray[np.bool_]) -> NDArray[Any]:
