@@ -181,19 +181,9 @@ class TaskCore:
 
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
-        """Per-slot reference speed at per-slot times (1 Hz table, linear, last value held)."""
-        if self.task == "launch":
-            return np.zeros(self.n)
-        tc = clamp(t_s, 0.0, self.ref_len - 1.0)
-        k = np.minimum(np.floor(tc).astype(np.int64), self.ref_len - 2)
-        f = tc - k
-        rows = np.arange(self.n)
-        return self.ref[rows, k] * (1.0 - f) + self.ref[rows, k + 1] * f
-
-    def horizon_s(self) -> Array:
-        if self.task == "launch":
-            return np.full(self.n, self.cfg.launch_duration_s)
-        return (self.ref_len - 1).astype(np.float64)
+        """Per-slot reference speed at per-slot times (1 Hz table, linear, last value held; the
+        compiled :func:`envs.task_kernels.ref_speed`)."""
+        return TK.ref_speed_map(self.tk, self.ref, self.ref_len, K.as_f64(t_s, self.n))
 
     # ------------------------------------------------------------------ observation
     def observe(self) -> NDArray[np.float32]:

@@ -71,6 +71,15 @@ def ref_speed(tk: TaskTab, ref: Array, ref_len: NDArray[np.int64], i: int, t: fl
 
 
 @njit(**JIT)
+def ref_speed_map(tk: TaskTab, ref: Array, ref_len: NDArray[np.int64], t: Array) -> Array:
+    """:func:`ref_speed` of every slot at its own time ``t[i]``."""
+    out = np.empty(t.size)
+    for i in range(t.size):
+        out[i] = ref_speed(tk, ref, ref_len, i, t[i])
+    return out
+
+
+@njit(**JIT)
 def speed_target(mode: int, a: float, w_lo: float, w_hi: float, w_base: float, residual_span: float) -> float:
     """Input-shaft speed target of the speed action modes (task.py)."""
     if mode == MODE_ENGINE_SPEED:
