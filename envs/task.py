@@ -1,4 +1,4 @@
-"""Batched ratio-control task over the physics core (numpy only; no gymnasium).
+"""Batched ratio-control task over the physics core (numpy and numba; no gymnasium).
 
 One :class:`TaskCore` holds ``n`` slots: the powertrain state, each slot's reference trace
 (cycle task) or launch clock (launch task), the driver model, the protection layer, the reward

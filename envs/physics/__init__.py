@@ -1,4 +1,4 @@
-"""cvtgym physics core: numpy only (no gymnasium, torch or matplotlib).
+"""cvtgym physics core: numpy and numba only (no gymnasium, torch or matplotlib).
 
 Road load, engine, torque converter, variator, power split, automatic, driveline, drive cycles,
 driver model and the thesis' rule-based controllers, all batch-first (arrays of shape (n,)).

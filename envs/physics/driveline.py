@@ -1,7 +1,8 @@
 """The one batch-first powertrain core: state, one integration step, energy audit.
 
-Every face (forward simulator, Gymnasium env, vector env, SB3 VecEnv, DP replay) calls
-:meth:`Powertrain.step`; no equation here is written anywhere else.
+The forward simulator and the DP replay call :meth:`Powertrain.step`; the env faces run the same
+compiled step (:func:`envs.physics.kernels.step_slot`) inside their control period. The equations
+documented here are computed there, and nowhere else.
 
 Driveline equation (SPEC 1.7). Between the transmission input shaft (speed ``w_in``) and the
 wheels the overall ratio is ``R = R_tx i_fd`` and ``w_in = R v / r_w``. With ``J`` the inertia

@@ -1,8 +1,8 @@
 """The compiled equations of the physics core (numba, ``nopython``; IEEE arithmetic, no fastmath).
 
 Every equation of the forward model is written once, here, as a function of one car (scalars in,
-scalars out) over read-only tables (:class:`typing.NamedTuple` of arrays and floats). Two kinds of
-caller use the same functions:
+scalars out) over read-only tables: the :class:`typing.NamedTuple` schemas below, handed to the
+compiled code as numpy records (:func:`as_record`). Two kinds of caller use the same functions:
 
 * the batched forward step (:func:`step_batch`) and the env's control period
   (``envs.task``), which loop over the slots of the batch-first state arrays in compiled code;
