@@ -286,29 +286,38 @@ def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]
 
 
 _END_KEYS = (*METRIC_KEYS, "trace_lost", "engine_stalled")
+_FLAG_KEYS = ("trace_lost", "engine_stalled")
 
 
-def stacked_infos(info: dict[str, NDArray[Any]], present: NDArray[np.bool_], done: NDArray[np.bool_],
-                  cycles: list[str]) -> dict[str, Any]:
-    """Gymnasium's dict-of-arrays form of :func:`raw_slot_info` for the slots in ``present`` (each
-    key with its ``_key`` mask; the end keys only where ``present & done``)."""
+def stacked_infos(res: Array, present: NDArray[np.bool_], done: NDArray[np.bool_], cycles: list[str]
+                  ) -> dict[str, Any]:
+    """Gymnasium's dict-of-arrays form of :func:`raw_slot_info` from :meth:`TaskCore.step_raw`
+    results, for the slots in ``present`` (each key with its ``_key`` mask; the end keys only
+    where ``present & done``). Every array is fresh."""
+    everyone = bool(present.all())
 
-    def col(x: NDArray[Any], m: NDArray[np.bool_]) -> NDArray[Any]:
-        return np.where(m, x, np.zeros((), dtype=x.dtype))
+    def col(key: str, m: NDArray[np.bool_], whole: bool) -> NDArray[Any]:
+        x = res[_ROW[key]]
+        if key in _FLAG_KEYS:
+            x = x > 0.5
+        elif whole:
+            x = x.copy()
+        return x if whole else np.where(m, x, np.zeros((), dtype=x.dtype))
 
     rt: dict[str, Any] = {}
     for t in REWARD_TERMS:
-        rt[t] = col(info[f"reward_{t}"], present)
+        rt[t] = col(f"reward_{t}", present, everyone)
         rt[f"_{t}"] = present.copy()
     cyc = np.zeros(present.size, dtype=object)
     cyc[present] = np.asarray(cycles, dtype=object)[present]
     out: dict[str, Any] = {"reward_terms": rt, "_reward_terms": present.copy(),
-                           "protection_frac": col(info["protection_frac"], present),
+                           "protection_frac": col("protection_frac", present, everyone),
                            "_protection_frac": present.copy(), "cycle": cyc, "_cycle": present.copy()}
     ended = present & done
     if ended.any():
+        all_ended = bool(ended.all())
         for k in _END_KEYS:
-            out[k] = col(info[k], ended)
+            out[k] = col(k, ended, all_ended)
             out[f"_{k}"] = ended.copy()
     return out
 

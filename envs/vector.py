@@ -23,6 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from . import task_kernels as TK
 from .batch import SlotRunner
 from .task import observation_names, stacked_infos
 
@@ -101,7 +102,9 @@ class CvtRatioVectorEnv(VectorEnv):
                                           NDArray[np.bool_], dict[str, Any]]:
         runner = self.runner
         pending = self._pending.copy()
-        obs, reward, term, trunc, info = runner.step(actions)
+        obs, res = runner.step_raw(actions)
+        reward = res[TK.R_REWARD].copy()
+        term, trunc = res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5
         done = term | trunc
         n = self.num_envs
         cycles = list(runner.cycle_names)
@@ -122,13 +125,13 @@ class CvtRatioVectorEnv(VectorEnv):
             final_obs[done] = obs[done]
             extra["final_obs"] = final_obs
             extra["_final_obs"] = done.copy()
-            extra["final_info"] = stacked_infos(info, done, done, cycles)
+            extra["final_info"] = stacked_infos(res, done, done, cycles)
             extra["_final_info"] = done.copy()
             # the info of a slot that started over is its reset info (Gymnasium's convention)
             reset_infos = runner.reset(done)
             reset_mask = done
             obs = runner.observe()
-        infos = stacked_infos(info, ~reset_mask, done, cycles)
+        infos = stacked_infos(res, ~reset_mask, done, cycles)
         if reset_mask.any():
             for k, v in _stack_infos(reset_infos, reset_mask).items():
                 if k in infos:  # "cycle" and its mask: step slots and reset slots side by side
