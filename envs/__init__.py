@@ -7,7 +7,7 @@ Importing this package registers the Gymnasium ids (and nothing else):
   distance in 20 s.
 
 Tools that only take an id can use ``gymnasium.make("envs:cvtgym/CVT-TC-v0")``.
-``envs.physics`` is the numpy-only powertrain core.
+``envs.physics`` is the powertrain core (numpy state, numba kernels).
 """
 
 from gymnasium.envs.registration import register, registry
