@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from . import task_kernels as TK
 from .cvt_env import check_actions, draw_setup, make_powertrain
 from .env_config import load_env_config
-from .task import TaskCore
+from .task import TaskCore, results_as_arrays
 
 
 class SlotRunner:
@@ -76,9 +76,6 @@ class SlotRunner:
                                           NDArray[np.bool_], dict[str, NDArray[Any]]]:
         """One control period for every slot, no autoreset. Raises one-line ``ValueError`` on
         bad actions."""
-        a = check_actions(actions, (self.n, self.action_dim))
-        obs, reward, term, trunc, info = self.core.step(a)
-        if self.max_episode_steps is not None:
-            trunc = trunc | ((self.core.steps >= self.max_episode_steps) & ~term)
-        return obs, reward, term, trunc, info
+        obs, res = self.step_raw(actions)
+        return (obs, *results_as_arrays(res))
 

@@ -127,7 +127,6 @@ class TaskCore:
             nominal_eff=self.driver.params.nominal_eff, fuel_density=e.fuel_density_gpl,
             stall_speed=0.5 * e.idle_speed_radps)
         self._arrays = self.state.arrays()  # the state's arrays, updated in place by the compiled period
-        self._driver_tab = self.driver.params.tab
         self._period: Any = None  # compiled entry points, bound on first use (K.bind)
         self._observe: Any = None
         self._scales = np.array([SPEED_SCALE_MPS, ACCEL_SCALE_MPS2, RATIO_SCALE, FUEL_SCALE_GPS, GRADE_SCALE_PCT,
@@ -218,20 +217,14 @@ class TaskCore:
             ``engine_stalled``), all fresh arrays.
         """
         obs, res = self.step_raw(actions)
-        rows = dict(zip(TK.RESULT_ROWS, res, strict=True))
-        info: dict[str, NDArray[Any]] = {f"reward_{t}": rows[f"reward_{t}"] for t in REWARD_TERMS}
-        info["protection_frac"] = rows["protection_frac"]
-        info.update({k: rows[k] for k in METRIC_KEYS})
-        info["trace_lost"] = rows["trace_lost"] > 0.5
-        info["engine_stalled"] = rows["engine_stalled"] > 0.5
-        return obs, rows["reward"], rows["terminated"] > 0.5, rows["truncated"] > 0.5, info
+        return (obs, *results_as_arrays(res))
 
     def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], Array]:
         """:meth:`step` without the dict: (obs, results (len(RESULT_ROWS), n) float64, rows named
         by :data:`envs.task_kernels.RESULT_ROWS`, flags as 0 / 1). For faces that build their own
         info (the single env)."""
         res = np.empty((len(TK.RESULT_ROWS), self.n))
-        args = (self.pt.tab, self._driver_tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
+        args = (self.pt.tab, self.driver.tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
                 self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
                 np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
                 self._w_base, self.steps, self._metrics, res)
@@ -245,7 +238,7 @@ class TaskCore:
         """Episode-so-far metrics per slot (the ``simulate`` keys; errors at control steps)."""
         res = np.empty((len(TK.RESULT_ROWS), self.n))
         TK.episode_metrics(self._metrics, self.tk.fuel_density, res)
-        return {k: res[TK.RESULT_ROWS.index(k)] for k in METRIC_KEYS}
+        return {k: res[_ROW[k]] for k in METRIC_KEYS}
 
 
 def speed_target(mode: str, action: Array, span: tuple[float, float], w_base: Array) -> Array:
@@ -269,6 +262,18 @@ def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Ar
 
 _ROW = {k: i for i, k in enumerate(TK.RESULT_ROWS)}
 _TERM_ROWS = [(t, _ROW[f"reward_{t}"]) for t in REWARD_TERMS]
+_FLAG_KEYS = ("trace_lost", "engine_stalled")
+
+
+def results_as_arrays(res: Array) -> tuple[Array, BoolArray, BoolArray, dict[str, NDArray[Any]]]:
+    """(reward, terminated, truncated, info dict of arrays) from :meth:`TaskCore.step_raw` results:
+    ``reward_<term>``, ``protection_frac``, the metrics, ``trace_lost`` and ``engine_stalled``."""
+    info: dict[str, NDArray[Any]] = {f"reward_{t}": res[r] for t, r in _TERM_ROWS}
+    info["protection_frac"] = res[_ROW["protection_frac"]]
+    info.update({k: res[_ROW[k]] for k in METRIC_KEYS})
+    for k in _FLAG_KEYS:
+        info[k] = res[_ROW[k]] > 0.5
+    return res[TK.R_REWARD], res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5, info
 
 
 def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]:
@@ -280,13 +285,12 @@ def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]
     if done:
         for k in METRIC_KEYS:
             out[k] = values[_ROW[k]]
-        out["trace_lost"] = values[_ROW["trace_lost"]] > 0.5
-        out["engine_stalled"] = values[_ROW["engine_stalled"]] > 0.5
+        for k in _FLAG_KEYS:
+            out[k] = values[_ROW[k]] > 0.5
     return out
 
 
-_END_KEYS = (*METRIC_KEYS, "trace_lost", "engine_stalled")
-_FLAG_KEYS = ("trace_lost", "engine_stalled")
+_END_KEYS = (*METRIC_KEYS, *_FLAG_KEYS)
 
 
 def stacked_infos(res: Array, present: NDArray[np.bool_], done: NDArray[np.bool_], cycles: list[str]

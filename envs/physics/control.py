@@ -48,18 +48,13 @@ class DriverParams:
 _f64 = K.as_f64
 
 
-def demanded_force_n(pt: Powertrain, state: DrivelineState, v_ref: Array, a_ref: Array) -> Array:
-    """Tractive force the reference asks for: ``M_eff a_ref + F_road(v_ref)`` (N)."""
-    n = state.n
-    return K.demanded_force_batch(pt.tab, state.arrays(), _f64(v_ref, n), _f64(a_ref, n))
-
-
 class DriverModel:
     """Batch PI + feedforward driver; holds one integrator per slot."""
 
     def __init__(self, pt: Powertrain, n: int, params: DriverParams | None = None) -> None:
         self.pt = pt
         self.params = params or DriverParams()
+        self.tab = self.params.tab  # what the compiled driver reads (built once, not per substep)
         self.integral = np.zeros(n)
 
     def reset(self, mask: NDArray[np.bool_] | None = None) -> None:
@@ -87,7 +82,7 @@ class DriverModel:
         has_last = last is not None
         sr = last.speed_ratio if last is not None else zeros
         fw = last.wheel_force_n if last is not None else zeros
-        return K.driver_act_batch(self.pt.tab, self.params.tab, state.arrays(), self.integral, _f64(v_ref, n),
+        return K.driver_act_batch(self.pt.tab, self.tab, state.arrays(), self.integral, _f64(v_ref, n),
                                   _f64(v_ref_ahead, n), float(dt), has_last, _f64(sr, n), _f64(fw, n))
 
 

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels as K
+
 Array = NDArray[np.float64]
 
 
@@ -50,8 +52,6 @@ def interp2(x: Array, y: Array, xg: Array, yg: Array, table: Array) -> Array:
     Returns:
         Array of shape ``np.broadcast(x, y).shape``.
     """
-    from . import kernels as K
-
     shape, (xf, yf) = K.flat_args(x, y, dtypes=(np.float64, np.float64))
     xg, yg = np.asarray(xg, dtype=np.float64), np.asarray(yg, dtype=np.float64)
     out = K.interp2_map(xf, yf, xg, K.is_uniform(xg), yg, K.is_uniform(yg),

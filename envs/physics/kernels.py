@@ -795,15 +795,6 @@ def ool_target_batch(tab: Any, lines_tab: Any, st: tuple, v_ref: Array, a_ref: A
     return out
 
 
-@njit(**JIT)
-def demanded_force_batch(tab: Any, st: tuple, v_ref: Array, a_ref: Array) -> Array:
-    p = tab[0]
-    out = np.empty(v_ref.size)
-    for i in range(v_ref.size):
-        out[i] = demanded_force(p, road_of(st[9][i], st[10][i], st[11][i], st[12][i]), v_ref[i], a_ref[i])
-    return out
-
-
 # ---------------------------------------------------------------------- calling from Python
 def bind(dispatcher: Any, *args: Any) -> Any:
     """The compiled entry point of ``dispatcher`` for the types of ``args`` (compiled if needed).
