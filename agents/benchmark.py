@@ -31,9 +31,11 @@ from envs.physics.simulate import History, simulate_cycle
 from envs.physics.units import litres_per_100km
 
 from .evaluation import (
+    FLOOR_BAND_KMH,
     TRANSMISSION_OF,
     cycle_specific,
     dp_solution,
+    floor_tracking,
     make_policy,
     make_policy_env,
     run_episode,
@@ -73,10 +75,10 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)
     for cycle in cycles:
         dp = dp_solution(env_id, cycle)
-        floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: trace beyond the powertrain
+        floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: not even a banded floor exists
         for spec, label in policies:
-            if label == "dp-optimal" and floor is None:
-                continue  # no feasible exact-following path to replay
+            if label == "dp-optimal" and (floor is None or dp.band_kmh > 0.0):
+                continue  # no exact-following path to replay
             rec: list[tuple[float, float]] = []
             penv = (make_policy_env(env_id, spec) if label.startswith("agent:")
                     else servo_env if label == SERVO_LABEL else env)
@@ -92,7 +94,7 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
                          "dp_fuel_g": floor, "gap_to_dp_frac": None if floor is None else m["fuel_g"] / floor - 1.0})
         rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": "dp-floor", "cycle": cycle,
                      "fuel_l_per_100km": dp.fuel_l_per_100km if floor is not None else None, "fuel_g": floor,
-                     "distance_m": dp.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
+                     "distance_m": dp.distance_m, **floor_tracking(dp), "band_kmh": dp.band_kmh,
                      "dp_fuel_g": floor, "gap_to_dp_frac": 0.0 if floor is not None else None,
                      "solve_time_s": dp.solve_time_s})
     return rows
@@ -170,7 +172,9 @@ def _markdown(result: dict[str, Any]) -> str:
              f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
              f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
              f"2 km/h. The DP floor follows the trace exactly; where the trace asks for more than the powertrain "
-             f"can give (US06 here) no floor exists and gaps are n/a. Agents are scored in the env they were "
+             f"can give (US06 here) it is the least fuel within +-{FLOOR_BAND_KMH:g} km/h of the highest trace the "
+             f"car can reach, with the speed chosen too (marked *banded*; such a floor sits at the band's edge, so "
+             f"gaps to it are larger). Agents are scored in the env they were "
              f"trained in; `{SERVO_LABEL}` is the economy OOL through the same per-substep speed servo as "
              f"theirs. Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
@@ -192,7 +196,7 @@ def _markdown(result: dict[str, Any]) -> str:
             gap = r["gap_to_dp_frac"]
             if pol == "dp-floor":
                 cells.append("n/a (trace beyond the powertrain)" if r["fuel_g"] is None
-                             else f"**{r['fuel_l_per_100km']:.2f}**")
+                             else f"**{r['fuel_l_per_100km']:.2f}**" + (" *banded*" if r.get("band_kmh") else ""))
             else:
                 cells.append(f"{r['fuel_l_per_100km']:.2f}" + ("" if gap is None else f" ({100 * gap:+.1f} %)"))
             within.append(r["within_2kmh_frac"])

@@ -44,10 +44,29 @@ def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
     return env_id
 
 
+# where the trace is beyond the powertrain, the floor is banded (baselines.dp): +-2 km/h, the band
+# the scoreboard's tracking column counts, on a 100-point ratio grid (the 2-D solve costs levels^2
+# times the 1-D one; 60 -> 200 points moves the US06 floor by 0.1 %)
+FLOOR_BAND_KMH = 2.0
+FLOOR_BAND_GRID = 100
+
+
 @lru_cache(maxsize=64)
 def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
-    env = gym.make(check_env_id(env_id))
-    return solve_dp(unwrap_cvt_env(env).pt, load_cycle(cycle), n_grid=n_grid)
+    """The DP floor of ``cycle``: exact trace following, or, where the powertrain cannot follow
+    the trace (``fuel_g`` infinite), the banded floor within ``FLOOR_BAND_KMH``."""
+    pt = unwrap_cvt_env(gym.make(check_env_id(env_id))).pt
+    res = solve_dp(pt, load_cycle(cycle), n_grid=n_grid)
+    if not np.isfinite(res.fuel_g):
+        res = solve_dp(pt, load_cycle(cycle), n_grid=min(n_grid, FLOOR_BAND_GRID), band_kmh=FLOOR_BAND_KMH)
+    return res
+
+
+def floor_tracking(dp: DpResult) -> dict[str, float]:
+    """``trace_rmse_kmh`` and ``within_2kmh_frac`` of the speed the DP floor drives (1 Hz)."""
+    err_kmh = (dp.speed_mps - load_cycle(dp.cycle).speed_at(dp.time_s)) * 3.6
+    return {"trace_rmse_kmh": float(np.sqrt(np.mean(err_kmh**2))),
+            "within_2kmh_frac": float(np.mean(np.abs(err_kmh) <= 2.0 + 1e-9))}
 
 
 def agent_env_kwargs(spec: str) -> dict[str, Any]:
@@ -160,10 +179,12 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         name = spec.split(":", 1)[1]
         if name == "dp-optimal":
             u = unwrap_cvt_env(env)
-            if not np.isfinite(dp_solution(env_id, cycle).fuel_g):
-                raise ValueError(f"dp-optimal has no feasible path on {cycle}: the trace asks for more than the "
-                                 "powertrain can give")
-            return DpReplayPolicy(dp_solution(env_id, cycle), u.pt, u.cfg.preview_s, u.core.action_dim)
+            dp = dp_solution(env_id, cycle)
+            if dp.band_kmh > 0.0 or not np.isfinite(dp.fuel_g):
+                raise ValueError(f"dp-optimal has no exact-following path on {cycle} to replay: the trace asks for "
+                                 "more than the powertrain can give (its floor chooses the speed too, which a ratio "
+                                 "replay cannot impose)")
+            return DpReplayPolicy(dp, u.pt, u.cfg.preview_s, u.core.action_dim)
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
         return make_baseline(name, env)
@@ -209,7 +230,7 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True
         m = run_episode(env, policy, cycle)
         if with_dp_gap:
             dp = dp_solution(env_id, cycle)
-            feasible = bool(np.isfinite(dp.fuel_g))  # inf: the trace asks more than the powertrain gives
+            feasible = bool(np.isfinite(dp.fuel_g))  # inf: not even the banded floor exists
             m["dp_fuel_g"] = dp.fuel_g if feasible else None
             m["gap_to_dp_frac"] = m["fuel_g"] / dp.fuel_g - 1.0 if feasible else None
         results[load_cycle(cycle).name] = m

@@ -19,7 +19,15 @@ from typing import Any
 import numpy as np
 
 from .benchmark import SERVO_LABEL
-from .evaluation import agent_env_kwargs, check_env_id, dp_solution, evaluate, make_policy, run_episode
+from .evaluation import (
+    agent_env_kwargs,
+    check_env_id,
+    dp_solution,
+    evaluate,
+    floor_tracking,
+    make_policy,
+    run_episode,
+)
 from .io import atomic_write_text
 
 REPORT_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC")
@@ -111,8 +119,9 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
                 entry[SERVO_LABEL][c] = {"fuel_l_per_100km": m["fuel_l_per_100km"],
                                                      "within_2kmh_frac": m["within_2kmh_frac"],
                                                      "gap_to_dp_frac": m["fuel_g"] / dp.fuel_g - 1.0}
-            entry["dp-floor"][c] = {"fuel_l_per_100km": dp.fuel_l_per_100km, "within_2kmh_frac": 1.0,
-                                    "gap_to_dp_frac": 0.0}
+            entry["dp-floor"][c] = {"fuel_l_per_100km": dp.fuel_l_per_100km,
+                                    "within_2kmh_frac": floor_tracking(dp)["within_2kmh_frac"],
+                                    "gap_to_dp_frac": 0.0, "band_kmh": dp.band_kmh}
         out["envs"][env_id] = entry
     return out
 

@@ -10,8 +10,39 @@ moving linearly from ``R_i`` to ``R_j`` (so the ratio-rate inertia term is charg
 forward env), ``inf`` where the engine's torque or speed limit is violated. The start is the
 forward env's start (ratio at its low limit); the end is free.
 
+Move cost. The backward cost of a path that saws the ratio up and down every second (the
+engine's flywheel charged on one interval and discharged on the next) is within a few
+hundredths of a percent of the smooth path's, because the interval mid-point sees neither
+the swing of engine speed inside the interval nor the driver's lag. The forward env sees both:
+on CVT-TC HWFET the sawing path replays at 5.913 L/100 km, the penalised one below at 5.879.
+This is the chattering DP energy management is known for, and the usual remedy is a small
+cost on control changes in the recursion, as DP studies of hybrids charge gear shifts and
+engine starts. ``move_cost_g_per_ratio`` (default 0.01 g per unit of overall
+ratio travelled) is charged in the recursion only; the reported ``fuel_g`` is the backward fuel
+of the chosen path without it, so the result stays a fuel figure. Since the penalised path is
+optimal for fuel + penalty, its fuel exceeds the unpenalised optimum by at most the penalty of
+the unpenalised path, ``move_cost_g_per_ratio`` x its ratio travel (tested). Measured: the
+fuel rises by 0.02-0.08 % (NEDC, HWFET, ECE), and the CVT-TC HWFET replay gap falls from
++2.01 % to +1.36 %.
+
 Doubling the grid moves the NEDC fuel by well under 0.5 % (tested), so the grid does not hide
 limit violations the way coarse grids do.
+
+Banded floor (``band_kmh > 0``). Where the powertrain cannot follow the trace (US06 on the
+1.9 L car: for 12 s on the CVT-TC and 4 s on the CVPST no ratio can deliver it) no
+exact-following path exists. Every policy then falls behind and catches up in its own way, and
+falling further behind saves fuel: the economy OOL on the CVPST uses less fuel per km than the
+exact DP on the trace the car can reach (7.73 vs 7.80 L/100 km). So the speed becomes a state
+too: ``speed_levels`` levels spread over +-``band_kmh`` around the reachable trace
+(:func:`reachable_trace`: the trace where the car can follow it, the highest speed it can reach
+where it cannot). The solution is the least fuel of any path that stays in that band; the car
+stands where the trace stands and starts standing. Such a floor rides the band's edges (it trades
+speed against fuel wherever that pays), so it is well below what a policy that tracks the trace
+gets: on US06 it is 6-8 % below the best baseline. It is a floor for every policy that stays
+within the band, and the speed grid is part of it: going from 5 to 9 levels (1 to 0.5 km/h
+apart) lowers the CVPST US06 floor by 0.5 %, and going from 60 to 200 ratio points by 0.1 %. A
+banded solution cannot be replayed by ratio alone (the env's driver tracks the trace, not the
+solution's speed).
 """
 
 from __future__ import annotations
@@ -39,12 +70,13 @@ class DpResult:
     transmission: str
     n_grid: int
     time_s: Array  # (m + 1,)
-    speed_mps: Array  # (m + 1,)
+    speed_mps: Array  # (m + 1,) the speed the solution drives (the trace itself unless banded)
     ratio: Array  # (m + 1,) optimal overall transmission ratio
     fuel_g: float
     distance_m: float
     fuel_l_per_100km: float
     solve_time_s: float
+    band_kmh: float = 0.0  # 0: exact trace following; > 0: within this band (module doc)
 
 
 def _variator_travel(pt: Powertrain, r_from: Array, r_to: Array) -> Array:
@@ -68,57 +100,110 @@ def _variator_travel(pt: Powertrain, r_from: Array, r_to: Array) -> Array:
 
 @dataclass
 class _StageContext:
-    """Everything a worker needs to cost a batch of stages (picklable)."""
+    """Everything a worker needs to cost a batch of stages (picklable).
+
+    A DP state is (speed level, ratio point), numbered ``level * n_grid + ratio``; ``speeds``
+    holds each level's speed at every sample (one level, the trace, unless banded)."""
 
     pt: Powertrain
     t: Array
-    v: Array
+    speeds: Array  # (levels, m + 1)
     grid: Array
-    ii: NDArray[np.int64]
-    jj: NDArray[np.int64]
+    ii: NDArray[np.int64]  # per allowed pair: ratio point at the stage start
+    jj: NDArray[np.int64]  # ... and at its end
+    la: NDArray[np.int64]  # per pair: speed level at the start
+    lb: NDArray[np.int64]  # ... and at the end
     top_move: NDArray[np.bool_]
     w_in_min: float
     w_e_max: float
     dt_s: float
     launch: NDArray[np.bool_]  # interval is part of an acceleration from rest
 
+    def _intervals(self, k: NDArray[np.int64], ii: NDArray[np.int64], jj: NDArray[np.int64],
+                   la: NDArray[np.int64], lb: NDArray[np.int64]) -> tuple[Array, Array, Array]:
+        """(time, speed, ratio) sample pairs of stages ``k``, broadcasting to (len(k), pairs, 2)."""
+        kk = k[:, None]
+        tt = np.stack([self.t[k], self.t[k + 1]], axis=-1)[:, None, :]
+        vv = np.stack([self.speeds[la[None, :], kk], self.speeds[lb[None, :], kk + 1]], axis=-1)
+        rr = np.stack([self.grid[ii], self.grid[jj]], axis=-1)[None, :, :]
+        return tt, vv, rr
+
     def costs(self, ks: NDArray[np.int64]) -> Array:
         """Stage costs (grams) of every allowed pair for stages ``ks``, shape (len(ks), P)."""
-        pt, t, v, grid, ii, jj = self.pt, self.t, self.v, self.grid, self.ii, self.jj
+        pt, grid = self.pt, self.grid
         vp = pt.params.vehicle
-        out = np.empty((ks.size, ii.size))
-        standing = (v[ks] <= 0.0) & (v[ks + 1] <= 0.0)
+        out = np.empty((ks.size, self.ii.size))
+        centre = self.speeds[self.speeds.shape[0] // 2]
+        standing = (centre[ks] <= 0.0) & (centre[ks + 1] <= 0.0)
         moving = ks[~standing]
         if moving.size:
-            tt = np.stack([t[moving], t[moving + 1]], axis=-1)[:, None, :]
-            vv = np.stack([v[moving], v[moving + 1]], axis=-1)[:, None, :]
-            r_pairs = np.stack([grid[ii], grid[jj]], axis=-1)
-            res = evaluate(pt, tt, vv, r_pairs[None, :, :], launching=self.launch[moving][:, None, None])
+            tt, vv, rr = self._intervals(moving, self.ii, self.jj, self.la, self.lb)
+            res = evaluate(pt, tt, vv, rr, launching=self.launch[moving][:, None, None])
             c = res["fuel_rate_gps"][..., 0] * self.dt_s
             # protection acting at the stage start forces the full-rate move toward low ratio
-            w_in0 = grid[ii][None, :] * vp.final_drive_ratio * vv[..., 0] / vp.wheel_radius_m
+            w_in0 = grid[self.ii][None, :] * vp.final_drive_ratio * vv[..., 0] / vp.wheel_radius_m
             forced = (vv[..., 0] > 2.0) & (w_in0 < self.w_in_min)
             bad = (forced & ~self.top_move[None, :]) | (res["engine_speed_radps"][..., 0] > self.w_e_max)
             out[~standing] = np.where(bad, np.inf, c)
         hi = grid[-1]
         for row in np.flatnonzero(standing):  # at rest the ratio does not change the fuel
             k = ks[row]
-            res = evaluate(pt, t[k:k + 2], v[k:k + 2], np.array([hi, hi]))
+            res = evaluate(pt, self.t[k:k + 2], centre[k:k + 2], np.array([hi, hi]))
             out[row] = float(res["fuel_rate_gps"][0]) * self.dt_s
         return out
 
     def path_costs(self, path: NDArray[np.int64]) -> Array:
-        """Stage costs (grams) along a grid path, re-evaluated in one call."""
+        """Stage costs (grams) along a path of states, re-evaluated in one call."""
+        n = self.grid.size
         k = np.arange(path.size - 1)
+        lev, pos = np.divmod(path, n)
         tt = np.stack([self.t[k], self.t[k + 1]], axis=-1)
-        vv = np.stack([self.v[k], self.v[k + 1]], axis=-1)
-        rr = np.stack([self.grid[path[:-1]], self.grid[path[1:]]], axis=-1)
+        vv = np.stack([self.speeds[lev[:-1], k], self.speeds[lev[1:], k + 1]], axis=-1)
+        rr = np.stack([self.grid[pos[:-1]], self.grid[pos[1:]]], axis=-1)
         return evaluate(self.pt, tt, vv, rr, launching=self.launch[k][:, None])["fuel_rate_gps"][:, 0] * self.dt_s
+
+
+def reachable_trace(pt: Powertrain, t: Array, v: Array, n_grid: int = 60) -> Array:
+    """The trace where the powertrain can follow it, and the highest speed it can reach where it
+    cannot (some constant ratio of an ``n_grid`` grid feasible over the interval; found by
+    bisection), rejoining the trace as soon as it can."""
+    lo, hi = pt.unit.overall_ratio_span
+    grid = np.linspace(lo, hi, n_grid)
+    launch = launch_intervals(v)
+
+    def feasible(k: NDArray[np.int64], v0: Array, v1: Array) -> NDArray[np.bool_]:
+        shape = (k.size, n_grid)
+        tt = np.stack([np.broadcast_to(t[k][:, None], shape), np.broadcast_to(t[k + 1][:, None], shape)], axis=-1)
+        vv = np.stack([np.broadcast_to(v0[:, None], shape), np.broadcast_to(v1[:, None], shape)], axis=-1)
+        rr = np.stack([np.broadcast_to(grid, shape)] * 2, axis=-1)
+        res = evaluate(pt, tt, vv, rr, launching=np.broadcast_to(launch[k][:, None, None], shape + (1,)))
+        return np.isfinite(res["fuel_rate_gps"][..., 0]).any(axis=-1)
+
+    k_all = np.arange(v.size - 1)
+    ok_ref = feasible(k_all, v[:-1], v[1:]) | (v[1:] <= v[:-1])
+    out = v.copy()
+    for k in k_all:
+        if out[k] == v[k] and ok_ref[k]:
+            continue
+        kk = np.array([k])
+        v0 = out[k:k + 1]
+        if v[k + 1] <= out[k] or feasible(kk, v0, v[k + 1:k + 2])[0]:
+            continue
+        a, b = float(out[k]), float(v[k + 1])
+        for _ in range(30):
+            mid = 0.5 * (a + b)
+            if feasible(kk, v0, np.array([mid]))[0]:
+                a = mid
+            else:
+                b = mid
+        out[k + 1] = a
+    return out
 
 
 def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
              min_input_speed_radps: float | None = None, max_engine_speed_radps: float | None = None,
-             workers: int | None = None) -> DpResult:
+             workers: int | None = None, move_cost_g_per_ratio: float = 0.01, band_kmh: float = 0.0,
+             speed_levels: int = 5) -> DpResult:
     """Optimal ratio trajectory over ``cycle`` (see module doc).
 
     ``min_input_speed_radps`` / ``max_engine_speed_radps``: the env's protection limits, so the
@@ -126,11 +211,21 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     stage (moving faster than 2 m/s with the input shaft below ``min_input_speed_radps``) the
     only transition is the one it forces: toward the low ratio at the full rate. Intervals whose
     engine speed exceeds ``max_engine_speed_radps`` are infeasible. Defaults: the env's.
+    ``move_cost_g_per_ratio``: the recursion's penalty on ratio travel (module doc), >= 0.
+    ``band_kmh`` > 0: the speed is a state too, on ``speed_levels`` (odd) levels spread over
+    +-``band_kmh`` around the reachable trace (:func:`reachable_trace`; the car stands where
+    the trace stands), for cycles the powertrain cannot follow exactly (module doc).
     """
     if pt.transmission == "automatic":
         raise ValueError("dp-optimal needs a CVT (cvt-tc or cvpst)")
     if n_grid < 20:
         raise ValueError(f"n_grid = {n_grid}: need at least 20 ratio points")
+    if not (np.isfinite(move_cost_g_per_ratio) and move_cost_g_per_ratio >= 0.0):
+        raise ValueError(f"move_cost_g_per_ratio = {move_cost_g_per_ratio}: need a finite value >= 0 (g per unit ratio)")
+    if not (np.isfinite(band_kmh) and 0.0 <= band_kmh <= 20.0):
+        raise ValueError(f"band_kmh = {band_kmh}: need 0 (exact following) to 20 km/h")
+    if band_kmh > 0.0 and (speed_levels < 3 or speed_levels % 2 == 0):
+        raise ValueError(f"speed_levels = {speed_levels}: need an odd number >= 3 (the trace is the middle level)")
     t0 = time.perf_counter()
     w_in_min = EnvConfig().protection_low_speed_radps if min_input_speed_radps is None else min_input_speed_radps
     w_e_max = (pt.engine.max_speed_radps * (1.0 - 2.0 * pt.params.engine.rev_limiter_band_frac)
@@ -138,30 +233,43 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     t = np.arange(0.0, cycle.duration_s + 1e-9, dt_s)
     v = cycle.speed_at(t)
     m = t.size - 1
+    if band_kmh > 0.0:
+        centre = reachable_trace(pt, t, v)
+        offsets = np.linspace(-band_kmh, band_kmh, speed_levels) / 3.6
+        speeds = np.where(centre[None, :] > 0.0, np.maximum(centre[None, :] + offsets[:, None], 0.0), 0.0)
+    else:
+        speeds = v[None, :]
+    n_levels = speeds.shape[0]
     lo, hi = pt.unit.overall_ratio_span
     grid = np.linspace(lo, hi, n_grid)
     allowed = _variator_travel(pt, grid[:, None], grid[None, :]) <= pt.unit.ratio_rate_limit_ps * dt_s + 1e-9
-    ii, jj = np.nonzero(allowed)
     # the highest reachable ratio from each i (the protection's forced move)
     top_j = np.array([np.flatnonzero(row).max() for row in allowed])
-    ctx = _StageContext(pt, t, v, grid, ii, jj, jj == top_j[ii], w_in_min, w_e_max, dt_s, launch_intervals(v))
-    batches = [np.arange(k0, min(k0 + _STAGE_BATCH, m)) for k0 in range(0, m, _STAGE_BATCH)]
+    # pairs of states, grouped by the source state (level-major, as np.nonzero returns them)
+    la, ii, lb, jj = np.nonzero(np.broadcast_to(allowed[None, :, None, :], (n_levels, n_grid, n_levels, n_grid)))
+    ctx = _StageContext(pt, t, speeds, grid, ii, jj, la, lb, jj == top_j[ii], w_in_min, w_e_max, dt_s,
+                        launch_intervals(speeds[n_levels // 2]))
+    per_batch = max(1, _STAGE_BATCH // n_levels**2)
+    batches = [np.arange(k0, min(k0 + per_batch, m)) for k0 in range(0, m, per_batch)]
     workers = max(1, min(workers or (os.cpu_count() or 1), 2, len(batches)))
-    # backward recursion on the pair list (rows grouped by i, as np.nonzero returns them),
-    # consuming stage costs from the last batch to the first as they are computed
-    starts = np.flatnonzero(np.r_[True, ii[1:] != ii[:-1]])
-    row_len = np.diff(np.r_[starts, ii.size])
-    tie_break = 1e-9 * np.abs(jj - ii)  # among equal costs prefer the smallest ratio move
-    value = np.zeros(n_grid)
-    policy = np.empty((m, n_grid), dtype=np.int64)
+    # backward recursion on the pair list, consuming stage costs from the last batch to the
+    # first as they are computed
+    src = la * n_grid + ii
+    dst = lb * n_grid + jj
+    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    row_len = np.diff(np.r_[starts, src.size])
+    # the move cost (module doc); among otherwise equal costs the smallest move wins
+    tie_break = move_cost_g_per_ratio * np.abs(grid[jj] - grid[ii]) + 1e-9 * (np.abs(jj - ii) + np.abs(lb - la))
+    value = np.zeros(n_levels * n_grid)
+    policy = np.empty((m, n_levels * n_grid), dtype=np.int64)
 
     def consume(ks: NDArray[np.int64], cost_b: Array) -> None:
         nonlocal value
         for row in range(ks.size - 1, -1, -1):
-            q = cost_b[row] + value[jj] + tie_break
+            q = cost_b[row] + value[dst] + tie_break
             best = np.minimum.reduceat(q, starts)
             first = np.minimum.reduceat(np.where(q == np.repeat(best, row_len), np.arange(q.size), q.size), starts)
-            policy[ks[row]] = jj[np.minimum(first, q.size - 1)]
+            policy[ks[row]] = dst[np.minimum(first, q.size - 1)]
             value = best
 
     order = batches[::-1]
@@ -173,15 +281,18 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
             for ks, cost_b in zip(order, pool.map(ctx.costs, order), strict=True):
                 consume(ks, cost_b)
     path = np.empty(m + 1, dtype=np.int64)
-    path[0] = n_grid - 1  # start: ratio at its low limit, as the env and simulator do
+    # start: on the trace (standing), ratio at its low limit, as the env and simulator do
+    path[0] = (n_levels // 2) * n_grid + n_grid - 1
     for k in range(m):
         path[k + 1] = policy[k, path[k]]
     fuel = float(np.sum(ctx.path_costs(path)))
-    dist = float(np.trapezoid(v, t))
+    lev, pos = np.divmod(path, n_grid)
+    driven = speeds[lev, np.arange(m + 1)]
+    dist = float(np.trapezoid(driven, t))
     return DpResult(
-        cycle=cycle.name, transmission=pt.transmission, n_grid=n_grid, time_s=t, speed_mps=v, ratio=grid[path],
+        cycle=cycle.name, transmission=pt.transmission, n_grid=n_grid, time_s=t, speed_mps=driven, ratio=grid[pos],
         fuel_g=fuel, distance_m=dist, fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
-        solve_time_s=time.perf_counter() - t0,
+        solve_time_s=time.perf_counter() - t0, band_kmh=band_kmh,
     )
 
 

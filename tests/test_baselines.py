@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from agents.evaluation import run_episode
-from baselines.dp import DpReplayPolicy, solve_dp
+from agents.evaluation import dp_solution, run_episode
+from baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
 from baselines.rule_based import RULE_BASED, make_baseline
 from envs.physics import load_cycle
 
@@ -132,14 +132,7 @@ def test_dp_replay_in_the_forward_env_reproduces_its_fuel(dp_runs, key):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "key",
-    [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET") if (e, c) != ("cvtgym/CVT-TC-v0", "HWFET")]
-    + [pytest.param(("cvtgym/CVT-TC-v0", "HWFET"), marks=pytest.mark.xfail(
-        strict=True, reason="known gap: replay +2.01 % (requirement 2 %). The DP saws the ratio (the engine "
-        "spun up on overrun, then its flywheel energy handed to the wheels); the backward model cuts the fuel "
-        "throughout, the forward driver holds a light pedal and brakes against the push"))],
-)
+@pytest.mark.parametrize("key", [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET")])
 def test_dp_replay_on_the_longer_cycles(key):
     env_id, cycle = key
     env = gym.make(env_id)
@@ -163,6 +156,74 @@ def test_dp_grid_doubling_and_nedc_solve(transmission, thesis):
     assert np.isfinite(r200.fuel_g)
     assert abs(r400.fuel_g - r200.fuel_g) / r200.fuel_g < 0.005
     assert r400.fuel_g <= r200.fuel_g * (1 + 1e-3)
+
+
+@pytest.mark.parametrize("transmission", ["cvt-tc", "cvpst"])
+def test_dp_move_cost_is_bounded_by_the_unpenalised_paths_travel(transmission, thesis):
+    """The penalised path is optimal for fuel + penalty, so its fuel is above the unpenalised
+    optimum by at most the penalty the unpenalised path would pay; and the penalty does smooth."""
+    from envs.physics import Powertrain
+
+    pt = Powertrain(thesis, transmission)
+    ece = load_cycle("ECE")
+    free = solve_dp(pt, ece, move_cost_g_per_ratio=0.0)
+    smooth = solve_dp(pt, ece)
+    heavy = solve_dp(pt, ece, move_cost_g_per_ratio=1.0)
+    for mc, res in ((0.01, smooth), (1.0, heavy)):
+        assert free.fuel_g <= res.fuel_g * (1 + 1e-12)
+        assert res.fuel_g - free.fuel_g <= mc * np.abs(np.diff(free.ratio)).sum() + 1e-6
+    assert np.abs(np.diff(heavy.ratio)).sum() < np.abs(np.diff(free.ratio)).sum()
+    assert smooth.fuel_g < free.fuel_g * 1.002
+    with pytest.raises(ValueError, match="move_cost_g_per_ratio = -1"):
+        solve_dp(pt, ece, move_cost_g_per_ratio=-1.0)
+
+
+def test_banded_dp_has_more_freedom_than_exact_following(thesis):
+    """On a trace the car can follow the banded floor is at or below the exact one, drives within
+    the band, starts standing, and stands where the trace stands."""
+    from envs.physics import Powertrain
+
+    pt = Powertrain(thesis, "cvpst")
+    ece = load_cycle("ECE")
+    exact = solve_dp(pt, ece, n_grid=60)
+    banded = solve_dp(pt, ece, n_grid=60, band_kmh=2.0)
+    assert exact.band_kmh == 0.0 and banded.band_kmh == 2.0
+    assert banded.fuel_g <= exact.fuel_g
+    ref = ece.speed_at(banded.time_s)
+    assert np.all(np.abs(banded.speed_mps - ref) <= 2.0 / 3.6 + 1e-9)
+    assert np.all(banded.speed_mps[ref <= 0.0] == 0.0) and np.array_equal(exact.speed_mps, ref)
+    assert banded.distance_m == pytest.approx(np.trapezoid(banded.speed_mps, banded.time_s))
+    for bad, match in (({"band_kmh": -1.0}, "band_kmh = -1"), ({"band_kmh": 2.0, "speed_levels": 4}, "speed_levels = 4")):
+        with pytest.raises(ValueError, match=match):
+            solve_dp(pt, ece, **bad)
+
+
+def test_reachable_trace_is_the_trace_where_the_car_can_follow_it(thesis):
+    from envs.physics import Powertrain
+
+    pt = Powertrain(thesis, "cvt-tc")
+    for name, short in (("ECE", False), ("US06", True)):
+        c = load_cycle(name)
+        t = np.arange(0.0, c.duration_s + 1e-9)
+        v = c.speed_at(t)
+        r = reachable_trace(pt, t, v)
+        assert np.all(r <= v + 1e-12)
+        assert bool(np.any(r < v - 0.1)) == short
+        if short:  # rejoins the trace: short only over a few seconds around the hard accelerations
+            assert np.mean(r < v - 1e-9) < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_us06_floor_is_banded_and_below_every_baseline(env_id):
+    """US06 is beyond the 1.9 L car at a few seconds: the scoreboard's floor there is the banded
+    DP, and it is at or below every rule-based baseline."""
+    res = dp_solution(env_id, "US06")
+    assert res.band_kmh > 0.0 and np.isfinite(res.fuel_g)
+    env = gym.make(env_id)
+    for name in RULE_BASED:
+        m = run_episode(env, make_baseline(name, env), "US06")
+        assert res.fuel_g <= m["fuel_g"] and res.fuel_l_per_100km <= m["fuel_l_per_100km"], (env_id, name)
 
 
 def test_dp_refuses_the_automatic_and_tiny_grids(thesis):

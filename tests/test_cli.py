@@ -166,14 +166,15 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
     assert len(list(tmp_path.glob("ops_*.png"))) == 2 * (2 * 2 + sum(n_agents.values()))
 
 
-def test_evaluate_on_a_trace_beyond_the_powertrain_has_no_dp_gap(capsys):
-    """US06 asks for more than the 1.9 L car can give: no exact-following DP floor exists."""
+def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_the_banded_floor(capsys):
+    """US06 asks for more than the 1.9 L car can give: the floor there is the banded DP."""
     code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v0",
                        "--cycles", "US06", "--json")
     assert code == 0
     data = json.loads(out)["US06"]
-    assert data["gap_to_dp_frac"] is None and data["dp_fuel_g"] is None
     assert data["within_2kmh_frac"] < 0.99  # the car cannot follow every second
+    assert data["dp_fuel_g"] < data["fuel_g"] and data["gap_to_dp_frac"] == pytest.approx(
+        data["fuel_g"] / data["dp_fuel_g"] - 1.0)
     code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v0",
                        "--cycles", "US06")
-    assert code == 2 and "dp-optimal has no feasible path on US06" in err
+    assert code == 2 and "dp-optimal has no exact-following path on US06 to replay" in err
