@@ -221,7 +221,8 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     if n_grid < 20:
         raise ValueError(f"n_grid = {n_grid}: need at least 20 ratio points")
     if not (np.isfinite(move_cost_g_per_ratio) and move_cost_g_per_ratio >= 0.0):
-        raise ValueError(f"move_cost_g_per_ratio = {move_cost_g_per_ratio}: need a finite value >= 0 (g per unit ratio)")
+        raise ValueError(f"move_cost_g_per_ratio = {move_cost_g_per_ratio}: need a finite value >= 0 "
+                         "(g per unit ratio)")
     if not (np.isfinite(band_kmh) and 0.0 <= band_kmh <= 20.0):
         raise ValueError(f"band_kmh = {band_kmh}: need 0 (exact following) to 20 km/h")
     if band_kmh > 0.0 and (speed_levels < 3 or speed_levels % 2 == 0):

@@ -193,7 +193,8 @@ def test_banded_dp_has_more_freedom_than_exact_following(thesis):
     assert np.all(np.abs(banded.speed_mps - ref) <= 2.0 / 3.6 + 1e-9)
     assert np.all(banded.speed_mps[ref <= 0.0] == 0.0) and np.array_equal(exact.speed_mps, ref)
     assert banded.distance_m == pytest.approx(np.trapezoid(banded.speed_mps, banded.time_s))
-    for bad, match in (({"band_kmh": -1.0}, "band_kmh = -1"), ({"band_kmh": 2.0, "speed_levels": 4}, "speed_levels = 4")):
+    bad_args = (({"band_kmh": -1.0}, "band_kmh = -1"), ({"band_kmh": 2.0, "speed_levels": 4}, "speed_levels = 4"))
+    for bad, match in bad_args:
         with pytest.raises(ValueError, match=match):
             solve_dp(pt, ece, **bad)
 
