@@ -177,7 +177,7 @@ def reachable_trace(pt: Powertrain, t: Array, v: Array, n_grid: int = 60) -> Arr
         vv = np.stack([np.broadcast_to(v0[:, None], shape), np.broadcast_to(v1[:, None], shape)], axis=-1)
         rr = np.stack([np.broadcast_to(grid, shape)] * 2, axis=-1)
         res = evaluate(pt, tt, vv, rr, launching=np.broadcast_to(launch[k][:, None, None], shape + (1,)))
-        return np.isfinite(res["fuel_rate_gps"][..., 0]).any(axis=-1)
+        return np.asarray(np.isfinite(res["fuel_rate_gps"][..., 0]).any(axis=-1))
 
     k_all = np.arange(v.size - 1)
     ok_ref = feasible(k_all, v[:-1], v[1:]) | (v[1:] <= v[:-1])
