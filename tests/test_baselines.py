@@ -134,13 +134,14 @@ def test_dp_replay_in_the_forward_env_reproduces_its_fuel(dp_runs, key):
 @pytest.mark.slow
 @pytest.mark.parametrize("key", [(e, c) for e in ENV_IDS for c in ("NEDC", "WLTC", "FTP-75", "HWFET")])
 def test_dp_replay_on_the_longer_cycles(key):
+    """The replay reproduces the DP fuel, and the DP is at or below every rule-based baseline."""
     env_id, cycle = key
     env = gym.make(env_id)
     u = env.unwrapped
     res = solve_dp(u.pt, load_cycle(cycle))
     replay = run_episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
-    base = run_episode(env, make_baseline("ool-economy", env), cycle)
-    assert res.fuel_g <= base["fuel_g"]
+    for name in RULE_BASED:
+        assert res.fuel_g <= run_episode(env, make_baseline(name, env), cycle)["fuel_g"], (key, name)
     assert replay["fuel_g"] == pytest.approx(res.fuel_g, rel=0.02), key
 
 
