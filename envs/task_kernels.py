@@ -206,7 +206,7 @@ def _period_slot(p: K.PtTab, lines: K.LinesTab, d: K.DriverTab, tk: TaskTab, st:
     res[R_STALL, i] = stalled
 
 
-@njit(**JIT)
+@njit(**K.JIT_NO_NRT)
 def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], tk: TaskTab, st: tuple, en: Array,
            last: Array, has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
            lock_cmd: NDArray[np.bool_], w_base: Array, steps: NDArray[np.int64], metrics: Array,
@@ -221,14 +221,16 @@ def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], t
     episode_metrics(metrics, tk.fuel_density, res)
 
 
-# Large batches run the same function on numba's thread pool (a thread hand-off costs more than
-# one car's period, so below PARALLEL_MIN_SLOTS slots the serial compilation runs). A renamed copy
+# Large batches run the same function on numba's thread pool. Below PARALLEL_MIN_SLOTS slots the
+# serial compilation runs: on this 2-core machine the pool only wins from about 512 slots
+# (measured per slot: 6.5-9.9 us serial at 16-1024 slots; 9.8 us pooled at 256, 6.7 at 512,
+# 5.2 at 1024, 3.4 at 4096). A renamed copy
 # of the function object, so that the on-disk cache keeps the two compilations apart (it keys
 # them by qualified name).
-PARALLEL_MIN_SLOTS = 64
+PARALLEL_MIN_SLOTS = 512
 _period_parallel = types.FunctionType(period.py_func.__code__, period.py_func.__globals__, "period_parallel")
 _period_parallel.__qualname__ = "period_parallel"
-period_parallel = njit(parallel=True, **JIT)(_period_parallel)
+period_parallel = njit(parallel=True, **K.JIT_NO_NRT)(_period_parallel)
 
 
 @njit(**JIT)

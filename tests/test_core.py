@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
+from envs import task_kernels as TK
 from envs.batch import SlotRunner
 from envs.physics import Powertrain, StepInputs
 from envs.physics import kernels as K
@@ -26,7 +27,7 @@ def _big_batch_sum(n: int) -> float:
 def test_a_process_that_ran_the_parallel_period_can_fork_workers():
     """The benchmark, the DP and the thesis runs fork pools after the parent stepped big batches
     (GNU OpenMP would kill the children)."""
-    n = 96  # above PARALLEL_MIN_SLOTS: the thread pool has run in this process
+    n = TK.PARALLEL_MIN_SLOTS + 16  # the thread pool has run in this process
     here = _big_batch_sum(n)
     with ProcessPoolExecutor(max_workers=1) as pool:
         there = pool.submit(_big_batch_sum, n).result(timeout=120)
@@ -34,19 +35,20 @@ def test_a_process_that_ran_the_parallel_period_can_fork_workers():
 
 
 def test_parallel_and_serial_periods_agree_bit_for_bit():
-    n = 80
+    n = TK.PARALLEL_MIN_SLOTS + 16
+    picks = (0, n // 2 + 1, n - 1)
     big = SlotRunner(n, "cvpst", "cycle", action_mode="ool_residual", randomize=True)
     big.seed(list(range(n)))
     big.reset(np.ones(n, dtype=bool))
-    small = [SlotRunner(1, "cvpst", "cycle", action_mode="ool_residual", randomize=True) for _ in (0, 41, 79)]
-    for s, seed in zip(small, (0, 41, 79), strict=True):
+    small = [SlotRunner(1, "cvpst", "cycle", action_mode="ool_residual", randomize=True) for _ in picks]
+    for s, seed in zip(small, picks, strict=True):
         s.seed([seed])
         s.reset(np.ones(1, dtype=bool))
     rng = np.random.default_rng(1)
     for _ in range(40):
         a = rng.uniform(-1, 1, (n, 1))
         obs, rew, *_ = big.step(a)
-        for s, i in zip(small, (0, 41, 79), strict=True):
+        for s, i in zip(small, picks, strict=True):
             o1, r1, *_ = s.step(a[i : i + 1])
             assert np.array_equal(o1[0], obs[i]) and r1[0] == rew[i]
 

@@ -33,10 +33,17 @@ Array = NDArray[np.float64]
 # error_model="numpy": a division by zero gives inf / nan as numpy does (the numpy core this
 # replaced), not a ZeroDivisionError check on every division (which also slows the code).
 JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+# Loops over slots that allocate nothing compile without numba's runtime (NRT): every call to an
+# inner kernel otherwise increfs and decrefs each array argument with atomic operations, which
+# cost more than the arithmetic (a car's control period ran 1.6-1.8x slower). Their arrays are
+# owned by the Python caller for the whole call, so nothing needs counting; a kernel that
+# allocates refuses to compile under this flag.
+JIT_NO_NRT: dict[str, Any] = {**JIT, "_nrt": False}
 # The env's parallel period uses numba's "workqueue" thread pool unless NUMBA_THREADING_LAYER says
 # otherwise: GNU OpenMP (numba's first choice here) kills a process that forks after using it,
 # and the benchmark, the DP and the thesis runs fork worker pools. workqueue is fork-safe but not
-# thread-safe: do not step batched envs of >= 64 slots from several Python threads at once.
+# thread-safe: do not step batched envs of >= 512 slots (PARALLEL_MIN_SLOTS) from several Python
+# threads at once.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
 
@@ -681,7 +688,7 @@ def step_slot(p: PtTab, t_s: Array, v_mps: Array, x_m: Array, w_eng: Array, var_
     out[O_RATE, i] = rate
 
 
-@njit(**JIT)
+@njit(**JIT_NO_NRT)
 def step_batch(tab: Any, st: tuple, en: Array, out: Array, pedal: Array, brake: Array, rate: Array,
                gear_cmd: NDArray[np.int64], lock: NDArray[np.bool_], dt: float) -> None:
     """:func:`step_slot` for every slot of the state tuple ``st``."""
