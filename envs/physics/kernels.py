@@ -578,10 +578,10 @@ def step_slot(p: PtTab, t_s: Array, v_mps: Array, x_m: Array, w_eng: Array, var_
     cap = coupling_capacity(p, pedal, w0, w_in, locked, lock_cmd)
     t_slip = cap * np.sign(w0 - w_in)
 
-    # 3. engine speed by backward Euler, Newton from w0
+    # 3. engine speed by backward Euler, Newton from w0 (a locked coupling holds it at w0)
     w_pred = w0
     w_cap = 1.2 * p.e.max_speed
-    for _ in range(_NEWTON_ITERS):
+    for _ in range(0 if locked else _NEWTON_ITERS):
         net_a = _engine_net_torque(p, pedal, w_pred, w_in, t_slip)
         net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
         dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
