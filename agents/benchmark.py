@@ -168,13 +168,15 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 def _markdown(result: dict[str, Any]) -> str:
     rows, cycles = result["rows"], result["cycles"]
+    beyond = [r["cycle"] for r in rows if r["policy"] == "dp-floor" and r.get("band_kmh")]
+    banded = "" if not beyond else (
+        f"; where the trace asks for more than the powertrain can give ({', '.join(dict.fromkeys(beyond))} here) "
+        f"it is the least fuel within +-{FLOOR_BAND_KMH:g} km/h of the highest trace the car can reach, with the "
+        f"speed chosen too (marked *banded*; such a floor rides the band's edges, so gaps to it are larger)")
     lines = ["# cvtgym scoreboard", "",
              f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
              f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
-             f"2 km/h. The DP floor follows the trace exactly; where the trace asks for more than the powertrain "
-             f"can give (US06 here) it is the least fuel within +-{FLOOR_BAND_KMH:g} km/h of the highest trace the "
-             f"car can reach, with the speed chosen too (marked *banded*; such a floor sits at the band's edge, so "
-             f"gaps to it are larger). Agents are scored in the env they were "
+             f"2 km/h. The DP floor follows the trace exactly{banded}. Agents are scored in the env they were "
              f"trained in; `{SERVO_LABEL}` is the economy OOL through the same per-substep speed servo as "
              f"theirs. Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",

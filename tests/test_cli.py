@@ -178,3 +178,19 @@ def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_the_banded_flo
     code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v0",
                        "--cycles", "US06")
     assert code == 2 and "dp-optimal has no exact-following path on US06 to replay" in err
+
+
+def test_scoreboard_marks_a_banded_floor_and_names_its_cycle():
+    from agents.benchmark import _markdown
+
+    def row(policy, cycle, fuel, gap, band=0.0):
+        return {"driveline": "cvpst", "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel, "fuel_g": fuel * 100,
+                "gap_to_dp_frac": gap, "within_2kmh_frac": 0.98, "band_kmh": band}
+
+    rows = [row("ool-economy", "ECE", 8.14, 0.028), row("ool-economy", "US06", 7.73, 0.064),
+            row("dp-floor", "ECE", 7.92, 0.0), row("dp-floor", "US06", 7.27, 0.0, band=2.0)]
+    md = _markdown({"rows": rows, "cycles": ["ECE", "US06"], "agents": [], "wall_time_s": 1.0})
+    assert "| cvpst | dp-floor | **7.92** | **7.27** *banded* |" in md
+    assert "(US06 here)" in md and "+-2 km/h" in md
+    plain = _markdown({"rows": rows[:1] + rows[2:3], "cycles": ["ECE"], "agents": [], "wall_time_s": 1.0})
+    assert "banded" not in plain and "The DP floor follows the trace exactly. " in plain
