@@ -224,15 +224,17 @@ class TaskCore:
         by :data:`envs.task_kernels.RESULT_ROWS`, flags as 0 / 1). For faces that build their own
         info (the single env)."""
         res = np.empty((len(TK.RESULT_ROWS), self.n))
+        obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
         args = (self.pt.tab, self.driver.tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
                 self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
                 np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
-                self._w_base, self.steps, self._metrics, res)
+                self._w_base, self.steps, self._metrics, res, self.cfg.preview_s, self._scales, self.obs_low,
+                self.obs_high, obs)
         if self._period is None:
             self._period = K.bind(TK.period_parallel if self.n >= TK.PARALLEL_MIN_SLOTS else TK.period, *args)
         self._period(*args)
         self._has_last = True
-        return self.observe(), res
+        return obs, res
 
     def metrics(self) -> dict[str, Array]:
         """Episode-so-far metrics per slot (the ``simulate`` keys; errors at control steps)."""

@@ -210,14 +210,17 @@ def _period_slot(p: K.PtTab, lines: K.LinesTab, d: K.DriverTab, tk: TaskTab, st:
 def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], tk: TaskTab, st: tuple, en: Array,
            last: Array, has_last: bool, integral: Array, ref: Array, ref_len: NDArray[np.int64], actions: Array,
            lock_cmd: NDArray[np.bool_], w_base: Array, steps: NDArray[np.int64], metrics: Array,
-           res: Array) -> None:
+           res: Array, preview: int, scales: Array, low: NDArray[np.float32], high: NDArray[np.float32],
+           obs: NDArray[np.float32]) -> None:
     """One control period for every slot: state, ledger, last outputs, driver integrators, lock
     commands, residual bases, step counters and episode metrics are updated in place; the
-    step's results go to ``res`` (:data:`RESULT_ROWS`, n)."""
+    step's results go to ``res`` (:data:`RESULT_ROWS`, n) and the new observations to ``obs``
+    (n, D) (:func:`observe`'s)."""
     for i in prange(actions.shape[0]):  # slots are independent; prange is range unless compiled parallel
         # (the records are read inside the loop: numba's parallel loops cannot capture them)
         _period_slot(tab[0], lines_tab[0], d, tk, st, en, last, has_last, integral, ref, ref_len, actions, lock_cmd,
                      w_base, steps, metrics, res, i)
+        observe_slot(tab[0], tk, st, last, True, ref, ref_len, preview, scales, low, high, obs, i)
     episode_metrics(metrics, tk.fuel_density, res)
 
 
@@ -246,39 +249,44 @@ def episode_metrics(metrics: Array, density: float, res: Array) -> None:
 
 
 @njit(**JIT)
+def _put(obs: NDArray[np.float32], i: int, c: int, x: float, low: NDArray[np.float32],
+         high: NDArray[np.float32]) -> None:
+    """One observation entry: non-finite values read 0, then clamped to the space's bounds."""
+    if not np.isfinite(x):
+        x = 0.0
+    obs[i, c] = clampf(x, np.float64(low[c]), np.float64(high[c]))
+
+
+@njit(**JIT)
+def observe_slot(p: K.PtTab, tk: TaskTab, st: tuple, last: Array, has_last: bool, ref: Array,
+                 ref_len: NDArray[np.int64], preview: int, scales: Array, low: NDArray[np.float32],
+                 high: NDArray[np.float32], obs: NDArray[np.float32], i: int) -> None:
+    """The observation (task.py's table) of slot ``i`` into ``obs[i]``."""
+    s_speed, s_accel, s_ratio, s_fuel, s_grade, s_err = scales
+    t_s, v_mps, w_eng, var_a, gear_a, locked_a, grade_a = st[0], st[1], st[3], st[4], st[5], st[6], st[10]
+    t, v, w_e = t_s[i], v_mps[i], w_eng[i]
+    v_ref = ref_speed(tk, ref, ref_len, i, t)
+    _put(obs, i, 0, v / s_speed, low, high)
+    for k in range(preview + 1):
+        _put(obs, i, 1 + k, ref_speed(tk, ref, ref_len, i, t + k) / s_speed, low, high)
+    j = preview + 2
+    _put(obs, i, j, (ref_speed(tk, ref, ref_len, i, t + 1.0) - v_ref) / s_accel, low, high)
+    _put(obs, i, j + 1, w_e / p.e.max_speed, low, high)
+    _put(obs, i, j + 2, K.unit_ratio(p.u, var_a[i], gear_a[i]) / s_ratio, low, high)
+    _put(obs, i, j + 3, float(gear_a[i]) if p.u.kind == K.SPLIT else 0.0, low, high)
+    _put(obs, i, j + 4, last[K.O_SR, i] if has_last else 0.0, low, high)
+    _put(obs, i, j + 5, 1.0 if locked_a[i] else 0.0, low, high)
+    _put(obs, i, j + 6, last[K.O_THR, i] if has_last else 0.0, low, high)
+    _put(obs, i, j + 7, (last[K.O_TE, i] if has_last else 0.0) / K.wot_torque(p.e, w_e), low, high)
+    _put(obs, i, j + 8, (last[K.O_FUEL, i] if has_last else 0.0) / s_fuel, low, high)
+    _put(obs, i, j + 9, grade_a[i] / s_grade, low, high)
+    _put(obs, i, j + 10, (v - v_ref) / s_err, low, high)
+
+
+@njit(**K.JIT_NO_NRT)
 def observe(tab: NDArray[np.void], tk: TaskTab, st: tuple, last: Array, has_last: bool, ref: Array,
             ref_len: NDArray[np.int64], preview: int, scales: Array, low: NDArray[np.float32],
             high: NDArray[np.float32], obs: NDArray[np.float32]) -> None:
     """The observation (task.py's table) of every slot into ``obs`` (n, D)."""
-    p = tab[0]
-    s_speed, s_accel, s_ratio, s_fuel, s_grade, s_err = scales
-    split = p.u.kind == K.SPLIT
-    t_s, v_mps, w_eng, var_a, gear_a, locked_a, grade_a = st[0], st[1], st[3], st[4], st[5], st[6], st[10]
-    row = np.empty(obs.shape[1])
     for i in range(obs.shape[0]):
-        t, v, w_e = t_s[i], v_mps[i], w_eng[i]
-        v_ref = ref_speed(tk, ref, ref_len, i, t)
-        row[0] = v / s_speed
-        for k in range(preview + 1):
-            row[1 + k] = ref_speed(tk, ref, ref_len, i, t + k) / s_speed
-        j = preview + 2
-        row[j] = (ref_speed(tk, ref, ref_len, i, t + 1.0) - v_ref) / s_accel
-        row[j + 1] = w_e / p.e.max_speed
-        row[j + 2] = K.unit_ratio(p.u, var_a[i], gear_a[i]) / s_ratio
-        row[j + 3] = float(gear_a[i]) if split else 0.0
-        sr = last[K.O_SR, i] if has_last else 0.0
-        thr = last[K.O_THR, i] if has_last else 0.0
-        t_e = last[K.O_TE, i] if has_last else 0.0
-        fuel = last[K.O_FUEL, i] if has_last else 0.0
-        row[j + 4] = sr
-        row[j + 5] = 1.0 if locked_a[i] else 0.0
-        row[j + 6] = thr
-        row[j + 7] = t_e / K.wot_torque(p.e, w_e)
-        row[j + 8] = fuel / s_fuel
-        row[j + 9] = grade_a[i] / s_grade
-        row[j + 10] = (v - v_ref) / s_err
-        for c in range(obs.shape[1]):
-            x = row[c]
-            if not np.isfinite(x):
-                x = 0.0
-            obs[i, c] = clampf(x, np.float64(low[c]), np.float64(high[c]))
+        observe_slot(tab[0], tk, st, last, has_last, ref, ref_len, preview, scales, low, high, obs, i)
