@@ -10,6 +10,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -110,14 +111,23 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS)
 
 
+@cache
+def _registry_cycle(canonical: str) -> Cycle:
+    """A shipped cycle, parsed once per process (every env reset asks for one). Its arrays are
+    read-only, since every caller shares them."""
+    src = resources.files("envs").joinpath("data", CYCLE_FILES[canonical])
+    cyc = parse_cycle_csv(src.read_text(encoding="utf-8"), canonical)
+    cyc.time_s.setflags(write=False)
+    cyc.speed_mps.setflags(write=False)
+    return cyc
+
+
 def load_cycle(name_or_path: str | Path) -> Cycle:
     """A registry cycle by name (``ECE``, ``wltc``, ``ftp75`` ...) or a user CSV file path."""
     text = str(name_or_path)
     key = _key(text)
     if key in _BY_KEY:
-        canonical = _BY_KEY[key]
-        src = resources.files("envs").joinpath("data", CYCLE_FILES[canonical])
-        return parse_cycle_csv(src.read_text(encoding="utf-8"), canonical)
+        return _registry_cycle(_BY_KEY[key])
     path = Path(text)
     if path.suffix.lower() == ".csv" or path.exists():
         if not path.is_file():
