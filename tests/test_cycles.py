@@ -61,3 +61,10 @@ def test_synthetic_cycle_is_seeded_and_plausible():
     assert a.duration_s == 600 and a.speed_mps[0] == 0 and a.speed_mps[-1] == 0
     assert np.max(np.abs(np.diff(a.speed_mps))) <= 1.6
     assert a.distance_m > 1000
+
+
+def test_shipped_cycles_are_parsed_once_and_shared_read_only():
+    a, b = load_cycle("ECE"), load_cycle("ece")
+    assert a is b
+    with pytest.raises(ValueError, match="read-only"):
+        a.speed_mps[0] = 1.0
