@@ -45,10 +45,8 @@ def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
 
 
 # where the trace is beyond the powertrain, the floor is banded (baselines.dp): +-2 km/h, the band
-# the scoreboard's tracking column counts, on a 100-point ratio grid (the 2-D solve costs levels^2
-# times the 1-D one; 60 -> 200 points moves the US06 floor by 0.1 %)
+# the scoreboard's tracking column counts
 FLOOR_BAND_KMH = 2.0
-FLOOR_BAND_GRID = 100
 
 
 @lru_cache(maxsize=64)
@@ -58,7 +56,7 @@ def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
     pt = unwrap_cvt_env(gym.make(check_env_id(env_id))).pt
     res = solve_dp(pt, load_cycle(cycle), n_grid=n_grid)
     if not np.isfinite(res.fuel_g):
-        res = solve_dp(pt, load_cycle(cycle), n_grid=min(n_grid, FLOOR_BAND_GRID), band_kmh=FLOOR_BAND_KMH)
+        res = solve_dp(pt, load_cycle(cycle), n_grid=n_grid, band_kmh=FLOOR_BAND_KMH)
     return res
 
 

@@ -40,7 +40,9 @@ stands where the trace stands and starts standing. Such a floor rides the band's
 speed against fuel wherever that pays), so it is well below what a policy that tracks the trace
 gets: on US06 it is 6-8 % below the best baseline. It is a floor for every policy that stays
 within the band, and the speed grid is part of it: going from 5 to 9 levels (1 to 0.5 km/h
-apart) lowers the CVPST US06 floor by 0.5 %, and going from 60 to 200 ratio points by 0.1 %. A
+apart) lowers the CVPST US06 floor by 0.5 %, and going from 60 to 200 ratio points by 0.1 %
+(100 to 200 points: -0.05 % on the CVT-TC). The cost is ``speed_levels**2`` times the exact DP's:
+about 85 s (CVPST) and 130 s (CVT-TC) for US06 at 200 points on this 2-core machine. A
 banded solution cannot be replayed by ratio alone (the env's driver tracks the trace, not the
 solution's speed).
 """
