@@ -32,7 +32,7 @@ Banded floor (``band_kmh > 0``). Where the powertrain cannot follow the trace (U
 1.9 L car: for 12 s on the CVT-TC and 4 s on the CVPST no ratio can deliver it) no
 exact-following path exists. Every policy then falls behind and catches up in its own way, and
 falling further behind saves fuel: the economy OOL on the CVPST uses less fuel per km than the
-exact DP on the trace the car can reach (7.73 vs 7.80 L/100 km). So the speed becomes a state
+exact DP on the trace the car can reach (7.73 vs 7.81 L/100 km, 60 ratio points). So the speed becomes a state
 too: ``speed_levels`` levels spread over +-``band_kmh`` around the reachable trace
 (:func:`reachable_trace`: the trace where the car can follow it, the highest speed it can reach
 where it cannot). The solution is the least fuel of any path that stays in that band; the car
