@@ -77,7 +77,7 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
         dp = dp_solution(env_id, cycle)
         floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: not even a banded floor exists
         for spec, label in policies:
-            if label == "dp-optimal" and (floor is None or dp.band_kmh > 0.0):
+            if label == "dp-optimal" and not dp.replayable:
                 continue  # no exact-following path to replay
             rec: list[tuple[float, float]] = []
             penv = (make_policy_env(env_id, spec) if label.startswith("agent:")

@@ -178,7 +178,7 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         if name == "dp-optimal":
             u = unwrap_cvt_env(env)
             dp = dp_solution(env_id, cycle)
-            if dp.band_kmh > 0.0 or not np.isfinite(dp.fuel_g):
+            if not dp.replayable:
                 raise ValueError(f"dp-optimal has no exact-following path on {cycle} to replay: the trace asks for "
                                  "more than the powertrain can give (its floor chooses the speed too, which a ratio "
                                  "replay cannot impose)")

@@ -80,6 +80,12 @@ class DpResult:
     solve_time_s: float
     band_kmh: float = 0.0  # 0: exact trace following; > 0: within this band (module doc)
 
+    @property
+    def replayable(self) -> bool:
+        """An exact-following solution with a finite fuel, which :class:`DpReplayPolicy` can drive
+        (a banded one also chose the speed, which the env's driver does not follow)."""
+        return self.band_kmh == 0.0 and bool(np.isfinite(self.fuel_g))
+
 
 def _variator_travel(pt: Powertrain, r_from: Array, r_to: Array) -> Array:
     """Variator travel needed to go from overall ratio ``r_from`` to ``r_to`` (broadcast).
@@ -121,13 +127,13 @@ class _StageContext:
     dt_s: float
     launch: NDArray[np.bool_]  # interval is part of an acceleration from rest
 
-    def _intervals(self, k: NDArray[np.int64], ii: NDArray[np.int64], jj: NDArray[np.int64],
-                   la: NDArray[np.int64], lb: NDArray[np.int64]) -> tuple[Array, Array, Array]:
-        """(time, speed, ratio) sample pairs of stages ``k``, broadcasting to (len(k), pairs, 2)."""
+    def _intervals(self, k: NDArray[np.int64]) -> tuple[Array, Array, Array]:
+        """(time, speed, ratio) sample pairs of every allowed pair at stages ``k``, broadcasting
+        to (len(k), pairs, 2)."""
         kk = k[:, None]
         tt = np.stack([self.t[k], self.t[k + 1]], axis=-1)[:, None, :]
-        vv = np.stack([self.speeds[la[None, :], kk], self.speeds[lb[None, :], kk + 1]], axis=-1)
-        rr = np.stack([self.grid[ii], self.grid[jj]], axis=-1)[None, :, :]
+        vv = np.stack([self.speeds[self.la[None, :], kk], self.speeds[self.lb[None, :], kk + 1]], axis=-1)
+        rr = np.stack([self.grid[self.ii], self.grid[self.jj]], axis=-1)[None, :, :]
         return tt, vv, rr
 
     def costs(self, ks: NDArray[np.int64]) -> Array:
@@ -139,7 +145,7 @@ class _StageContext:
         standing = (centre[ks] <= 0.0) & (centre[ks + 1] <= 0.0)
         moving = ks[~standing]
         if moving.size:
-            tt, vv, rr = self._intervals(moving, self.ii, self.jj, self.la, self.lb)
+            tt, vv, rr = self._intervals(moving)
             res = evaluate(pt, tt, vv, rr, launching=self.launch[moving][:, None, None])
             c = res["fuel_rate_gps"][..., 0] * self.dt_s
             # protection acting at the stage start forces the full-rate move toward low ratio
@@ -185,11 +191,10 @@ def reachable_trace(pt: Powertrain, t: Array, v: Array, n_grid: int = 60) -> Arr
     ok_ref = feasible(k_all, v[:-1], v[1:]) | (v[1:] <= v[:-1])
     out = v.copy()
     for k in k_all:
-        if out[k] == v[k] and ok_ref[k]:
-            continue
         kk = np.array([k])
         v0 = out[k:k + 1]
-        if v[k + 1] <= out[k] or feasible(kk, v0, v[k + 1:k + 2])[0]:
+        on_trace = out[k] == v[k]  # then the check of every stage above applies
+        if ok_ref[k] if on_trace else (v[k + 1] <= out[k] or feasible(kk, v0, v[k + 1:k + 2])[0]):
             continue
         a, b = float(out[k]), float(v[k + 1])
         for _ in range(30):

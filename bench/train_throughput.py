@@ -52,8 +52,11 @@ def run(venv, timesteps: int) -> tuple[float, float, float]:
     timed = EnvTimer(venv)
     # warm-up: one rollout and update, so that neither run pays first-call costs (loading the
     # compiled period from numba's cache, torch's first passes) inside the timed part
-    PPO("MlpPolicy", timed, n_steps=64, batch_size=1024, n_epochs=2, seed=0, device="cpu", verbose=0).learn(1)
-    model = PPO("MlpPolicy", timed, n_steps=64, batch_size=1024, n_epochs=2, seed=0, device="cpu", verbose=0)
+    def ppo() -> PPO:
+        return PPO("MlpPolicy", timed, n_steps=64, batch_size=1024, n_epochs=2, seed=0, device="cpu", verbose=0)
+
+    ppo().learn(1)
+    model = ppo()
     timed.seconds = 0.0
     t0 = time.perf_counter()
     model.learn(timesteps)
