@@ -290,3 +290,8 @@ def observe(tab: NDArray[np.void], tk: TaskTab, st: tuple, last: Array, has_last
     """The observation (task.py's table) of every slot into ``obs`` (n, D)."""
     for i in range(obs.shape[0]):
         observe_slot(tab[0], tk, st, last, has_last, ref, ref_len, preview, scales, low, high, obs, i)
+
+
+# These functions inline the kernels of physics/kernels.py and units.py: their cache must not
+# outlive a change to those files (see drop_stale_caches).
+K.drop_stale_caches(globals(), [__file__, K.__file__, litres_per_100km.__code__.co_filename])

@@ -110,3 +110,26 @@ def test_bad_actions_are_refused_before_the_compiled_code(bad):
         env.step(bad)
     obs, *_ = env.step(np.zeros(1, dtype=np.float32))  # the env still works
     assert np.all(np.isfinite(obs))
+
+
+def test_the_compiled_cache_is_dropped_when_an_inlined_source_changes(tmp_path, monkeypatch):
+    # numba keys a cache by its own file's timestamp: a caller that inlines another file's
+    # kernels must not keep running the old copy after that file changes
+    (tmp_path / "cvtgym_cache_probe.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x + 1.0\n")
+    dep = tmp_path / "dep.py"
+    dep.write_text("# version 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import cvtgym_cache_probe as probe
+
+    def cached() -> int:
+        return len(probe.f._cache._cache_file._load_index())
+
+    sources = [probe.__file__, str(dep)]
+    K.drop_stale_caches(vars(probe), sources)  # first stamp
+    assert probe.f(1.0) == 2.0 and cached() == 1
+    K.drop_stale_caches(vars(probe), sources)  # nothing changed: the cache stays
+    assert cached() == 1
+    dep.write_text("# version 2\n")
+    K.drop_stale_caches(vars(probe), sources)
+    assert cached() == 0

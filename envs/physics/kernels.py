@@ -32,7 +32,14 @@ Array = NDArray[np.float64]
 
 # error_model="numpy": a division by zero gives inf / nan as numpy does (the numpy core this
 # replaced), not a ZeroDivisionError check on every division (which also slows the code).
-JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+# forceinline: every kernel is inlined into its caller by LLVM (the "alwaysinline" attribute).
+# numba otherwise calls each one out of line, and its calling convention passes every array
+# argument as a seven-word struct: the physics substep (step_slot, 15 arrays) cost more in
+# argument copies than in arithmetic. Measured per car-substep of the physics alone
+# (1,024 cars): 277 -> 187 ns on the CVT-TC, 175 -> 97 ns on the CVPST; results bit for bit the
+# same; cold compilation unchanged (12.4 s for the first env). numba's own ``inline="always"``
+# (inlining in numba's IR) gave the same speed but took 121 s to compile.
+JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True}
 # Loops over slots that allocate nothing compile without numba's runtime (NRT): every call to an
 # inner kernel otherwise increfs and decrefs each array argument with atomic operations, which
 # cost more than the arithmetic (a car's control period ran 1.6-1.8x slower). Their arrays are
@@ -202,6 +209,37 @@ def as_record(tab: Any) -> NDArray[np.void]:
     rec = np.zeros(1, dtype_of(tab))
     fill(rec, tab)
     return rec
+
+
+def drop_stale_caches(module_globals: dict[str, Any], sources: list[str]) -> None:
+    """Empty the on-disk cache of a module's compiled functions when any of ``sources`` changed.
+
+    numba keys a cached function by the timestamp of its own file only. A function that calls
+    (and, with ``forceinline``, inlines) kernels of another file would otherwise keep running
+    the code it was compiled with after that file changes, for example after ``git pull`` in an
+    editable install. A digest of ``sources`` is stamped beside the cache; when it differs,
+    every cached compilation of the module's dispatchers is discarded (they recompile on first
+    use). Best effort: a read-only cache directory leaves the cache as it is."""
+    import hashlib
+    from pathlib import Path
+
+    name = module_globals["__name__"]
+    caches = [c for v in module_globals.values() if isinstance(v, numba.core.registry.CPUDispatcher)
+              and v.py_func.__module__ == name and hasattr(c := getattr(v, "_cache", None), "cache_path")]
+    if not caches:
+        return
+    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
+    stamp = Path(caches[0].cache_path) / f"{name}.sources.sha256"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for c in caches:
+            c.flush()
+        tmp = stamp.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(digest)
+        os.replace(tmp, stamp)
+    except OSError:
+        pass
 
 
 def is_uniform(grid: Array) -> bool:
