@@ -224,8 +224,9 @@ def drop_stale_caches(module_globals: dict[str, Any], sources: list[str]) -> Non
     from pathlib import Path
 
     name = module_globals["__name__"]
-    caches = [c for v in module_globals.values() if isinstance(v, numba.core.registry.CPUDispatcher)
-              and v.py_func.__module__ == name and hasattr(c := getattr(v, "_cache", None), "cache_path")]
+    caches: list[Any] = [getattr(v, "_cache", None) for v in module_globals.values()
+                         if isinstance(v, numba.core.registry.CPUDispatcher) and v.py_func.__module__ == name]
+    caches = [c for c in caches if hasattr(c, "cache_path")]
     if not caches:
         return
     digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
