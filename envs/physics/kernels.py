@@ -262,15 +262,17 @@ def clampf(x: float, lo: float, hi: float) -> float:
 
 
 @njit(**JIT)
-def interp1(x: float, xp: Array, fp: Array) -> float:
-    """``np.interp`` for one point: piecewise linear on increasing ``xp``, ends held."""
+def segment(x: float, xp: Array) -> int:
+    """The piece of :func:`interp1`'s line that ``x`` falls on: ``lo`` with ``xp[lo] <= x <
+    xp[lo + 1]``; -1 at or below ``xp[0]``, ``n - 1`` at or above the last point, -2 for NaN.
+    Curves tabulated on the same grid share one search (:func:`interp_segment`)."""
     n = xp.size
     if x <= xp[0]:
-        return fp[0]
+        return -1
     if x >= xp[n - 1]:
-        return fp[n - 1]
+        return n - 1
     if x != x:
-        return x
+        return -2
     lo, hi = 0, n - 1
     while hi - lo > 1:
         mid = (lo + hi) >> 1
@@ -278,8 +280,26 @@ def interp1(x: float, xp: Array, fp: Array) -> float:
             lo = mid
         else:
             hi = mid
-    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
-    return slope * (x - xp[lo]) + fp[lo]
+    return lo
+
+
+@njit(**JIT)
+def interp_segment(k: int, x: float, xp: Array, fp: Array) -> float:
+    """:func:`interp1` on the piece ``k = segment(x, xp)``."""
+    if k == -1:
+        return fp[0]
+    if k == xp.size - 1:
+        return fp[k]
+    if k == -2:
+        return x
+    slope = (fp[k + 1] - fp[k]) / (xp[k + 1] - xp[k])
+    return slope * (x - xp[k]) + fp[k]
+
+
+@njit(**JIT)
+def interp1(x: float, xp: Array, fp: Array) -> float:
+    """``np.interp`` for one point: piecewise linear on increasing ``xp``, ends held."""
+    return interp_segment(segment(x, xp), x, xp, fp)
 
 
 @njit(**JIT)
@@ -356,15 +376,23 @@ def effective_throttle(e: EngineTab, u_pedal: float, w: float) -> float:
 
 
 @njit(**JIT)
+def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
+    """(closed-throttle, full-load) torque at ``w``: :func:`ct_torque` and :func:`wot_torque`
+    with one search of their common speed grid."""
+    k = segment(w, e.sg)
+    return interp_segment(k, w, e.sg, e.ct), interp_segment(k, w, e.sg, e.wot)
+
+
+@njit(**JIT)
 def engine_torque(e: EngineTab, u: float, w: float) -> float:
-    t_ct = ct_torque(e, w)
-    return t_ct + u * (wot_torque(e, w) - t_ct)
+    t_ct, t_wot = torque_curves(e, w)
+    return t_ct + u * (t_wot - t_ct)
 
 
 @njit(**JIT)
 def throttle_for_torque(e: EngineTab, t: float, w: float) -> float:
-    t_ct = ct_torque(e, w)
-    return clampf((t - t_ct) / (wot_torque(e, w) - t_ct), 0.0, 1.0)
+    t_ct, t_wot = torque_curves(e, w)
+    return clampf((t - t_ct) / (t_wot - t_ct), 0.0, 1.0)
 
 
 @njit(**JIT)
@@ -373,7 +401,8 @@ def fuel_rate(e: EngineTab, w: float, t: float) -> float:
     sg, tg = e.sg, e.tg
     w_c = clampf(w, sg[0], sg[sg.size - 1])
     if t < tg[0]:
-        fuel = interp1(w_c, sg, e.fm0) + interp1(w_c, sg, e.willans) * (t - tg[0])
+        k = segment(w_c, sg)
+        fuel = interp_segment(k, w_c, sg, e.fm0) + interp_segment(k, w_c, sg, e.willans) * (t - tg[0])
     else:
         fuel = interp2(w_c, t, sg, e.sg_uniform, tg, e.tg_uniform, e.fm)
     if w < sg[0]:
@@ -426,8 +455,13 @@ def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, floa
     """(impeller torque, turbine torque, speed ratio)."""
     w_i = max(w_imp, 1e-6)
     sr = max(w_tur, 0.0) / w_i
-    t_imp = tc_capacity(c, sr) * w_i**2
-    tr = tc_torque_ratio(c, min(sr, 1.0)) if sr <= 1.0 else c.tr_coast
+    if sr <= 1.0:  # tc_capacity and tc_torque_ratio, one search of their common grid
+        k = segment(sr, c.sr)
+        t_imp = interp_segment(k, sr, c.sr, c.cap) * w_i**2
+        tr = interp_segment(k, sr, c.sr, c.tr)
+    else:
+        t_imp = -interp1(sr, c.sr_c, c.cap_c) * w_i**2
+        tr = c.tr_coast
     return t_imp, tr * t_imp, sr
 
 
