@@ -99,6 +99,7 @@ class TaskCore:
         self.action_dim = 1 + (cfg.lockup == "agent") + (cfg.control == "ratio+throttle")
         self.driver = DriverModel(pt, n)
         self.state: DrivelineState = pt.initial_state(n)
+        self._rest = pt.initial_state(n)  # what a reset slot starts from (read only; its road is set per slot)
         self._energy = np.stack([self.state.energy_j[k] for k in K.ENERGY_TERMS])
         self.state.energy_j = {k: self._energy[i] for i, k in enumerate(K.ENERGY_TERMS)}
         self._last = np.zeros((len(K.OUTPUT_FIELDS), n))
@@ -154,12 +155,12 @@ class TaskCore:
         idx = np.flatnonzero(mask)
         if len(setups) != idx.size:
             raise ValueError(f"reset_slots: {idx.size} slots but {len(setups)} setups")
-        fresh = self.pt.initial_state(self.n)
+        for mine, rest in zip(self.state.arrays(), self._rest.arrays(), strict=True):
+            mine[mask] = rest[mask]
+        st = self.state
         for i, s in zip(idx, setups, strict=True):
-            fresh.mass_kg[i], fresh.grade_pct[i] = s.mass_kg, s.grade_pct
-            fresh.wind_mps[i], fresh.drag_coeff[i] = s.wind_mps, s.drag_coeff
-        for mine, new in zip(self.state.arrays(), fresh.arrays(), strict=True):
-            mine[mask] = new[mask]
+            st.mass_kg[i], st.grade_pct[i] = s.mass_kg, s.grade_pct
+            st.wind_mps[i], st.drag_coeff[i] = s.wind_mps, s.drag_coeff
         self._energy[:, mask] = 0.0
         if self.task == "cycle":
             lengths = [s.cycle.speed_mps.size if s.cycle is not None else 2 for s in setups]
