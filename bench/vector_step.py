@@ -68,11 +68,11 @@ def main() -> None:
         for env_id in sorted(envs.ENV_IDS):
             ours = vector_rate(lambda k, e=env_id: gym.make_vec(e, num_envs=k, vectorization_mode="vector_entry_point"),
                                n, args.seconds)
-            print(f"{env_id:<28}{n:>6}{ours:>14,.0f}{ref:>14,.0f}{ref / ours:>8.0f}x")
+            print(f"{env_id:<28}{n:>6}{ours:>14,.0f}{ref:>14,.0f}{ref / ours:>8.1f}x")
     ref1 = single_rate("CartPole-v1", args.seconds)
     for env_id in sorted(envs.ENV_IDS):
         s = single_rate(env_id, args.seconds)
-        print(f"single {env_id:<21}{1:>6}{s:>14,.1f}{ref1:>14,.0f}{ref1 / s:>8.0f}x  (vs CartPole-v1)")
+        print(f"single {env_id:<21}{1:>6}{s:>14,.1f}{ref1:>14,.0f}{ref1 / s:>8.1f}x  (vs CartPole-v1)")
 
 
 if __name__ == "__main__":

@@ -133,3 +133,18 @@ def test_the_compiled_cache_is_dropped_when_an_inlined_source_changes(tmp_path, 
     dep.write_text("# version 2\n")
     K.drop_stale_caches(vars(probe), sources)
     assert cached() == 0
+
+
+def test_the_tables_precomputed_slopes_are_the_quotients_of_their_curves(thesis):
+    # interp_sloped reads them in place of dividing: a table built with the wrong slope would
+    # move every lookup off the tabulated line
+    for transmission in ("cvt-tc", "cvpst"):
+        tab = Powertrain(thesis, transmission).tab
+        e, c = tab["e"][0], tab["tc"][0]
+        for grid, curve, slope in ((e["sg"], e["wot"], e["wot_slope"]), (e["sg"], e["ct"], e["ct_slope"]),
+                                   (e["sg"], e["fm0"], e["fm0_slope"]), (e["sg"], e["willans"], e["willans_slope"]),
+                                   (c["sr"], c["cap"], c["cap_slope"]), (c["sr"], c["tr"], c["tr_slope"])):
+            np.testing.assert_array_equal(slope, np.diff(curve) / np.diff(grid))
+            x = np.linspace(grid[0] - 1.0, grid[-1] + 1.0, 997)
+            looked_up = np.array([K.interp_sloped(K.segment(v, grid), v, grid, curve, slope) for v in x])
+            np.testing.assert_array_equal(looked_up, np.interp(x, grid, curve))

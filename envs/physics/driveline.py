@@ -243,8 +243,8 @@ class Powertrain:
     def table(self) -> K.PtTab:
         """Every table and parameter of the powertrain as the compiled step reads them."""
         tc = self.tc.table if self.tc is not None else K.TcTab(
-            sr=np.array([0.0, 1.0]), cap=np.zeros(2), tr=np.ones(2), sr_c=np.array([1.0, 2.0]), cap_c=np.zeros(2),
-            tr_coast=1.0)
+            sr=np.array([0.0, 1.0]), cap=np.zeros(2), tr=np.ones(2), cap_slope=np.zeros(1), tr_slope=np.zeros(1),
+            sr_c=np.array([1.0, 2.0]), cap_c=np.zeros(2), tr_coast=1.0)
         tcp, cp = self.params.torque_converter, self.params.cvpst
         lockup = {"never": K.LOCK_NEVER, "schedule": K.LOCK_SCHEDULE, "agent": K.LOCK_AGENT}[self.lockup_mode]
         return K.PtTab(

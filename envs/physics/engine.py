@@ -101,10 +101,12 @@ class EngineModel:
         """The map and parameters as the compiled kernels read them."""
         p, d = self.params, self._d
         sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
+        fm0, willans = np.ascontiguousarray(fm[:, 0]), self._willans_slope_gpspnm
+        wot, ct = np.asarray(d["wot_torque_nm"], dtype=np.float64), np.asarray(d["ct_torque_nm"], dtype=np.float64)
         return K.EngineTab(
             sg=sg, sg_uniform=K.is_uniform(sg), tg=tg, tg_uniform=K.is_uniform(tg), fm=np.ascontiguousarray(fm),
-            fm0=np.ascontiguousarray(fm[:, 0]), willans=self._willans_slope_gpspnm,
-            wot=np.asarray(d["wot_torque_nm"], dtype=np.float64), ct=np.asarray(d["ct_torque_nm"], dtype=np.float64),
+            fm0=fm0, willans=willans, wot=wot, ct=ct, fm0_slope=K.slopes(sg, fm0),
+            willans_slope=K.slopes(sg, willans), wot_slope=K.slopes(sg, wot), ct_slope=K.slopes(sg, ct),
             idle=float(p.idle_speed_radps), gov_gain=float(p.idle_governor_gain_per_radps),
             max_speed=self.max_speed_radps, limiter_band=float(p.rev_limiter_band_frac) * self.max_speed_radps,
             cutoff=float(p.fuel_cutoff_speed_radps), acc0=float(p.accessory_torque_nm),

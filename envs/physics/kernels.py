@@ -80,6 +80,12 @@ class EngineTab(NamedTuple):
     willans: Array  # Willans slope d(fuel)/d(torque), per grid speed
     wot: Array
     ct: Array
+    # per-piece slopes of the curves on sg (slopes(sg, curve)): interp_sloped reads them instead
+    # of dividing on every lookup
+    fm0_slope: Array
+    willans_slope: Array
+    wot_slope: Array
+    ct_slope: Array
     idle: float
     gov_gain: float
     max_speed: float
@@ -102,6 +108,8 @@ class TcTab(NamedTuple):
     sr: Array  # drive side: speed ratio grid
     cap: Array  # capacity factor
     tr: Array  # torque ratio
+    cap_slope: Array  # slopes(sr, cap), slopes(sr, tr)
+    tr_slope: Array
     sr_c: Array  # coast side
     cap_c: Array
     tr_coast: float
@@ -243,6 +251,13 @@ def drop_stale_caches(module_globals: dict[str, Any], sources: list[str]) -> Non
         pass
 
 
+def slopes(xp: Array, fp: Array) -> Array:
+    """Per-piece slopes of the line through ``(xp, fp)``: exactly the quotient :func:`interp1`
+    forms at each lookup, so :func:`interp_sloped` returns the same bits without the division."""
+    xp, fp = np.asarray(xp, dtype=np.float64), np.asarray(fp, dtype=np.float64)
+    return np.ascontiguousarray((fp[1:] - fp[:-1]) / (xp[1:] - xp[:-1]))
+
+
 def is_uniform(grid: Array) -> bool:
     """A grid whose cells are all within 1e-9 of the mean step (cells found by arithmetic)."""
     step = (grid[-1] - grid[0]) / (grid.size - 1)
@@ -294,6 +309,18 @@ def interp_segment(k: int, x: float, xp: Array, fp: Array) -> float:
         return x
     slope = (fp[k + 1] - fp[k]) / (xp[k + 1] - xp[k])
     return slope * (x - xp[k]) + fp[k]
+
+
+@njit(**JIT)
+def interp_sloped(k: int, x: float, xp: Array, fp: Array, slope: Array) -> float:
+    """:func:`interp_segment` with the table's precomputed ``slope = slopes(xp, fp)`` (same bits)."""
+    if k == -1:
+        return fp[0]
+    if k == xp.size - 1:
+        return fp[k]
+    if k == -2:
+        return x
+    return slope[k] * (x - xp[k]) + fp[k]
 
 
 @njit(**JIT)
@@ -355,12 +382,12 @@ def interp3(x: float, y: float, z: float, xg: Array, xu: bool, yg: Array, yu: bo
 # ---------------------------------------------------------------------- engine (engine.py)
 @njit(**JIT)
 def wot_torque(e: EngineTab, w: float) -> float:
-    return interp1(w, e.sg, e.wot)
+    return interp_sloped(segment(w, e.sg), w, e.sg, e.wot, e.wot_slope)
 
 
 @njit(**JIT)
 def ct_torque(e: EngineTab, w: float) -> float:
-    return interp1(w, e.sg, e.ct)
+    return interp_sloped(segment(w, e.sg), w, e.sg, e.ct, e.ct_slope)
 
 
 @njit(**JIT)
@@ -380,7 +407,7 @@ def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
     """(closed-throttle, full-load) torque at ``w``: :func:`ct_torque` and :func:`wot_torque`
     with one search of their common speed grid."""
     k = segment(w, e.sg)
-    return interp_segment(k, w, e.sg, e.ct), interp_segment(k, w, e.sg, e.wot)
+    return interp_sloped(k, w, e.sg, e.ct, e.ct_slope), interp_sloped(k, w, e.sg, e.wot, e.wot_slope)
 
 
 @njit(**JIT)
@@ -402,7 +429,8 @@ def fuel_rate(e: EngineTab, w: float, t: float) -> float:
     w_c = clampf(w, sg[0], sg[sg.size - 1])
     if t < tg[0]:
         k = segment(w_c, sg)
-        fuel = interp_segment(k, w_c, sg, e.fm0) + interp_segment(k, w_c, sg, e.willans) * (t - tg[0])
+        fuel = (interp_sloped(k, w_c, sg, e.fm0, e.fm0_slope)
+                + interp_sloped(k, w_c, sg, e.willans, e.willans_slope) * (t - tg[0]))
     else:
         fuel = interp2(w_c, t, sg, e.sg_uniform, tg, e.tg_uniform, e.fm)
     if w < sg[0]:
@@ -441,13 +469,13 @@ def max_power_speed(lines: LinesTab, u: float) -> float:
 @njit(**JIT)
 def tc_capacity(c: TcTab, sr: float) -> float:
     if sr <= 1.0:
-        return interp1(sr, c.sr, c.cap)
+        return interp_sloped(segment(sr, c.sr), sr, c.sr, c.cap, c.cap_slope)
     return -interp1(sr, c.sr_c, c.cap_c)
 
 
 @njit(**JIT)
 def tc_torque_ratio(c: TcTab, sr: float) -> float:
-    return interp1(sr, c.sr, c.tr)
+    return interp_sloped(segment(sr, c.sr), sr, c.sr, c.tr, c.tr_slope)
 
 
 @njit(**JIT)
@@ -457,8 +485,8 @@ def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, floa
     sr = max(w_tur, 0.0) / w_i
     if sr <= 1.0:  # tc_capacity and tc_torque_ratio, one search of their common grid
         k = segment(sr, c.sr)
-        t_imp = interp_segment(k, sr, c.sr, c.cap) * w_i**2
-        tr = interp_segment(k, sr, c.sr, c.tr)
+        t_imp = interp_sloped(k, sr, c.sr, c.cap, c.cap_slope) * w_i**2
+        tr = interp_sloped(k, sr, c.sr, c.tr, c.tr_slope)
     else:
         t_imp = -interp1(sr, c.sr_c, c.cap_c) * w_i**2
         tr = c.tr_coast

@@ -83,7 +83,8 @@ class TorqueConverterModel:
         """The characteristic as the compiled kernels read it."""
         sr_t, cap_t, tr_t = self._drive_table
         sr_c, cap_c = self._coast_table
-        return K.TcTab(sr=sr_t, cap=cap_t, tr=tr_t, sr_c=sr_c, cap_c=cap_c, tr_coast=self.coast_torque_ratio)
+        return K.TcTab(sr=sr_t, cap=cap_t, tr=tr_t, cap_slope=K.slopes(sr_t, cap_t), tr_slope=K.slopes(sr_t, tr_t),
+                       sr_c=sr_c, cap_c=cap_c, tr_coast=self.coast_torque_ratio)
 
     def torque_ratio(self, sr: Array) -> Array:
         """Drive-side torque ratio TR(SR) (SR <= 1)."""
