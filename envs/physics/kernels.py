@@ -280,7 +280,7 @@ def clampf(x: float, lo: float, hi: float) -> float:
 def segment(x: float, xp: Array) -> int:
     """The piece of :func:`interp1`'s line that ``x`` falls on: ``lo`` with ``xp[lo] <= x <
     xp[lo + 1]``; -1 at or below ``xp[0]``, ``n - 1`` at or above the last point, -2 for NaN.
-    Curves tabulated on the same grid share one search (:func:`interp_segment`)."""
+    Curves tabulated on the same grid share one search (:func:`interp_sloped`)."""
     n = xp.size
     if x <= xp[0]:
         return -1
@@ -299,34 +299,30 @@ def segment(x: float, xp: Array) -> int:
 
 
 @njit(**JIT)
-def interp_segment(k: int, x: float, xp: Array, fp: Array) -> float:
-    """:func:`interp1` on the piece ``k = segment(x, xp)``."""
+def _held(k: int, x: float, fp: Array) -> float:
+    """The value off the ends of the line (``k`` from :func:`segment`): the end values, NaN for NaN."""
     if k == -1:
         return fp[0]
-    if k == xp.size - 1:
-        return fp[k]
-    if k == -2:
-        return x
-    slope = (fp[k + 1] - fp[k]) / (xp[k + 1] - xp[k])
-    return slope * (x - xp[k]) + fp[k]
+    return x if k == -2 else fp[k]
 
 
 @njit(**JIT)
 def interp_sloped(k: int, x: float, xp: Array, fp: Array, slope: Array) -> float:
-    """:func:`interp_segment` with the table's precomputed ``slope = slopes(xp, fp)`` (same bits)."""
-    if k == -1:
-        return fp[0]
-    if k == xp.size - 1:
-        return fp[k]
-    if k == -2:
-        return x
+    """:func:`interp1` on the piece ``k = segment(x, xp)`` with the table's precomputed
+    ``slope = slopes(xp, fp)`` (the same bits, without the division)."""
+    if k < 0 or k == xp.size - 1:
+        return _held(k, x, fp)
     return slope[k] * (x - xp[k]) + fp[k]
 
 
 @njit(**JIT)
 def interp1(x: float, xp: Array, fp: Array) -> float:
     """``np.interp`` for one point: piecewise linear on increasing ``xp``, ends held."""
-    return interp_segment(segment(x, xp), x, xp, fp)
+    k = segment(x, xp)
+    if k < 0 or k == xp.size - 1:
+        return _held(k, x, fp)
+    slope = (fp[k + 1] - fp[k]) / (xp[k + 1] - xp[k])
+    return slope * (x - xp[k]) + fp[k]
 
 
 @njit(**JIT)
