@@ -225,9 +225,10 @@ def period(tab: NDArray[np.void], d: K.DriverTab, lines_tab: NDArray[np.void], t
 
 
 # Large batches run the same function on numba's thread pool. Below PARALLEL_MIN_SLOTS slots the
-# serial compilation runs: on this 2-core machine the pool only wins from about 512 slots
-# (measured per slot: 6.5-9.9 us serial at 16-1024 slots; 9.8 us pooled at 256, 6.7 at 512,
-# 5.2 at 1024, 3.4 at 4096). A renamed copy
+# serial compilation runs: on this 2-core machine the pool wins from 256 slots on the CVT-TC and
+# from about 1024 on the CVPST (best of 6 rounds, us per slot, serial / pooled: CVT-TC 3.9 / 5.6
+# at 128, 3.8 / 2.5 at 256, 3.9 / 2.4 at 512, 4.0 / 3.3 at 1024; CVPST 2.0 / 4.5, 2.0 / 3.7,
+# 2.0 / 2.1, 2.0 / 1.4). A renamed copy
 # of the function object, so that the on-disk cache keeps the two compilations apart (it keys
 # them by qualified name).
 PARALLEL_MIN_SLOTS = 512
