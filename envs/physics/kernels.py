@@ -1110,3 +1110,7 @@ def _contiguous(a: NDArray[Any], shape: tuple[int, ...]) -> NDArray[Any]:
 def as_f64(x: Any, n: int) -> Array:
     """``x`` as a contiguous float64 array of shape (n,) (broadcast and copied when needed)."""
     return _contiguous(np.asarray(x, dtype=np.float64), (n,))
+
+
+# The kernels read constants of units.py, frozen into their compiled code (see drop_stale_caches).
+drop_stale_caches(globals(), [__file__, os.path.join(os.path.dirname(__file__), "units.py")])
