@@ -130,6 +130,8 @@ def test_the_compiled_cache_is_dropped_when_an_inlined_source_changes(tmp_path, 
     assert probe.f(1.0) == 2.0 and cached() == 1
     K.drop_stale_caches(vars(probe), sources)  # nothing changed: the cache stays
     assert cached() == 1
+    K.drop_stale_caches(vars(probe), [*sources, str(tmp_path / "gone.py")])  # unreadable: best effort
+    assert cached() == 1
     dep.write_text("# version 2\n")
     K.drop_stale_caches(vars(probe), sources)
     assert cached() == 0

@@ -227,7 +227,7 @@ def drop_stale_caches(module_globals: dict[str, Any], sources: list[str]) -> Non
     the code it was compiled with after that file changes, for example after ``git pull`` in an
     editable install. A digest of ``sources`` is stamped beside the cache; when it differs,
     every cached compilation of the module's dispatchers is discarded (they recompile on first
-    use). Best effort: a read-only cache directory leaves the cache as it is."""
+    use). Best effort: unreadable sources or a read-only cache directory leave the cache as it is."""
     import hashlib
     from pathlib import Path
 
@@ -237,9 +237,9 @@ def drop_stale_caches(module_globals: dict[str, Any], sources: list[str]) -> Non
     caches = [c for c in caches if hasattr(c, "cache_path")]
     if not caches:
         return
-    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
     stamp = Path(caches[0].cache_path) / f"{name}.sources.sha256"
     try:
+        digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
         if stamp.is_file() and stamp.read_text() == digest:
             return
         for c in caches:
