@@ -295,4 +295,4 @@ def observe(tab: NDArray[np.void], tk: TaskTab, st: tuple, last: Array, has_last
 
 # These functions inline the kernels of physics/kernels.py and units.py: their cache must not
 # outlive a change to those files (see drop_stale_caches).
-K.drop_stale_caches(globals(), [__file__, K.__file__, litres_per_100km.__code__.co_filename])
+K.drop_stale_caches(globals(), [__file__, K.__file__, K.units.__file__])

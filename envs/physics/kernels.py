@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from . import units
 from .units import GRAVITY_MPS2
 
 Array = NDArray[np.float64]
@@ -377,13 +378,21 @@ def interp3(x: float, y: float, z: float, xg: Array, xu: bool, yg: Array, yu: bo
 
 # ---------------------------------------------------------------------- engine (engine.py)
 @njit(**JIT)
+def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
+    """(closed-throttle, full-load) torque at ``w``, read off their common speed grid with one
+    search (:func:`ct_torque` and :func:`wot_torque` are its halves)."""
+    k = segment(w, e.sg)
+    return interp_sloped(k, w, e.sg, e.ct, e.ct_slope), interp_sloped(k, w, e.sg, e.wot, e.wot_slope)
+
+
+@njit(**JIT)
 def wot_torque(e: EngineTab, w: float) -> float:
-    return interp_sloped(segment(w, e.sg), w, e.sg, e.wot, e.wot_slope)
+    return torque_curves(e, w)[1]
 
 
 @njit(**JIT)
 def ct_torque(e: EngineTab, w: float) -> float:
-    return interp_sloped(segment(w, e.sg), w, e.sg, e.ct, e.ct_slope)
+    return torque_curves(e, w)[0]
 
 
 @njit(**JIT)
@@ -396,14 +405,6 @@ def effective_throttle(e: EngineTab, u_pedal: float, w: float) -> float:
     u_gov = clampf(e.gov_gain * (e.idle - w), 0.0, 1.0)
     u = max(clampf(u_pedal, 0.0, 1.0), u_gov)
     return u * clampf((e.max_speed - w) / e.limiter_band, 0.0, 1.0)
-
-
-@njit(**JIT)
-def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
-    """(closed-throttle, full-load) torque at ``w``: :func:`ct_torque` and :func:`wot_torque`
-    with one search of their common speed grid."""
-    k = segment(w, e.sg)
-    return interp_sloped(k, w, e.sg, e.ct, e.ct_slope), interp_sloped(k, w, e.sg, e.wot, e.wot_slope)
 
 
 @njit(**JIT)
@@ -463,10 +464,18 @@ def max_power_speed(lines: LinesTab, u: float) -> float:
 
 # ---------------------------------------------------------------------- torque converter
 @njit(**JIT)
-def tc_capacity(c: TcTab, sr: float) -> float:
+def tc_characteristic(c: TcTab, sr: float) -> tuple[float, float]:
+    """(capacity factor, torque ratio) at speed ratio ``sr``: the drive side with one search of
+    its common grid for ``sr <= 1``, the coast side (its capacity negative) above."""
     if sr <= 1.0:
-        return interp_sloped(segment(sr, c.sr), sr, c.sr, c.cap, c.cap_slope)
-    return -interp1(sr, c.sr_c, c.cap_c)
+        k = segment(sr, c.sr)
+        return interp_sloped(k, sr, c.sr, c.cap, c.cap_slope), interp_sloped(k, sr, c.sr, c.tr, c.tr_slope)
+    return -interp1(sr, c.sr_c, c.cap_c), c.tr_coast
+
+
+@njit(**JIT)
+def tc_capacity(c: TcTab, sr: float) -> float:
+    return tc_characteristic(c, sr)[0]
 
 
 @njit(**JIT)
@@ -479,13 +488,8 @@ def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, floa
     """(impeller torque, turbine torque, speed ratio)."""
     w_i = max(w_imp, 1e-6)
     sr = max(w_tur, 0.0) / w_i
-    if sr <= 1.0:  # tc_capacity and tc_torque_ratio, one search of their common grid
-        k = segment(sr, c.sr)
-        t_imp = interp_sloped(k, sr, c.sr, c.cap, c.cap_slope) * w_i**2
-        tr = interp_sloped(k, sr, c.sr, c.tr, c.tr_slope)
-    else:
-        t_imp = -interp1(sr, c.sr_c, c.cap_c) * w_i**2
-        tr = c.tr_coast
+    cap, tr = tc_characteristic(c, sr)
+    t_imp = cap * w_i**2
     return t_imp, tr * t_imp, sr
 
 
@@ -1113,4 +1117,4 @@ def as_f64(x: Any, n: int) -> Array:
 
 
 # The kernels read constants of units.py, frozen into their compiled code (see drop_stale_caches).
-drop_stale_caches(globals(), [__file__, os.path.join(os.path.dirname(__file__), "units.py")])
+drop_stale_caches(globals(), [__file__, units.__file__])
