@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from envs.physics.driveline import TRANSMISSIONS
+from cvtgym.envs.physics.driveline import TRANSMISSIONS
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
@@ -45,9 +45,9 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
 
 
 def cmd_accel(args: argparse.Namespace) -> int:
-    from envs.config import load_vehicle
-    from envs.physics import Powertrain
-    from envs.physics.simulate import acceleration_test
+    from cvtgym.envs.config import load_vehicle
+    from cvtgym.envs.physics import Powertrain
+    from cvtgym.envs.physics.simulate import acceleration_test
 
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     res = acceleration_test(pt, dt=args.dt)
@@ -56,9 +56,9 @@ def cmd_accel(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from envs.config import load_vehicle
-    from envs.physics import Powertrain, load_cycle
-    from envs.physics.simulate import check_controller, simulate_cycle
+    from cvtgym.envs.config import load_vehicle
+    from cvtgym.envs.physics import Powertrain, load_cycle
+    from cvtgym.envs.physics.simulate import check_controller, simulate_cycle
 
     from .thesis import default_controller
 

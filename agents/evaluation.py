@@ -17,11 +17,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers the ids)
-from baselines.dp import DpReplayPolicy, DpResult, solve_dp
-from baselines.rule_based import RULE_BASED, make_baseline
-from envs.cvt_env import CvtRatioEnv
-from envs.physics import load_cycle
+import cvtgym  # noqa: F401  (registers the ids)
+from cvtgym.baselines.dp import DpReplayPolicy, DpResult, solve_dp
+from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.envs.cvt_env import CvtRatioEnv
+from cvtgym.envs.physics import load_cycle
 
 BASELINES = (*RULE_BASED, "dp-optimal")
 # env settings that change what an observation or an action means (a saved agent must match them)
@@ -149,7 +149,7 @@ class SavedAgent:
         kwargs = _env_kwargs_of(self.meta, path.parent / "meta.json")
         if not kwargs:
             return
-        from envs.env_config import env_config_from_mapping
+        from cvtgym.envs.env_config import env_config_from_mapping
 
         want = dataclasses.asdict(env_config_from_mapping(kwargs))
         have = dataclasses.asdict(unwrap_cvt_env(env).cfg)

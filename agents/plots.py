@@ -10,9 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envs.physics import Powertrain  # noqa: E402
-from envs.physics.simulate import History  # noqa: E402
-from envs.physics.units import MPS_TO_KMH, RADPS_TO_RPM  # noqa: E402
+from cvtgym.envs.physics import Powertrain  # noqa: E402
+from cvtgym.envs.physics.simulate import History  # noqa: E402
+from cvtgym.envs.physics.units import MPS_TO_KMH, RADPS_TO_RPM  # noqa: E402
+from cvtgym.envs.render import draw_bsfc_map  # noqa: E402
 
 from .io import atomic_save_figure  # noqa: E402
 
@@ -37,25 +38,6 @@ def plot_acceleration(hist: History, title: str, path: Path) -> None:
     fig.tight_layout()
     atomic_save_figure(fig, path)
     plt.close(fig)
-
-
-def draw_bsfc_map(ax: plt.Axes, pt: Powertrain) -> None:
-    """BSFC contours (g/kWh), WOT curve and economy OOL of the powertrain's engine."""
-    eng = pt.engine
-    w = np.linspace(eng.speed_grid_radps[0], eng.max_speed_radps, 120)
-    t_wot = eng.wot_torque_nm(w)
-    tq = np.linspace(5.0, float(t_wot.max()), 100)
-    ww, tt = np.meshgrid(w, tq)
-    bsfc = eng.bsfc_g_per_kwh(ww, tt)
-    bsfc = np.where(tt <= eng.wot_torque_nm(ww), bsfc, np.nan)
-    levels = [240, 250, 260, 280, 300, 330, 370, 420, 500, 600]
-    cs = ax.contour(ww * RADPS_TO_RPM, tt, bsfc, levels=levels, colors="0.6", linewidths=0.7)
-    ax.clabel(cs, fmt="%d", fontsize=7)
-    ax.plot(w * RADPS_TO_RPM, t_wot, "k-", lw=1.5, label="WOT")
-    line = eng.economy_line
-    ax.plot(line["speed_radps"] * RADPS_TO_RPM, line["torque_nm"], "g--", lw=1.5, label="economy OOL")
-    ax.set_xlabel("engine speed (rpm)")
-    ax.set_ylabel("engine torque (N m)")
 
 
 def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path, stride: int = 5) -> None:

@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from envs.config import load_vehicle
-from envs.physics import TRANSMISSIONS, Powertrain, load_cycle
-from envs.physics.backward import ideal_fuel_g
-from envs.physics.simulate import acceleration_test, simulate_cycle
-from envs.physics.units import litres_per_100km
+from cvtgym.envs.config import load_vehicle
+from cvtgym.envs.physics import TRANSMISSIONS, Powertrain, load_cycle
+from cvtgym.envs.physics.backward import ideal_fuel_g
+from cvtgym.envs.physics.simulate import acceleration_test, simulate_cycle
+from cvtgym.envs.physics.units import litres_per_100km
 
 from .io import atomic_write_text
 from .plots import plot_acceleration, plot_operating_points

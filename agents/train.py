@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from envs.config import ConfigError
-from envs.paths import configs_dir
+from cvtgym.envs.config import ConfigError
+from cvtgym.envs.paths import configs_dir
 
 from .io import atomic_target, atomic_write_text
 
@@ -142,7 +142,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from envs.sb3_vec import make_sb3_vec_env
+    from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
     from .evaluation import check_env_id
 

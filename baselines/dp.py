@@ -57,10 +57,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from envs.env_config import EnvConfig
-from envs.physics import Cycle, Powertrain
-from envs.physics.backward import evaluate, launch_intervals
-from envs.physics.units import litres_per_100km
+from cvtgym.envs.env_config import EnvConfig
+from cvtgym.envs.observation import ObservationDecoder
+from cvtgym.envs.physics import Cycle, Powertrain
+from cvtgym.envs.physics.backward import evaluate, launch_intervals
+from cvtgym.envs.physics.protection import input_floor_acts
+from cvtgym.envs.physics.units import litres_per_100km
 
 Array = NDArray[np.float64]
 _STAGE_BATCH = 16
@@ -150,7 +152,7 @@ class _StageContext:
             c = res["fuel_rate_gps"][..., 0] * self.dt_s
             # protection acting at the stage start forces the full-rate move toward low ratio
             w_in0 = grid[self.ii][None, :] * vp.final_drive_ratio * vv[..., 0] / vp.wheel_radius_m
-            forced = (vv[..., 0] > 2.0) & (w_in0 < self.w_in_min)
+            forced = input_floor_acts(vv[..., 0], w_in0, self.w_in_min)
             bad = (forced & ~self.top_move[None, :]) | (res["engine_speed_radps"][..., 0] > self.w_e_max)
             out[~standing] = np.where(bad, np.inf, c)
         hi = grid[-1]
@@ -236,8 +238,7 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
         raise ValueError(f"speed_levels = {speed_levels}: need an odd number >= 3 (the trace is the middle level)")
     t0 = time.perf_counter()
     w_in_min = EnvConfig().protection_low_speed_radps if min_input_speed_radps is None else min_input_speed_radps
-    w_e_max = (pt.engine.max_speed_radps * (1.0 - 2.0 * pt.params.engine.rev_limiter_band_frac)
-               if max_engine_speed_radps is None else max_engine_speed_radps)
+    w_e_max = pt.engine.protected_max_speed_radps if max_engine_speed_radps is None else max_engine_speed_radps
     t = np.arange(0.0, cycle.duration_s + 1e-9, dt_s)
     v = cycle.speed_at(t)
     m = t.size - 1
@@ -320,8 +321,6 @@ class DpReplayPolicy:
             raise ValueError(f"DP replay needs control_period_s = {stage} s (the DP stage), got {control_period_s}")
         self.result, self.pt, self.action_dim = result, pt, action_dim
         self.lim = pt.unit.ratio_rate_limit_ps * control_period_s
-        from .rule_based import ObservationDecoder
-
         self.decoder = ObservationDecoder(pt, preview_s)
 
     def predict(self, observation: object, state: object = None, episode_start: object = None,

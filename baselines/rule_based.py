@@ -1,7 +1,7 @@
 """Rule-based ratio controllers in SB3's ``predict()`` shape, acting on the env observation.
 
-Each policy decodes the observation through the env's own layout (``envs.task``) and calls the
-controller functions of :mod:`envs.physics.control` (the same ones the simulator uses); what a
+Each policy decodes the observation through the env's own table (``envs/observation.py``) and calls
+the controller functions of ``envs/physics/ratio_control.py`` (the same ones the simulator uses); what a
 controller may legitimately know besides the observation: the engine maps, the ratio limits
 and the nominal vehicle parameters. Actions come out in the env's normalised space.
 
@@ -28,49 +28,21 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from envs.physics import DrivelineState, Powertrain
-from envs.physics.control import (
+from cvtgym.envs.actions import speed_action
+from cvtgym.envs.observation import ObservationDecoder
+from cvtgym.envs.physics import DrivelineState, Powertrain
+from cvtgym.envs.physics.lookup import clamp
+from cvtgym.envs.physics.driver import DriverParams
+from cvtgym.envs.physics.ratio_control import (
     RatioControlParams,
     ool_economy_target_radps,
     ratio_rate_for_engine_speed,
 )
-from envs.physics.interp import clamp
-from envs.physics.transmissions import PowerSplitCvt
-from envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
-from envs.task import ACCEL_SCALE_MPS2, GRADE_SCALE_PCT, RATIO_SCALE, SPEED_SCALE_MPS, speed_action
+from cvtgym.envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track")
 ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
-
-
-class ObservationDecoder:
-    """Physical quantities from a batch of observations (the layout of ``envs.task``)."""
-
-    def __init__(self, pt: Powertrain, preview_s: int) -> None:
-        self.pt, self.h = pt, preview_s
-
-    def state(self, obs: NDArray[np.float32]) -> tuple[DrivelineState, dict[str, Array]]:
-        o = np.asarray(obs, dtype=np.float64)
-        h, pt = self.h, self.pt
-        n = o.shape[0]
-        s = pt.initial_state(n)
-        s.v_mps = o[:, 0] * SPEED_SCALE_MPS
-        s.engine_speed_radps = o[:, h + 3] * pt.engine.max_speed_radps
-        r_tx = o[:, h + 4] * RATIO_SCALE
-        var, gear = pt.unit.from_overall(r_tx)
-        if isinstance(pt.unit, PowerSplitCvt):
-            gear = np.rint(o[:, h + 5]).astype(np.int64)
-            var = pt.unit.variator_for_split(r_tx / pt.unit.stepups[gear])
-        s.variator_ratio, s.gear = var, gear
-        s.locked = o[:, h + 7] > 0.5
-        s.grade_pct = o[:, h + 11] * GRADE_SCALE_PCT
-        extra = {
-            "v_ref_mps": o[:, 1] * SPEED_SCALE_MPS,
-            "a_ref_mps2": o[:, h + 2] * ACCEL_SCALE_MPS2,
-            "throttle": o[:, h + 8],
-        }
-        return s, extra
 
 
 class RuleBasedPolicy:
@@ -78,7 +50,8 @@ class RuleBasedPolicy:
 
     def __init__(self, name: str, pt: Powertrain, preview_s: int, action_dim: int, action_mode: str = "ratio_rate",
                  params: RatioControlParams | None = None,
-                 engine_speed_span: tuple[float, float] | None = None) -> None:
+                 engine_speed_span: tuple[float, float] | None = None, nominal_eff: float | None = None,
+                 env_ratio_control: RatioControlParams | None = None) -> None:
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(RULE_BASED)}")
         if pt.transmission == "automatic":
@@ -92,11 +65,15 @@ class RuleBasedPolicy:
         self.span = engine_speed_span
         self.decoder = ObservationDecoder(pt, preview_s)
         self.params = params or RatioControlParams()
+        # the driver's nominal efficiency, which the economy OOL divides the wheel power by, and the
+        # env's own OOL parameters, from which it computes the residual mode's base target
+        self.nominal_eff = DriverParams().nominal_eff if nominal_eff is None else float(nominal_eff)
+        self.env_ratio_control = env_ratio_control or RatioControlParams()
 
     # ---------------------------------------------------------------- controllers
     def _economy(self, s: DrivelineState, x: dict[str, Array]) -> Array:
         """Economy OOL target speed of the input shaft (the power the reference asks for)."""
-        return ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"], self.params)
+        return ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"], self.params, self.nominal_eff)
 
     def _performance(self, s: DrivelineState, x: dict[str, Array]) -> Array:
         return self.pt.engine.max_power_speed_radps(clamp(x["throttle"], 0.0, 1.0))
@@ -129,8 +106,8 @@ class RuleBasedPolicy:
             assert self.span is not None
             w_star = np.sum([wt * w for wt, w, _ in terms], axis=0)
             # the residual's base is the OOL target the env computes; engine_speed needs none
-            base = (ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"])
-                    if self.action_mode == "ool_residual" else w_star)
+            base = (ool_economy_target_radps(self.pt, s, x["v_ref_mps"], x["a_ref_mps2"], self.env_ratio_control,
+                                             self.nominal_eff) if self.action_mode == "ool_residual" else w_star)
             return speed_action(self.action_mode, w_star, self.span, base)
         rate = np.sum([wt * ratio_rate_for_engine_speed(self.pt, s, w, self.params.gain_ps, feedback=fb)
                        for wt, w, fb in terms], axis=0)
@@ -157,5 +134,7 @@ def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
     cfg = base.cfg
     if cfg.control != "ratio":
         raise ValueError(f"baseline {name!r} needs control='ratio' (the driver model works the pedals)")
-    return RuleBasedPolicy(name, base.pt, cfg.preview_s, base.core.action_dim, cfg.action_mode,
-                           engine_speed_span=base.core.engine_speed_span())
+    core = base.core
+    return RuleBasedPolicy(name, base.pt, cfg.preview_s, core.action_dim, cfg.action_mode,
+                           engine_speed_span=core.engine_speed_span(), nominal_eff=core.driver_params.nominal_eff,
+                           env_ratio_control=core.ratio_control)

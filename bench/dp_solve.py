@@ -12,10 +12,10 @@ import argparse
 import os
 import time
 
-import envs  # noqa: F401
-from baselines.dp import solve_dp
-from envs.config import load_vehicle
-from envs.physics import Powertrain, load_cycle
+import cvtgym  # noqa: F401
+from cvtgym.baselines.dp import solve_dp
+from cvtgym.envs.config import load_vehicle
+from cvtgym.envs.physics import Powertrain, load_cycle
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import envs
+import cvtgym
 
 
 def steps_per_second(env_id: str, seconds: float, **kwargs: object) -> float:
@@ -46,7 +46,7 @@ def main() -> None:
     ref = steps_per_second("CartPole-v1", args.seconds)
     print(f"{'env':<28}{'steps/s':>12}{'cost vs CartPole':>20}")
     print(f"{'CartPole-v1':<28}{ref:>12,.0f}{1.0:>19.1f}x")
-    for env_id in sorted(envs.ENV_IDS):
+    for env_id in sorted(cvtgym.ENV_IDS):
         sps = steps_per_second(env_id, args.seconds)
         print(f"{env_id:<28}{sps:>12,.1f}{ref / sps:>19.1f}x")
 

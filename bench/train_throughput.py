@@ -21,8 +21,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecMonitor
 
-import envs  # noqa: F401
-from envs.sb3_vec import make_sb3_vec_env
+import cvtgym  # noqa: F401
+from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
 ENV_ID = "cvtgym/CVT-TC-v0"
 

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
-import envs
+import cvtgym
 
 
 def vector_rate(make, n: int, seconds: float) -> float:
@@ -65,12 +65,12 @@ def main() -> None:
     print(f"{'env':<28}{'N':>6}{'env-steps/s':>14}{'CartPoleVec':>14}{'ratio':>9}")
     for n in sizes:
         ref = vector_rate(lambda k: CartPoleVectorEnv(num_envs=k), n, args.seconds)
-        for env_id in sorted(envs.ENV_IDS):
+        for env_id in sorted(cvtgym.ENV_IDS):
             ours = vector_rate(lambda k, e=env_id: gym.make_vec(e, num_envs=k, vectorization_mode="vector_entry_point"),
                                n, args.seconds)
             print(f"{env_id:<28}{n:>6}{ours:>14,.0f}{ref:>14,.0f}{ref / ours:>8.1f}x")
     ref1 = single_rate("CartPole-v1", args.seconds)
-    for env_id in sorted(envs.ENV_IDS):
+    for env_id in sorted(cvtgym.ENV_IDS):
         s = single_rate(env_id, args.seconds)
         print(f"single {env_id:<21}{1:>6}{s:>14,.1f}{ref1:>14,.0f}{ref1 / s:>8.1f}x  (vs CartPole-v1)")
 

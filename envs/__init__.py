@@ -6,8 +6,8 @@ Importing this package registers the Gymnasium ids (and nothing else):
 * ``cvtgym/CVT-TC-Launch-v0``, ``cvtgym/CVPST-Launch-v0``: wide-open-throttle launch, most
   distance in 20 s.
 
-Tools that only take an id can use ``gymnasium.make("envs:cvtgym/CVT-TC-v0")``.
-``envs.physics`` is the powertrain core (numpy state, numba kernels).
+Tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v0")``.
+``cvtgym.envs.physics`` is the powertrain core (numpy records, numba kernels).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -21,7 +21,8 @@ ENV_IDS = {
 
 for _id, _kwargs in ENV_IDS.items():
     if _id not in registry:
-        register(id=_id, entry_point="envs.cvt_env:CvtRatioEnv", vector_entry_point="envs.vector:CvtRatioVectorEnv",
+        register(id=_id, entry_point="cvtgym.envs.cvt_env:CvtRatioEnv",
+                 vector_entry_point="cvtgym.envs.vector:CvtRatioVectorEnv",
                  kwargs=dict(_kwargs))
 
 __all__ = ["ENV_IDS"]

@@ -1,9 +1,9 @@
 """Per-slot randomness and resets over the batched core, shared by the vector faces.
 
-:class:`SlotRunner` owns one :class:`~envs.task.TaskCore` of ``n`` slots and one generator
-per slot. A slot seeded ``s`` draws exactly what a single :class:`~envs.cvt_env.CvtRatioEnv`
+:class:`SlotRunner` owns one :class:`~cvtgym.envs.task.TaskCore` of ``n`` slots and one generator
+per slot. A slot seeded ``s`` draws exactly what a single :class:`~cvtgym.envs.cvt_env.CvtRatioEnv`
 seeded ``s`` draws (same :func:`gymnasium.utils.seeding.np_random`, same
-:func:`~envs.cvt_env.draw_setup`), so slot ``i`` reproduces the single env step for step.
+:func:`~cvtgym.envs.task.draw_setup`), so slot ``i`` reproduces the single env step for step.
 Autoreset policy is the faces' business (Gymnasium same-step / next-step, SB3 same-step).
 """
 
@@ -16,10 +16,9 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
-from . import task_kernels as TK
-from .cvt_env import check_actions, draw_setup, make_powertrain
+from .actions import check_actions
 from .env_config import load_env_config
-from .task import TaskCore, results_as_arrays
+from .task import TaskCore, draw_setup, make_powertrain, results_as_arrays
 
 
 class SlotRunner:
@@ -63,13 +62,12 @@ class SlotRunner:
     def observe(self) -> NDArray[np.float32]:
         return self.core.observe()
 
-    def step_raw(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
-        """:meth:`TaskCore.step_raw` with the time limit applied to the ``truncated`` row."""
+    def step_raw(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.void]]:
+        """:meth:`TaskCore.step_raw` with the time limit applied to the ``truncated`` field."""
         a = check_actions(actions, (self.n, self.action_dim))
         obs, res = self.core.step_raw(a)
         if self.max_episode_steps is not None:
-            limit = (self.core.steps >= self.max_episode_steps) & (res[TK.R_TERM] < 0.5)
-            res[TK.R_TRUNC] = np.where(limit, 1.0, res[TK.R_TRUNC])
+            res["truncated"] |= (self.core.steps >= self.max_episode_steps) & ~res["terminated"]
         return obs, res
 
     def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],

@@ -1,9 +1,7 @@
-"""Gymnasium single environment: a thin face over :class:`envs.task.TaskCore` with ``n = 1``."""
+"""Gymnasium single environment: a thin face over :class:`cvtgym.envs.task.TaskCore` with ``n = 1``."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -11,73 +9,10 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from . import task_kernels as TK
-from .config import load_vehicle
-from .env_config import EnvConfig, load_env_config
-from .physics import Powertrain, load_cycle, synthetic_cycle
-from .physics.cycles import Cycle
-from .task import SlotSetup, TaskCore, observation_names, raw_slot_info
-
-
-def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
-    """The env's powertrain: the configured vehicle with the env's lock-up mode applied."""
-    params = load_vehicle(cfg.vehicle)
-    tc = dataclasses.replace(params.torque_converter, lockup=cfg.lockup)
-    return Powertrain(dataclasses.replace(params, torque_converter=tc), transmission)
-
-
-def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generator,
-               options: dict[str, Any] | None) -> SlotSetup:
-    """Cycle and randomised parameters for one episode, all drawn from ``rng``.
-
-    ``options``: ``{"cycle": NAME | PATH | Cycle}`` picks the cycle (``"synthetic"`` draws a
-    generated one); otherwise a training cycle is sampled uniformly from
-    ``cfg.train_cycles``. ``{"randomize": bool}`` overrides ``cfg.randomize``.
-    """
-    options = dict(options or {})
-    unknown = set(options) - {"cycle", "randomize"}
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: cycle, randomize")
-    cycle: Cycle | None = None
-    if task == "cycle":
-        choice = options.get("cycle")
-        if choice is None:
-            choice = cfg.train_cycles[int(rng.integers(len(cfg.train_cycles)))]
-        if isinstance(choice, Cycle):
-            cycle = choice
-        elif str(choice).lower() == "synthetic":
-            cycle = synthetic_cycle(rng, cfg.synthetic_duration_s)
-        else:
-            cycle = load_cycle(str(choice))
-    vp = pt.params.vehicle
-    setup = SlotSetup(cycle=cycle, mass_kg=vp.mass_kg, grade_pct=vp.grade_pct, wind_mps=vp.wind_mps,
-                      drag_coeff=vp.drag_coeff)
-    randomize = bool(options.get("randomize", cfg.randomize))
-    if randomize:
-        r = cfg.randomization
-        setup.mass_kg = vp.mass_kg * float(rng.uniform(1 - r.mass_frac, 1 + r.mass_frac))
-        setup.grade_pct = float(rng.uniform(-r.grade_pct, r.grade_pct))
-        setup.wind_mps = float(rng.uniform(-r.wind_mps, r.wind_mps))
-        setup.drag_coeff = vp.drag_coeff * float(rng.uniform(1 - r.drag_frac, 1 + r.drag_frac))
-    return setup
-
-
-def check_actions(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Validate an action batch: right shape, finite. Raises one-line ``ValueError``."""
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action {action!r} is not numeric; expected shape {shape} in [-1, 1]") from None
-    if a.shape != shape:
-        if a.size == math.prod(shape) and a.ndim <= len(shape):
-            a = a.reshape(shape)
-        else:
-            raise ValueError(f"action has shape {a.shape}; expected {shape} in [-1, 1]")
-    finite = all(map(math.isfinite, a.ravel().tolist())) if a.size <= 8 else bool(np.isfinite(a).all())
-    if not finite:
-        bad = a[~np.isfinite(a)].ravel()[0]
-        raise ValueError(f"action contains {bad} (NaN or inf); expected finite values in [-1, 1]")
-    return a
+from .actions import check_actions
+from .env_config import load_env_config
+from .observation import observation_names
+from .task import TaskCore, draw_setup, make_powertrain, slot_info
 
 
 class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -170,8 +105,8 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Vector version
     ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` runs N cars
-    natively batched over the same core (:class:`envs.vector.CvtRatioVectorEnv`; same-step
-    autoreset by default); for SB3 use :func:`envs.sb3_vec.make_sb3_vec_env`. Slot ``i`` seeded
+    natively batched over the same core (:class:`cvtgym.envs.vector.CvtRatioVectorEnv`; same-step
+    autoreset by default); for SB3 use :func:`cvtgym.envs.sb3_vec.make_sb3_vec_env`. Slot ``i`` seeded
     ``s`` equals this env seeded ``s``.
 
     ## Version history
@@ -214,9 +149,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
         a = check_actions(action, (1, self.core.action_dim))
         obs, res = self.core.step_raw(a)
-        values = res[:, 0].tolist()
-        term, trunc = values[TK.R_TERM] > 0.5, values[TK.R_TRUNC] > 0.5
-        out = raw_slot_info(values, term or trunc, self._cycle_name)
+        row = res[0]
+        term, trunc = bool(row["terminated"]), bool(row["truncated"])
+        out = slot_info(row.item(), term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state
             last = self.core.last
@@ -224,7 +159,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._history.append((float(s.t_s[0]), float(s.v_mps[0]), float(self.core.ref_speed(s.t_s)[0]),
                                   float(self.pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
                                   float(s.engine_speed_radps[0]), float(last.engine_torque_nm[0])))
-        return obs[0], values[TK.R_REWARD], term, trunc, out
+        return obs[0], float(row["reward"]), term, trunc, out
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array":

@@ -38,15 +38,8 @@ from typing import Any
 from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, _key
-
-
-@dataclass(frozen=True, kw_only=True)
-class RewardWeights:
-    fuel: float = 1.0
-    tracking: float = 0.5
-    ratio_rate: float = 0.02
-    protection: float = 0.5
-    progress: float = 0.1
+from .physics.units import RPM_TO_RADPS
+from .reward import RewardWeights
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,7 +68,7 @@ class EnvConfig:
     randomize: bool = False
     randomization: Randomization = field(default_factory=Randomization)
     launch_duration_s: float = 20.0
-    protection_low_speed_radps: float = 900.0 * 3.141592653589793 / 30.0
+    protection_low_speed_radps: float = 900.0 * RPM_TO_RADPS
 
     @property
     def substeps(self) -> int:

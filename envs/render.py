@@ -1,6 +1,10 @@
-"""``rgb_array`` frames: speed trace so far, ratio, and the operating point on the BSFC map."""
+"""Drawing for the env and for the reports: ``rgb_array`` frames (speed trace so far, ratio, and
+the operating point on the BSFC map) and the BSFC map itself, which ``agents/plots.py`` draws
+its figures on too (matplotlib is imported only when something is drawn)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,8 +21,6 @@ def render_frame(pt: Powertrain, history: list[tuple[float, float, float, float,
     matplotlib.use("Agg")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from agents.plots import draw_bsfc_map
 
     fig = Figure(figsize=(9, 3.2), dpi=80)
     canvas = FigureCanvasAgg(fig)
@@ -41,3 +43,22 @@ def render_frame(pt: Powertrain, history: list[tuple[float, float, float, float,
     fig.tight_layout()
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
+
+
+def draw_bsfc_map(ax: Any, pt: Powertrain) -> None:
+    """BSFC contours (g/kWh), WOT curve and economy OOL of the powertrain's engine."""
+    eng = pt.engine
+    w = np.linspace(eng.speed_grid_radps[0], eng.max_speed_radps, 120)
+    t_wot = eng.wot_torque_nm(w)
+    tq = np.linspace(5.0, float(t_wot.max()), 100)
+    ww, tt = np.meshgrid(w, tq)
+    bsfc = eng.bsfc_g_per_kwh(ww, tt)
+    bsfc = np.where(tt <= eng.wot_torque_nm(ww), bsfc, np.nan)
+    levels = [240, 250, 260, 280, 300, 330, 370, 420, 500, 600]
+    cs = ax.contour(ww * RADPS_TO_RPM, tt, bsfc, levels=levels, colors="0.6", linewidths=0.7)
+    ax.clabel(cs, fmt="%d", fontsize=7)
+    ax.plot(w * RADPS_TO_RPM, t_wot, "k-", lw=1.5, label="WOT")
+    line = eng.economy_line
+    ax.plot(line["speed_radps"] * RADPS_TO_RPM, line["torque_nm"], "g--", lw=1.5, label="economy OOL")
+    ax.set_xlabel("engine speed (rpm)")
+    ax.set_ylabel("engine torque (N m)")

@@ -21,9 +21,9 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from . import ENV_IDS
-from . import task_kernels as TK
 from .batch import SlotRunner
-from .task import observation_names, raw_slot_info
+from .observation import observation_names
+from .task import slot_info
 
 
 class CvtSb3VecEnv(VecEnv):
@@ -74,11 +74,11 @@ class CvtSb3VecEnv(VecEnv):
         runner = self.runner
         obs, res = runner.step_raw(self._actions)
         self._actions = None
-        term, trunc = res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5
-        reward = res[TK.R_REWARD]
+        term, trunc = res["terminated"], res["truncated"]
+        reward = res["reward"]
         done = term | trunc
-        infos = [raw_slot_info(col, d, c) for col, d, c in zip(res.T.tolist(), done.tolist(), runner.cycle_names,
-                                                               strict=True)]
+        infos = [slot_info(row, d, c) for row, d, c in zip(res.tolist(), done.tolist(), runner.cycle_names,
+                                                           strict=True)]
         if done.any():
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = obs[i].copy()

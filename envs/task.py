@@ -1,75 +1,60 @@
-"""Batched ratio-control task over the physics core (numpy and numba; no gymnasium).
+"""The batched ratio-control task over the physics core (numpy and numba; no gymnasium).
 
-One :class:`TaskCore` holds ``n`` slots: the powertrain state, each slot's reference trace
-(cycle task) or launch clock (launch task), the driver model, the protection layer, the reward
-terms and the episode metrics. The Gymnasium single env (n = 1), the Gymnasium vector env and the
-SB3 VecEnv are thin faces over it: randomness (cycle choice, synthetic cycles, domain
-randomisation) is drawn by the faces from their own generators and passed in.
+One :class:`TaskCore` holds ``n`` slots: the powertrain state and its ledger, each slot's
+reference trace (cycle task) or launch clock (launch task), its bookkeeping record (driver
+integrator, lock-up command, residual base, episode metrics) and the last step's outputs. The
+Gymnasium single env (n = 1), the Gymnasium vector env and the SB3 VecEnv are thin faces over
+it: randomness (cycle choice, synthetic cycles, domain randomisation) is drawn by the faces from
+their own generators (:func:`draw_setup`) and passed in.
 
-Observation layout (float32, every entry clipped to its bounds):
+One control period (:meth:`TaskCore.step_raw`, compiled in ``period.py``): per substep the
+driver works the pedals (or the agent's pedal entry does), the ratio action becomes a variator
+rate by ``action_mode`` (``actions.py``), the transmission controller's protection may override
+it (``physics/protection.py``), and the physics step runs; then the reward terms
+(``reward.py``), the episode metrics, the end flags and the observation (``observation.py``).
 
-=====  ============================  ==================  =========  ======  ======
-index  meaning                        scaling             unit       min     max
-=====  ============================  ==================  =========  ======  ======
-0      vehicle speed                  / 40                m/s        0       2
-1..    reference speed now, then at   / 40                m/s        0       2
-       t+1 ... t+H s (H+1 entries)
-H+2    reference acceleration         / 4                 m/s^2      -3      3
-H+3    engine speed                   / rev limit         rad/s      0       1.5
-H+4    overall transmission ratio     / 3                 -          0       1.5
-H+5    step-up stage (CVPST; else 0)  as is               -          0       1
-H+6    coupling speed ratio           as is (TC SR)       -          0       3
-H+7    coupling locked                as is               -          0       1
-H+8    effective throttle             as is               -          0       1
-H+9    engine torque / WOT torque     as is               -          -2      2
-H+10   fuel rate                      / 10                g/s        0       1.5
-H+11   road grade                     / 25                percent    -1      1
-H+12   tracking error v - v_ref       / 10                m/s        -5      5
-=====  ============================  ==================  =========  ======  ======
+Episode end: ``truncated`` at the end of the trace (launch: ``launch_duration_s``);
+``terminated`` when the trace is lost (more than ``max_tracking_error_kmh`` off it) or the engine
+stalls (below :data:`STALL_FRACTION_OF_IDLE` of idle speed). Never both.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from . import task_kernels as TK
+from .actions import ACTION_MODES, RESIDUAL_SPAN, ActionTab, action_dim
+from .config import load_vehicle
 from .env_config import EnvConfig
-from .physics import Cycle, DrivelineState, Powertrain, StepOutputs
-from .physics import kernels as K
-from .physics.control import DriverModel, RatioControlParams
-from .physics.interp import clamp
+from .observation import observation_bounds, observation_columns, observation_layout, observe
+from .period import METRIC_KEYS, PARALLEL_MIN_SLOTS, RESULT_DTYPE, SLOT_DTYPE, TaskTab, episode_metrics, period
+from .period import period_parallel as _period_parallel
+from .physics import Cycle, DrivelineState, Powertrain, StepOutputs, load_cycle, synthetic_cycle
+from .physics.driver import DriverParams
+from .physics.jit import bind
+from .physics.protection import protection_table
+from .physics.ratio_control import RatioControlParams
+from .physics.tables import as_f64, as_record
 from .physics.units import KMH_TO_MPS
+from .reference import ref_speed_rows, to_1hz
+from .reward import REWARD_TERMS
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-SPEED_SCALE_MPS = 40.0
-ACCEL_SCALE_MPS2 = 4.0
-RATIO_SCALE = 3.0
-FUEL_SCALE_GPS = 10.0
-GRADE_SCALE_PCT = 25.0
-ERROR_SCALE_MPS = 10.0
 TASKS = ("cycle", "launch")
-RESIDUAL_SPAN = 1.5  # ool_residual: a = +-1 scales the OOL speed target by 1.5 or 1 / 1.5
-REWARD_TERMS = ("fuel", "tracking", "ratio_rate", "protection", "progress")
-METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
+STALL_FRACTION_OF_IDLE = 0.5  # the engine has stalled below this share of idle speed
 
 
-def observation_names(preview_s: int) -> list[str]:
-    return (["speed", "ref_speed_now"] + [f"ref_speed_plus_{k}s" for k in range(1, preview_s + 1)]
-            + ["ref_accel", "engine_speed", "ratio", "stepup_stage", "coupling_speed_ratio", "coupling_locked",
-               "throttle", "engine_torque_frac", "fuel_rate", "grade", "tracking_error"])
-
-
-def observation_bounds(preview_s: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    h = preview_s + 1
-    lo = [0.0] + [0.0] * h + [-3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2.0, 0.0, -1.0, -5.0]
-    hi = [2.0] + [2.0] * h + [3.0, 1.5, 1.5, 1.0, 3.0, 1.0, 1.0, 2.0, 1.5, 1.0, 5.0]
-    return np.asarray(lo, dtype=np.float32), np.asarray(hi, dtype=np.float32)
+def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
+    """The env's powertrain: the configured vehicle with the env's lock-up mode applied."""
+    params = load_vehicle(cfg.vehicle)
+    tc = dataclasses.replace(params.torque_converter, lockup=cfg.lockup)
+    return Powertrain(dataclasses.replace(params, torque_converter=tc), transmission)
 
 
 @dataclass
@@ -83,71 +68,102 @@ class SlotSetup:
     drag_coeff: float
 
 
+def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generator,
+               options: dict[str, Any] | None) -> SlotSetup:
+    """Cycle and randomised parameters for one episode, all drawn from ``rng``.
+
+    ``options``: ``{"cycle": NAME | PATH | Cycle}`` picks the cycle (``"synthetic"`` draws a
+    generated one); otherwise a training cycle is sampled uniformly from
+    ``cfg.train_cycles``. ``{"randomize": bool}`` overrides ``cfg.randomize``.
+    """
+    options = dict(options or {})
+    unknown = set(options) - {"cycle", "randomize"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: cycle, randomize")
+    cycle: Cycle | None = None
+    if task == "cycle":
+        choice = options.get("cycle")
+        if choice is None:
+            choice = cfg.train_cycles[int(rng.integers(len(cfg.train_cycles)))]
+        if isinstance(choice, Cycle):
+            cycle = choice
+        elif str(choice).lower() == "synthetic":
+            cycle = synthetic_cycle(rng, cfg.synthetic_duration_s)
+        else:
+            cycle = load_cycle(str(choice))
+    vp = pt.params.vehicle
+    setup = SlotSetup(cycle=cycle, mass_kg=vp.mass_kg, grade_pct=vp.grade_pct, wind_mps=vp.wind_mps,
+                      drag_coeff=vp.drag_coeff)
+    randomize = bool(options.get("randomize", cfg.randomize))
+    if randomize:
+        r = cfg.randomization
+        setup.mass_kg = vp.mass_kg * float(rng.uniform(1 - r.mass_frac, 1 + r.mass_frac))
+        setup.grade_pct = float(rng.uniform(-r.grade_pct, r.grade_pct))
+        setup.wind_mps = float(rng.uniform(-r.wind_mps, r.wind_mps))
+        setup.drag_coeff = vp.drag_coeff * float(rng.uniform(1 - r.drag_frac, 1 + r.drag_frac))
+    return setup
+
+
 class TaskCore:
     """``n`` cars doing the same task; every array has leading dimension ``n``.
 
-    The control period runs compiled (:func:`envs.task_kernels.period`); the arrays below are
-    updated in place by it and belong to the core (faces copy what they hand out)."""
+    The control period runs compiled (``period.py``); the records below are updated in place by
+    it and belong to the core (faces copy what they hand out). ``driver`` and ``ratio_control``
+    are the driver model's and the OOL servo's parameters (defaults: the documented ones)."""
 
-    def __init__(self, pt: Powertrain, cfg: EnvConfig, task: str, n: int) -> None:
+    def __init__(self, pt: Powertrain, cfg: EnvConfig, task: str, n: int, *, driver: DriverParams | None = None,
+                 ratio_control: RatioControlParams | None = None) -> None:
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
         if pt.transmission == "automatic":
             raise ValueError("the ratio-control task needs a CVT: transmission 'cvt-tc' or 'cvpst'")
         self.pt, self.cfg, self.task, self.n = pt, cfg, task, n
+        self.driver_params = driver or DriverParams()
+        self.ratio_control = ratio_control or RatioControlParams()
         self.obs_low, self.obs_high = observation_bounds(cfg.preview_s)
-        self.action_dim = 1 + (cfg.lockup == "agent") + (cfg.control == "ratio+throttle")
-        self.driver = DriverModel(pt, n)
+        self._obs_columns = observation_columns(pt, cfg.preview_s)
+        self.action_dim = action_dim(cfg.lockup, cfg.control)
         self.state: DrivelineState = pt.initial_state(n)
-        self._rest = pt.initial_state(n)  # what a reset slot starts from (read only; its road is set per slot)
-        self._energy = np.stack([self.state.energy_j[k] for k in K.ENERGY_TERMS])
-        self.state.energy_j = {k: self._energy[i] for i, k in enumerate(K.ENERGY_TERMS)}
-        self._last = np.zeros((len(K.OUTPUT_FIELDS), n))
+        self._rest = pt.initial_state(n).data  # what a reset slot starts from (its road is set per slot)
+        self._last = StepOutputs.zeros(n)
         self._has_last = False
+        self.slots = np.zeros(n, dtype=SLOT_DTYPE)
+        self.slots["ref_len"] = 2
         self.ref = np.zeros((n, 2))
-        self.ref_len = np.full(n, 2, dtype=np.int64)
-        self.steps = np.zeros(n, dtype=np.int64)
-        self._metrics = np.zeros((5, n))  # TK.M_*: squared errors, within-band count, samples, fuel, distance
-        self.lock_cmd = np.zeros(n, dtype=bool)
-        self._w_base = np.zeros(n)
         # fixed per car and config; read every substep by the speed action modes
         self._speed_span = (float(cfg.protection_low_speed_radps),
                             float(pt.engine.max_power_speed_radps(np.ones(1))[0]))
-        e, w = pt.engine, cfg.reward
-        rc = RatioControlParams()
-        self.tk = TK.TaskTab(
-            launch=task == "launch", mode=TK.ACTION_MODES[cfg.action_mode], substeps=cfg.substeps,
-            dt=float(cfg.physics_dt_s), band=cfg.tracking_band_kmh * KMH_TO_MPS,
-            max_error=cfg.max_tracking_error_kmh * KMH_TO_MPS, launch_duration=float(cfg.launch_duration_s),
-            w_fuel=float(w.fuel), w_tracking=float(w.tracking), w_ratio_rate=float(w.ratio_rate),
-            w_protection=float(w.protection), w_progress=float(w.progress), agent_lock=cfg.lockup == "agent",
-            has_pedal=cfg.control == "ratio+throttle", protection_low=float(cfg.protection_low_speed_radps),
-            w_hi=e.max_speed_radps * (1.0 - 2.0 * pt.params.engine.rev_limiter_band_frac),
-            span_lo=self._speed_span[0], span_hi=self._speed_span[1], residual_span=RESIDUAL_SPAN,
-            servo_gain=float(rc.gain_ps), economy_min_speed=float(rc.economy_min_speed_radps),
-            nominal_eff=self.driver.params.nominal_eff, fuel_density=e.fuel_density_gpl,
-            stall_speed=0.5 * e.idle_speed_radps)
-        self._arrays = self.state.arrays()  # the state's arrays, updated in place by the compiled period
-        self._period: Any = None  # compiled entry points, bound on first use (K.bind)
+        e, rc = pt.engine, self.ratio_control
+        self.tk = TaskTab(
+            launch=task == "launch", substeps=cfg.substeps, dt_s=float(cfg.physics_dt_s),
+            tracking_band_mps=cfg.tracking_band_kmh * KMH_TO_MPS,
+            max_tracking_error_mps=cfg.max_tracking_error_kmh * KMH_TO_MPS,
+            launch_duration_s=float(cfg.launch_duration_s), agent_lock=cfg.lockup == "agent",
+            has_pedal=cfg.control == "ratio+throttle", economy_min_speed_radps=float(rc.economy_min_speed_radps),
+            fuel_density_gpl=e.fuel_density_gpl, stall_speed_radps=STALL_FRACTION_OF_IDLE * e.idle_speed_radps,
+            action=ActionTab(mode=ACTION_MODES.index(cfg.action_mode), speed_span_lo_radps=self._speed_span[0],
+                             speed_span_hi_radps=self._speed_span[1], residual_span=RESIDUAL_SPAN,
+                             servo_gain_ps=float(rc.gain_ps), ratio_target_gain_ps=float(rc.ratio_target_gain_ps)),
+            protection=protection_table(pt, cfg.protection_low_speed_radps), driver=self.driver_params.table,
+            reward=cfg.reward.table, obs=observation_layout(cfg.preview_s))
+        self._task = as_record(self.tk)
+        self._period: Any = None  # compiled entry points, bound on first use (bind)
         self._observe: Any = None
-        self._scales = np.array([SPEED_SCALE_MPS, ACCEL_SCALE_MPS2, RATIO_SCALE, FUEL_SCALE_GPS, GRADE_SCALE_PCT,
-                                 ERROR_SCALE_MPS])
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_period"] = state["_observe"] = None  # compiled entry points are bound again on use
         return state
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        # pickle copies views: make the ledger dict read the compiled step's array again
-        self.state.energy_j = {k: self._energy[i] for i, k in enumerate(K.ENERGY_TERMS)}
-        self._arrays = self.state.arrays()
-
     @property
     def last(self) -> StepOutputs | None:
         """The outputs of the last physics substep (views), or None before the first step."""
-        return StepOutputs(*self._last) if self._has_last else None
+        return self._last if self._has_last else None
+
+    @property
+    def steps(self) -> NDArray[np.int64]:
+        """Control steps of each slot since its reset (a view)."""
+        return self.slots["steps"]
 
     # ------------------------------------------------------------------ reset
     def reset_slots(self, mask: BoolArray, setups: list[SlotSetup]) -> None:
@@ -155,44 +171,42 @@ class TaskCore:
         idx = np.flatnonzero(mask)
         if len(setups) != idx.size:
             raise ValueError(f"reset_slots: {idx.size} slots but {len(setups)} setups")
-        for mine, rest in zip(self.state.arrays(), self._rest.arrays(), strict=True):
-            mine[mask] = rest[mask]
         st = self.state
+        st.data[mask] = self._rest[mask]
         for i, s in zip(idx, setups, strict=True):
             st.mass_kg[i], st.grade_pct[i] = s.mass_kg, s.grade_pct
             st.wind_mps[i], st.drag_coeff[i] = s.wind_mps, s.drag_coeff
-        self._energy[:, mask] = 0.0
+        st.ledger.data[mask] = np.zeros((), dtype=st.ledger.DTYPE)
+        ref_len = self.slots["ref_len"][mask]
         if self.task == "cycle":
-            lengths = [s.cycle.speed_mps.size if s.cycle is not None else 2 for s in setups]
-            width = max(int(self.ref.shape[1]), *lengths) if lengths else int(self.ref.shape[1])
+            traces = []
+            for s in setups:
+                assert s.cycle is not None
+                traces.append(to_1hz(s.cycle))
+            width = max(int(self.ref.shape[1]), *(c.size for c in traces))
             if width > self.ref.shape[1]:
                 self.ref = np.pad(self.ref, ((0, 0), (0, width - self.ref.shape[1])))
-            for i, s in zip(idx, setups, strict=True):
-                assert s.cycle is not None
-                c = _to_1hz(s.cycle)
+            for i, c in zip(idx, traces, strict=True):
                 self.ref[i, :] = 0.0
                 self.ref[i, : c.size] = c
-                self.ref_len[i] = c.size
-        self.driver.reset(mask)
-        self.steps[mask] = 0
-        self.lock_cmd[mask] = False
-        self._metrics[:, mask] = 0.0
-        self._last[:, mask] = 0.0  # a fresh car has no history
+            ref_len = np.array([c.size for c in traces], dtype=np.int64)
+        self.slots[mask] = np.zeros((), dtype=SLOT_DTYPE)  # integrator, lock command, metrics, steps
+        self.slots["ref_len"][mask] = ref_len
+        self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
 
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
-        """Per-slot reference speed at per-slot times (1 Hz table, linear, last value held; the
-        compiled :func:`envs.task_kernels.ref_speed`)."""
-        return TK.ref_speed_map(self.tk, self.ref, self.ref_len, K.as_f64(t_s, self.n))
+        """Per-slot reference speed at per-slot times (reference.py)."""
+        return ref_speed_rows(self.tk.launch, self.ref, self.slots["ref_len"].copy(), as_f64(t_s, self.n))
 
     # ------------------------------------------------------------------ observation
     def observe(self) -> NDArray[np.float32]:
-        """A fresh (n, D) float32 observation (module doc)."""
+        """A fresh (n, D) float32 observation (``CvtRatioEnv``'s table, observation.py)."""
         obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
-        args = (self.pt.tab, self.tk, self._arrays, self._last, self._has_last, self.ref, self.ref_len,
-                self.cfg.preview_s, self._scales, self.obs_low, self.obs_high, obs)
+        args = (self.pt.tab, self.tk.launch, self._task["obs"], self._obs_columns, self.state.data, self._last.data,
+                self._has_last, self.ref, self.slots, obs)
         if self._observe is None:
-            self._observe = K.bind(TK.observe, *args)
+            self._observe = bind(observe, *args)
         self._observe(*args)
         return obs
 
@@ -207,11 +221,6 @@ class TaskCore:
     ]:
         """One control period for every slot (actions already validated, shape (n, k)).
 
-        Per substep: the driver works the pedals (or the agent's pedal entry does), the ratio
-        action becomes a variator rate by ``action_mode``, the transmission-controller
-        protection may override it (rev limiter, 900 rpm input-shaft floor), and the physics
-        step runs. Then the reward terms, episode metrics and end flags.
-
         Returns:
             (obs (n, D) float32, reward (n,), terminated (n,), truncated (n,), info dict of (n,)
             arrays: ``reward_<term>``, ``protection_frac``, the metrics, ``trace_lost`` and
@@ -220,96 +229,66 @@ class TaskCore:
         obs, res = self.step_raw(actions)
         return (obs, *results_as_arrays(res))
 
-    def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], Array]:
-        """:meth:`step` without the dict: (obs, results (len(RESULT_ROWS), n) float64, rows named
-        by :data:`envs.task_kernels.RESULT_ROWS`, flags as 0 / 1). For faces that build their own
-        info (the single env)."""
-        res = np.empty((len(TK.RESULT_ROWS), self.n))
+    def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], NDArray[np.void]]:
+        """:meth:`step` without the dict: (obs, one :data:`~cvtgym.envs.period.RESULT_DTYPE`
+        record per slot), for faces that build their own info."""
+        res = np.empty(self.n, dtype=RESULT_DTYPE)
         obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
-        args = (self.pt.tab, self.driver.tab, self.pt.engine.lines, self.tk, self._arrays, self._energy,
-                self._last, self._has_last, self.driver.integral, self.ref, self.ref_len,
-                np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), self.lock_cmd,
-                self._w_base, self.steps, self._metrics, res, self.cfg.preview_s, self._scales, self.obs_low,
-                self.obs_high, obs)
+        args = (self.pt.tab, self.pt.engine.lines, self._task, self.state.data, self.state.ledger.data,
+                self._last.data, self._has_last, self.slots, self.ref,
+                np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), res,
+                self._obs_columns, obs)
         if self._period is None:
-            self._period = K.bind(TK.period_parallel if self.n >= TK.PARALLEL_MIN_SLOTS else TK.period, *args)
+            self._period = bind(_period_parallel if self.n >= PARALLEL_MIN_SLOTS else period, *args)
         self._period(*args)
         self._has_last = True
         return obs, res
 
     def metrics(self) -> dict[str, Array]:
         """Episode-so-far metrics per slot (the ``simulate`` keys; errors at control steps)."""
-        res = np.empty((len(TK.RESULT_ROWS), self.n))
-        TK.episode_metrics(self._metrics, self.tk.fuel_density, res)
-        return {k: res[_ROW[k]] for k in METRIC_KEYS}
+        res = np.zeros(self.n, dtype=RESULT_DTYPE)
+        episode_metrics(self.slots, self.tk.fuel_density_gpl, res)
+        return {k: res[k].copy() for k in METRIC_KEYS}
 
 
-def speed_target(mode: str, action: Array, span: tuple[float, float], w_base: Array) -> Array:
-    """Input-shaft speed target (rad/s) of the speed action modes: ``engine_speed`` maps [-1, 1]
-    linearly onto ``span``; ``ool_residual`` scales the OOL target ``w_base`` by
-    ``RESIDUAL_SPAN ** a``. Either is clipped to ``span``."""
-    shape, (a, base) = K.flat_args(action, w_base, dtypes=(np.float64, np.float64))
-    return TK.speed_target_map(TK.ACTION_MODES[mode], a, float(span[0]), float(span[1]), base,
-                               RESIDUAL_SPAN).reshape(shape)
+# ---------------------------------------------------------------------- infos from the results
+_INFO_FLAGS = ("trace_lost", "engine_stalled")
+_END_KEYS = (*METRIC_KEYS, *_INFO_FLAGS)
+_POS = {k: i for i, k in enumerate(RESULT_DTYPE.names or ())}
+_TERM_POS = [(t, _POS[f"reward_{t}"]) for t in REWARD_TERMS]
 
 
-def speed_action(mode: str, w_star: Array, span: tuple[float, float], w_base: Array) -> Array:
-    """The action in [-1, 1] whose :func:`speed_target` is ``w_star`` (inverse map)."""
-    w_lo, w_hi = span
-    if mode == "engine_speed":
-        a = 2.0 * (w_star - w_lo) / (w_hi - w_lo) - 1.0
-    else:
-        a = np.log(np.maximum(w_star, 1e-3) / np.maximum(w_base, 1e-3)) / np.log(RESIDUAL_SPAN)
-    return clamp(a, -1.0, 1.0)
+def results_as_arrays(res: NDArray[np.void]) -> tuple[Array, BoolArray, BoolArray, dict[str, NDArray[Any]]]:
+    """(reward, terminated, truncated, info dict of fresh arrays) from :meth:`TaskCore.step_raw`
+    results: ``reward_<term>``, ``protection_frac``, the metrics, ``trace_lost`` and
+    ``engine_stalled``."""
+    info: dict[str, NDArray[Any]] = {f"reward_{t}": res[f"reward_{t}"].copy() for t in REWARD_TERMS}
+    for k in ("protection_frac", *_END_KEYS):
+        info[k] = res[k].copy()
+    return res["reward"].copy(), res["terminated"].copy(), res["truncated"].copy(), info
 
 
-_ROW = {k: i for i, k in enumerate(TK.RESULT_ROWS)}
-_TERM_ROWS = [(t, _ROW[f"reward_{t}"]) for t in REWARD_TERMS]
-_FLAG_KEYS = ("trace_lost", "engine_stalled")
-
-
-def results_as_arrays(res: Array) -> tuple[Array, BoolArray, BoolArray, dict[str, NDArray[Any]]]:
-    """(reward, terminated, truncated, info dict of arrays) from :meth:`TaskCore.step_raw` results:
-    ``reward_<term>``, ``protection_frac``, the metrics, ``trace_lost`` and ``engine_stalled``."""
-    info: dict[str, NDArray[Any]] = {f"reward_{t}": res[r] for t, r in _TERM_ROWS}
-    info["protection_frac"] = res[_ROW["protection_frac"]]
-    info.update({k: res[_ROW[k]] for k in METRIC_KEYS})
-    for k in _FLAG_KEYS:
-        info[k] = res[_ROW[k]] > 0.5
-    return res[TK.R_REWARD], res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5, info
-
-
-def raw_slot_info(values: list[float], done: bool, cycle: str) -> dict[str, Any]:
-    """The single env's ``info`` for one slot, from its column of :meth:`TaskCore.step_raw` results
-    (as a list of floats): reward terms and protection every step, the episode metrics and end
-    reasons when ``done`` (Python scalars)."""
-    out: dict[str, Any] = {"reward_terms": {t: values[r] for t, r in _TERM_ROWS},
-                           "protection_frac": values[_ROW["protection_frac"]], "cycle": cycle}
+def slot_info(values: tuple[Any, ...], done: bool, cycle: str) -> dict[str, Any]:
+    """The single env's ``info`` for one slot from its result record as a tuple (``res[i].item()``):
+    reward terms and protection every step, the episode metrics and end reasons when ``done``
+    (Python scalars)."""
+    out: dict[str, Any] = {"reward_terms": {t: values[c] for t, c in _TERM_POS},
+                           "protection_frac": values[_POS["protection_frac"]], "cycle": cycle}
     if done:
-        for k in METRIC_KEYS:
-            out[k] = values[_ROW[k]]
-        for k in _FLAG_KEYS:
-            out[k] = values[_ROW[k]] > 0.5
+        for k in _END_KEYS:
+            out[k] = values[_POS[k]]
     return out
 
 
-_END_KEYS = (*METRIC_KEYS, *_FLAG_KEYS)
-
-
-def stacked_infos(res: Array, present: NDArray[np.bool_], done: NDArray[np.bool_], cycles: list[str]
-                  ) -> dict[str, Any]:
-    """Gymnasium's dict-of-arrays form of :func:`raw_slot_info` from :meth:`TaskCore.step_raw`
+def stacked_infos(res: NDArray[np.void], present: BoolArray, done: BoolArray, cycles: list[str]) -> dict[str, Any]:
+    """Gymnasium's dict-of-arrays form of :func:`slot_info` from :meth:`TaskCore.step_raw`
     results, for the slots in ``present`` (each key with its ``_key`` mask; the end keys only
     where ``present & done``). Every array is fresh."""
     everyone = bool(present.all())
 
-    def col(key: str, m: NDArray[np.bool_], whole: bool) -> NDArray[Any]:
-        x = res[_ROW[key]]
-        if key in _FLAG_KEYS:
-            x = x > 0.5
-        elif whole:
-            x = x.copy()
-        return x if whole else np.where(m, x, np.zeros((), dtype=x.dtype))
+    def col(key: str, m: BoolArray, whole: bool) -> NDArray[Any]:
+        x = res[key]
+        return x.copy() if whole else np.where(m, x, np.zeros((), dtype=x.dtype))
 
     rt: dict[str, Any] = {}
     for t in REWARD_TERMS:
@@ -327,8 +306,3 @@ def stacked_infos(res: Array, present: NDArray[np.bool_], done: NDArray[np.bool_
             out[k] = col(k, ended, all_ended)
             out[f"_{k}"] = ended.copy()
     return out
-
-
-def _to_1hz(cycle: Cycle) -> Array:
-    t = np.arange(0.0, np.floor(cycle.duration_s) + 1.0)
-    return cycle.speed_at(t)

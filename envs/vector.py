@@ -23,9 +23,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from . import task_kernels as TK
 from .batch import SlotRunner
-from .task import observation_names, stacked_infos
+from .observation import observation_names
+from .task import stacked_infos
 
 
 def _stack_infos(dicts: list[dict[str, Any]], mask: NDArray[np.bool_]) -> dict[str, Any]:
@@ -58,7 +58,7 @@ def _stack_infos(dicts: list[dict[str, Any]], mask: NDArray[np.bool_]) -> dict[s
 
 class CvtRatioVectorEnv(VectorEnv):
     """N cars of one cvtgym id in one batch (see module doc; the MDP is
-    :class:`envs.cvt_env.CvtRatioEnv`'s)."""
+    :class:`cvtgym.envs.cvt_env.CvtRatioEnv`'s)."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
@@ -103,8 +103,8 @@ class CvtRatioVectorEnv(VectorEnv):
         runner = self.runner
         pending = self._pending.copy()
         obs, res = runner.step_raw(actions)
-        reward = res[TK.R_REWARD].copy()
-        term, trunc = res[TK.R_TERM] > 0.5, res[TK.R_TRUNC] > 0.5
+        reward = res["reward"].copy()
+        term, trunc = res["terminated"].copy(), res["truncated"].copy()
         done = term | trunc
         n = self.num_envs
         cycles = list(runner.cycle_names)

@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import pytest
 
-from envs.config import load_vehicle
-from envs.physics import Powertrain
+from cvtgym.envs.config import load_vehicle
+from cvtgym.envs.physics import Powertrain
 
 
 @pytest.fixture(scope="session")
@@ -24,8 +24,8 @@ def powertrain(request, thesis):
 @pytest.fixture(scope="session")
 def cycle_run():
     """Cached forward runs: ``cycle_run(powertrain, cycle_name) -> RunResult``."""
-    from envs.physics import load_cycle
-    from envs.physics.simulate import simulate_cycle
+    from cvtgym.envs.physics import load_cycle
+    from cvtgym.envs.physics.simulate import simulate_cycle
 
     cache = {}
 

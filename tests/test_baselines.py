@@ -6,11 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
-from agents.evaluation import dp_solution, run_episode
-from baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
-from baselines.rule_based import RULE_BASED, make_baseline
-from envs.physics import load_cycle
+import cvtgym  # noqa: F401
+from cvtgym.agents.evaluation import dp_solution, run_episode
+from cvtgym.baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
+from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.envs.physics import load_cycle
 
 ENV_IDS = ["cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0"]
 
@@ -148,7 +148,7 @@ def test_dp_replay_on_the_longer_cycles(key):
 @pytest.mark.slow
 @pytest.mark.parametrize("transmission", ["cvt-tc", "cvpst"])
 def test_dp_grid_doubling_and_nedc_solve(transmission, thesis):
-    from envs.physics import Powertrain
+    from cvtgym.envs.physics import Powertrain
 
     pt = Powertrain(thesis, transmission)
     nedc = load_cycle("NEDC")
@@ -163,7 +163,7 @@ def test_dp_grid_doubling_and_nedc_solve(transmission, thesis):
 def test_dp_move_cost_is_bounded_by_the_unpenalised_paths_travel(transmission, thesis):
     """The penalised path is optimal for fuel + penalty, so its fuel is above the unpenalised
     optimum by at most the penalty the unpenalised path would pay; and the penalty does smooth."""
-    from envs.physics import Powertrain
+    from cvtgym.envs.physics import Powertrain
 
     pt = Powertrain(thesis, transmission)
     ece = load_cycle("ECE")
@@ -182,7 +182,7 @@ def test_dp_move_cost_is_bounded_by_the_unpenalised_paths_travel(transmission, t
 def test_banded_dp_has_more_freedom_than_exact_following(thesis):
     """On a trace the car can follow the banded floor is at or below the exact one, drives within
     the band, starts standing, and stands where the trace stands."""
-    from envs.physics import Powertrain
+    from cvtgym.envs.physics import Powertrain
 
     pt = Powertrain(thesis, "cvpst")
     ece = load_cycle("ECE")
@@ -201,7 +201,7 @@ def test_banded_dp_has_more_freedom_than_exact_following(thesis):
 
 
 def test_reachable_trace_is_the_trace_where_the_car_can_follow_it(thesis):
-    from envs.physics import Powertrain
+    from cvtgym.envs.physics import Powertrain
 
     pt = Powertrain(thesis, "cvt-tc")
     for name, short in (("ECE", False), ("US06", True)):
@@ -229,7 +229,7 @@ def test_us06_floor_is_banded_and_below_every_baseline(env_id):
 
 
 def test_dp_refuses_the_automatic_and_tiny_grids(thesis):
-    from envs.physics import Powertrain
+    from cvtgym.envs.physics import Powertrain
 
     with pytest.raises(ValueError, match="needs a CVT"):
         solve_dp(Powertrain(thesis, "automatic"), load_cycle("ECE"))

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from agents.benchmark import find_agents
-from agents.cli import main
-from agents.evaluation import TRANSMISSION_OF
+from cvtgym.agents.benchmark import find_agents
+from cvtgym.agents.cli import main
+from cvtgym.agents.evaluation import TRANSMISSION_OF
 
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
               "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"}
@@ -181,7 +181,7 @@ def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_the_banded_flo
 
 
 def test_scoreboard_marks_a_banded_floor_and_names_its_cycle():
-    from agents.benchmark import _markdown
+    from cvtgym.agents.benchmark import _markdown
 
     def row(policy, cycle, fuel, gap, band=0.0):
         return {"driveline": "cvpst", "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel, "fuel_g": fuel * 100,

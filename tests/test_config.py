@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from envs.config import ConfigError, load_vehicle, params_from_mapping, vehicle_names
-from envs.physics import params as P
+from cvtgym.envs.config import ConfigError, load_vehicle, params_from_mapping, vehicle_names
+from cvtgym.envs.physics import params as P
 
 SUFFIXES = ("_s", "_m", "_mps", "_mps2", "_radps", "_nm", "_n", "_w", "_j", "_kg", "_kgm2",
             "_gps", "_g", "_frac", "_pct", "_ps", "_kgpm3", "_jpg", "_gpl", "_spm", "_nmpradps", "_m2")
@@ -79,6 +79,6 @@ def test_broken_yaml_file_is_refused(tmp_path):
 
 def test_the_default_env_file_is_the_documented_defaults():
     """configs/envs/default.yaml spells out EnvConfig's defaults; the two must not drift apart."""
-    from envs.env_config import EnvConfig, load_env_config
+    from cvtgym.envs.env_config import EnvConfig, load_env_config
 
     assert load_env_config("default") == EnvConfig()

@@ -8,11 +8,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
-from envs import task_kernels as TK
-from envs.batch import SlotRunner
-from envs.physics import Powertrain, StepInputs
-from envs.physics import kernels as K
+import cvtgym  # noqa: F401
+from cvtgym.envs import task_kernels as TK
+from cvtgym.envs.batch import SlotRunner
+from cvtgym.envs.physics import Powertrain, StepInputs
+from cvtgym.envs.physics import kernels as K
 
 
 def _big_batch_sum(n: int) -> float:

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.physics.cycles import cycle_names, load_cycle, parse_cycle_csv, synthetic_cycle
+from cvtgym.envs.physics.cycles import cycle_names, load_cycle, parse_cycle_csv, synthetic_cycle
 
 
 @pytest.mark.parametrize(

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.physics import Powertrain, energy_balance, load_cycle
-from envs.physics.backward import evaluate, ideal_fuel_g
-from envs.physics.simulate import DEFAULT_DT_S, acceleration_test, simulate_cycle
+from cvtgym.envs.physics import Powertrain, energy_balance, load_cycle
+from cvtgym.envs.physics.backward import evaluate, ideal_fuel_g
+from cvtgym.envs.physics.simulate import DEFAULT_DT_S, acceleration_test, simulate_cycle
 
 
 @pytest.mark.parametrize("cycle", ["ECE", "EUDC"])

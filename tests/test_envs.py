@@ -12,17 +12,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import envs
-from envs.config import ConfigError, load_vehicle
-from envs.env_config import load_env_config
-from envs.physics import Powertrain
-from envs.task import SlotSetup, TaskCore
+import cvtgym
+from cvtgym.envs.config import ConfigError, load_vehicle
+from cvtgym.envs.env_config import load_env_config
+from cvtgym.envs.physics import Powertrain
+from cvtgym.envs.task import SlotSetup, TaskCore
 
 CVTGYM_IDS = sorted(i for i in gym.registry if i.startswith("cvtgym/"))
 
 
 def test_registry_has_the_four_ids():
-    assert CVTGYM_IDS == sorted(envs.ENV_IDS)
+    assert CVTGYM_IDS == sorted(cvtgym.ENV_IDS)
     assert set(CVTGYM_IDS) == {"cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0", "cvtgym/CVT-TC-Launch-v0",
                                "cvtgym/CVPST-Launch-v0"}
 
@@ -48,7 +48,7 @@ def test_sb3_check_env(env_id):
 
 
 def test_module_prefixed_id_works():
-    env = gym.make("envs:cvtgym/CVT-TC-v0")
+    env = gym.make("cvtgym:cvtgym/CVT-TC-v0")
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape
 
@@ -102,8 +102,8 @@ def test_hundred_thousand_random_steps_stay_finite_and_in_bounds():
         pt = Powertrain(load_vehicle(cfg.vehicle), tx)
         n = 500
         core = TaskCore(pt, cfg, "cycle", n)
-        from envs.cvt_env import draw_setup
-        from envs.physics import load_cycle
+        from cvtgym.envs.cvt_env import draw_setup
+        from cvtgym.envs.physics import load_cycle
 
         loaded = {c: load_cycle(c) for c in cycles}
         setups = [draw_setup(cfg, pt, "cycle", rng, {"cycle": loaded[cycles[i % 3]]}) for i in range(n)]

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from envs.physics import Powertrain, StepInputs
-from envs.physics.params import PowertrainParams, VehicleParams
-from envs.physics.road import road_forces_n
-from envs.physics.torque_converter import TorqueConverterModel
-from envs.physics.transmissions import PowerSplitCvt
-from envs.physics.units import GRAVITY_MPS2, KMH_TO_MPS
+from cvtgym.envs.physics import Powertrain, StepInputs
+from cvtgym.envs.physics.params import PowertrainParams, VehicleParams
+from cvtgym.envs.physics.road import road_forces_n
+from cvtgym.envs.physics.torque_converter import TorqueConverterModel
+from cvtgym.envs.physics.transmissions import PowerSplitCvt
+from cvtgym.envs.physics.units import GRAVITY_MPS2, KMH_TO_MPS
 
 
 def test_road_load_terms_match_spec_formulas():
@@ -109,8 +109,8 @@ def test_stepup_switch_keeps_overall_ratio_continuous(thesis):
 
 def test_steady_speed_force_balance(thesis):
     """At constant speed the drivetrain's wheel force equals the road load."""
-    from envs.physics.cycles import Cycle
-    from envs.physics.simulate import simulate_cycle
+    from cvtgym.envs.physics.cycles import Cycle
+    from cvtgym.envs.physics.simulate import simulate_cycle
 
     t = np.arange(0, 121, dtype=float)
     v = np.minimum(t * 1.0, 80 * KMH_TO_MPS)
@@ -118,7 +118,7 @@ def test_steady_speed_force_balance(thesis):
     res = simulate_cycle(pt, Cycle("flat80", t, v), "ool-economy", dt=0.02)
     s = res.end
     assert s.v_mps[0] == pytest.approx(80 * KMH_TO_MPS, abs=0.05)
-    from envs.physics.road import total_road_force_n
+    from cvtgym.envs.physics.road import total_road_force_n
 
     f_road = total_road_force_n(s.v_mps, thesis.vehicle)[0]
     # wheel force from the recorded wheel power at the end (steady state)
@@ -162,7 +162,7 @@ def test_economy_line_is_least_fuel_for_its_power(thesis):
 
 
 def test_wot_settles_at_finite_top_speed_and_coasting_slows(thesis_v6):
-    from envs.physics.simulate import acceleration_test
+    from cvtgym.envs.physics.simulate import acceleration_test
 
     for tx in ("cvt-tc", "automatic"):
         pt = Powertrain(thesis_v6, tx)

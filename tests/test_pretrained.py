@@ -8,9 +8,9 @@ import json
 import gymnasium as gym
 import pytest
 
-from agents.benchmark import PRETRAINED_DIR, find_agents
-from agents.evaluation import TRANSMISSION_OF, evaluate, run_episode
-from baselines.rule_based import make_baseline
+from cvtgym.agents.benchmark import PRETRAINED_DIR, find_agents
+from cvtgym.agents.evaluation import TRANSMISSION_OF, evaluate, run_episode
+from cvtgym.baselines.rule_based import make_baseline
 
 AGENTS = find_agents()
 

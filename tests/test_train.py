@@ -13,11 +13,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
-from agents.cli import main
-from agents.evaluation import SavedAgent, evaluate
-from agents.train import load_agent_config, train
-from envs.config import ConfigError
+import cvtgym  # noqa: F401
+from cvtgym.agents.cli import main
+from cvtgym.agents.evaluation import SavedAgent, evaluate
+from cvtgym.agents.train import load_agent_config, train
+from cvtgym.envs.config import ConfigError
 
 SMOKE = """
 default:
@@ -145,7 +145,7 @@ def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
 
 
 def test_ship_records_scores_that_loading_reproduces(tmp_path):
-    from agents.results import ship_agent
+    from cvtgym.agents.results import ship_agent
 
     train("ppo", "cvtgym/CVPST-v0", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
           progress_bar=False)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-import envs  # noqa: F401
-from envs.sb3_vec import CvtSb3VecEnv, make_sb3_vec_env
+import cvtgym  # noqa: F401
+from cvtgym.envs.sb3_vec import CvtSb3VecEnv, make_sb3_vec_env
 
 METRICS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
 

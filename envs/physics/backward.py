@@ -44,8 +44,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .driveline import Powertrain
-from .interp import interp2
-from .road import road_forces_n
+from .lookup import interp2
+from .road import effective_mass_kg, road_forces_n
 
 Array = NDArray[np.float64]
 _BISECT_ITERS = 40
@@ -189,7 +189,7 @@ def evaluate(pt: Powertrain, time_s: Array, v_mps: Array, ratio: Array,
     w_in = big_r * v_mid / r_w
     m = vp.mass_kg if mass_kg is None else mass_kg
     aero, rolling, grade = road_forces_n(v_mid, vp, mass_kg=m, grade_pct=grade_pct, wind_mps=wind_mps)
-    f_w = vp.rotating_mass_factor * m * a + aero + rolling + grade
+    f_w = effective_mass_kg(vp, m) * a + aero + rolling + grade
     # at rest the brakes hold the car: no tractive demand (a CVPST clutch stays open, the
     # engine idles; a converter is at stall with the idling engine), as in the forward env
     f_w = np.where((v[..., :-1] <= 0.0) & (v[..., 1:] <= 0.0), 0.0, f_w)
@@ -302,5 +302,5 @@ def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array) -> float:
     v_mid = 0.5 * (v[:-1] + v[1:])
     a = np.diff(v) / dt
     aero, rolling, grade = road_forces_n(v_mid, vp)
-    p_w = (vp.rotating_mass_factor * vp.mass_kg * a + aero + rolling + grade) * v_mid
+    p_w = (effective_mass_kg(vp) * a + aero + rolling + grade) * v_mid
     return float(np.sum(pt.engine.min_fuel_rate_gps(p_w) * dt))

@@ -11,12 +11,12 @@ import io
 import math
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .data import data_file
 from .units import KMH_TO_MPS
 
 Array = NDArray[np.float64]
@@ -115,7 +115,7 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
 def _registry_cycle(canonical: str) -> Cycle:
     """A shipped cycle, parsed once per process (every env reset asks for one). Its arrays are
     read-only, since every caller shares them."""
-    src = resources.files("envs").joinpath("data", CYCLE_FILES[canonical])
+    src = data_file(CYCLE_FILES[canonical])
     cyc = parse_cycle_csv(src.read_text(encoding="utf-8"), canonical)
     cyc.time_s.setflags(write=False)
     cyc.speed_mps.setflags(write=False)

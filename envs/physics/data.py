@@ -17,8 +17,9 @@ SHIFT_FILES = {"advisor_convat": "transmission_auto4_shift_schedule_advisor.csv"
 ENGINE_SHIFT_NAMES = {"fc_si95": "FC_SI95", "fc_si102_v6": "FC_SI102_emis"}
 
 
-def _path(name: str) -> Any:
-    return resources.files("envs").joinpath("data", name)
+def data_file(name: str) -> Any:
+    """A shipped data file (``envs/data/NAME``, installed as ``cvtgym/envs/data/NAME``)."""
+    return resources.files("cvtgym.envs").joinpath("data", name)
 
 
 def _choose(kind: str, table: dict[str, str], name: str) -> str:
@@ -29,13 +30,13 @@ def _choose(kind: str, table: dict[str, str], name: str) -> str:
 
 @cache
 def load_json(name: str) -> dict[str, Any]:
-    with _path(name).open("r", encoding="utf-8") as fh:
+    with data_file(name).open("r", encoding="utf-8") as fh:
         return json.load(fh)
 
 
 @cache
 def load_csv_rows(name: str) -> tuple[dict[str, str], ...]:
-    with _path(name).open("r", encoding="utf-8", newline="") as fh:
+    with data_file(name).open("r", encoding="utf-8", newline="") as fh:
         return tuple(csv.DictReader(fh))
 
 

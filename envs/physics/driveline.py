@@ -1,8 +1,9 @@
 """The one batch-first powertrain core: state, one integration step, energy audit.
 
-The forward simulator and the DP replay call :meth:`Powertrain.step`; the env faces run the same
-compiled step (:func:`envs.physics.kernels.step_slot`) inside their control period. The equations
-documented here are computed there, and nowhere else.
+The forward simulator and the DP replay call :meth:`Powertrain.step`; the env's control period
+runs the same compiled :func:`step_slot`. The equations documented here are computed there, and
+nowhere else; each component's own equations live in its room (road.py, engine.py,
+torque_converter.py, launch_clutch.py, transmissions.py and the three ratio units).
 
 Driveline equation (SPEC 1.7). Between the transmission input shaft (speed ``w_in``) and the
 wheels the overall ratio is ``R = R_tx i_fd`` and ``w_in = R v / r_w``. With ``J`` the inertia
@@ -32,43 +33,70 @@ Modes (per slot):
   ``J = J_e + J_in``, ``T_in = T_e - T_acc``, ``w_e = w_in``. The lock opens when the torque the
   clutch must carry exceeds its capacity; it closes when the slip speed changes sign.
 
-Energy audit (SPEC 1.7): every step accumulates engine brake work and each component's loss;
-:func:`energy_balance` checks fuel energy x engine efficiency = wheel work + losses + change of
-kinetic energy (vehicle, input shaft, engine).
+Energy audit (SPEC 1.7): every step accumulates engine brake work and each component's loss in
+the ledger (:data:`LEDGER_DTYPE`); :func:`energy_balance` checks fuel energy x engine efficiency
+= wheel work + losses + change of kinetic energy (vehicle, input shaft, engine).
+
+Records (one per car, named fields, read and written by name in compiled code): the state
+(:data:`STATE_DTYPE`), the step's outputs (:data:`OUTPUT_DTYPE`) and the ledger; the numpy faces
+:class:`DrivelineState` and :class:`StepOutputs` show each field as an (n,) array.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from . import kernels as K
-from .engine import EngineModel
+from .engine import EngineModel, EngineTab, accessory_torque, brake_torque, engine_operate
+from .jit import JIT, JIT_NO_NRT, drop_stale_caches
+from .launch_clutch import LaunchClutchTab, launch_clutch_capacity, launch_clutch_table
+from .lookup import clampf
 from .params import PowertrainParams
-from .road import vehicle_tab
-from .torque_converter import TorqueConverterModel
-from .transmissions import Automatic, BeltCvt, PowerSplitCvt
+from .road import Road, VehicleTab, effective_mass, effective_mass_kg, road_forces, road_of, vehicle_tab
+from .tables import Records, Tabled, as_f64, numpy_face, record_dtype
+from .torque_converter import TcTab, TorqueConverterModel, inert_tc_table, lockup_capacity, lockup_command, tc_torques
+from .transmissions import UnitTab, advance_ratio, unit_efficiency, unit_ratio, unit_table
+from .automatic import Automatic
+from .belt_cvt import BeltCvt
+from .power_split import PowerSplitCvt
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+_F, _B = np.float64, np.bool_
 
 TRANSMISSIONS = ("cvt-tc", "cvpst", "automatic")
-LOSS_TERMS = K.ENERGY_TERMS[:9]
-_ENERGY_TERMS = K.ENERGY_TERMS
-STATE_FIELDS = ("t_s", "v_mps", "x_m", "engine_speed_radps", "variator_ratio", "gear", "locked", "dwell_s", "fuel_g",
-                "mass_kg", "grade_pct", "wind_mps", "drag_coeff")
+_ENGINE_SPEED_FD_RADPS = 0.5  # finite-difference step of the Newton solve's derivative
+_NEWTON_ITERS = 2
 
-_f64 = K.as_f64
-
-
-def _per_slot(value: Array | float | None, default: float, n: int) -> Array:
-    """A fresh (n,) float64 array: ``value`` broadcast, or ``default`` when None."""
-    return np.broadcast_to(np.asarray(default if value is None else value, dtype=np.float64), (n,)).copy()
+STATE_DTYPE = record_dtype((
+    ("t_s", _F), ("v_mps", _F), ("x_m", _F), ("engine_speed_radps", _F),
+    ("variator_ratio", _F),  # CVTs: variator ratio; automatic: ratio of the engaged gear
+    ("gear", np.int64),  # CVPST step-up stage or automatic gear, 0-based; 0 for the belt CVT
+    ("dwell_s", _F),  # time since the last gear / step-up change
+    ("fuel_g", _F),
+    ("mass_kg", _F), ("grade_pct", _F), ("wind_mps", _F), ("drag_coeff", _F),  # the car and its road
+    ("locked", _B),  # coupling locked (lock-up clutch or launch clutch engaged)
+))
+STATE_FIELDS = STATE_DTYPE.names
+OUTPUT_DTYPE = record_dtype((
+    ("engine_torque_nm", _F), ("effective_throttle_frac", _F), ("fuel_rate_gps", _F), ("accel_mps2", _F),
+    ("speed_ratio", _F),  # coupling output / input speed (TC speed ratio; 1 when locked)
+    ("input_speed_radps", _F), ("wheel_power_w", _F),
+    ("wheel_force_n", _F),  # tractive force of the drivetrain at the wheels (negative = braking)
+    ("transmission_input_power_w", _F),
+    ("ratio_rate_ps", _F),  # variator rate actually applied after the limits
+))
+# energy ledger (J): the losses, then the engine's brake work and the drive-direction flows
+LOSS_TERMS = ("accessories", "torque_converter", "clutch", "transmission", "final_drive", "brakes", "aero",
+              "rolling", "grade")
+ENERGY_TERMS = (*LOSS_TERMS, "engine", "wheel_drive", "engine_drive")
+LEDGER_DTYPE = record_dtype(tuple((k, _F) for k in ENERGY_TERMS))
 
 
 def check_transmission(name: str) -> str:
@@ -77,46 +105,58 @@ def check_transmission(name: str) -> str:
     return name
 
 
-@dataclass
-class DrivelineState:
-    """Batch state; every field has shape (n,). Plain arrays, copied by :meth:`copy`."""
+class EnergyLedger(Records):
+    """Energy booked per car (J), one field per :data:`ENERGY_TERMS` entry."""
 
+    DTYPE = LEDGER_DTYPE
+
+
+class DrivelineState(Records):
+    """Batch state: one :data:`STATE_DTYPE` record per car, and its :class:`EnergyLedger`."""
+
+    DTYPE = STATE_DTYPE
+    __slots__ = ("ledger",)
     t_s: Array
     v_mps: Array
     x_m: Array
     engine_speed_radps: Array
-    variator_ratio: Array  # CVTs: variator ratio; automatic: ratio of the engaged gear
-    gear: IntArray  # CVPST step-up stage or automatic gear, 0-based; 0 for the belt CVT
-    locked: BoolArray  # coupling locked (lock-up clutch or launch clutch engaged)
-    dwell_s: Array  # time since the last gear / step-up change
+    variator_ratio: Array
+    gear: IntArray
+    dwell_s: Array
     fuel_g: Array
     mass_kg: Array
     grade_pct: Array
     wind_mps: Array
     drag_coeff: Array
-    energy_j: dict[str, Array] = field(default_factory=dict)
+    locked: BoolArray
+
+    def __init__(self, data: NDArray[np.void], ledger: EnergyLedger | None = None) -> None:
+        super().__init__(data)
+        self.ledger = EnergyLedger.zeros(data.shape[0]) if ledger is None else ledger
 
     def copy(self) -> DrivelineState:
-        kw = {f.name: np.copy(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "energy_j"}
-        return DrivelineState(**kw, energy_j={k: v.copy() for k, v in self.energy_j.items()})
+        return DrivelineState(self.data.copy(), self.ledger.copy())
 
     @property
-    def n(self) -> int:
-        return int(self.v_mps.shape[0])
+    def energy_j(self) -> dict[str, Array]:
+        """The ledger's fields by name (views)."""
+        return self.ledger.as_dict()
 
-    def arrays(self) -> tuple:
-        """The per-slot arrays in :data:`STATE_FIELDS` order (what the compiled step updates in place)."""
-        return tuple(getattr(self, f) for f in STATE_FIELDS)
 
-    def select(self, mask: BoolArray, other: DrivelineState) -> DrivelineState:
-        """Slots where ``mask`` take ``other``'s values (used for resets)."""
-        kw = {
-            f.name: np.where(mask, getattr(other, f.name), getattr(self, f.name))
-            for f in dataclasses.fields(self)
-            if f.name != "energy_j"
-        }
-        energy = {k: np.where(mask, other.energy_j[k], v) for k, v in self.energy_j.items()}
-        return DrivelineState(**kw, energy_j=energy)
+class StepOutputs(Records):
+    """What one step gives besides the new state: one :data:`OUTPUT_DTYPE` record per car."""
+
+    DTYPE = OUTPUT_DTYPE
+    engine_torque_nm: Array
+    effective_throttle_frac: Array
+    fuel_rate_gps: Array
+    accel_mps2: Array
+    speed_ratio: Array
+    input_speed_radps: Array
+    wheel_power_w: Array
+    wheel_force_n: Array
+    transmission_input_power_w: Array
+    ratio_rate_ps: Array
 
 
 @dataclass
@@ -130,23 +170,212 @@ class StepInputs:
     lock_cmd: BoolArray | None = None  # lock-up clutch command when lockup == "agent"
 
 
-@dataclass
-class StepOutputs:
-    engine_torque_nm: Array
-    effective_throttle_frac: Array
-    fuel_rate_gps: Array
-    accel_mps2: Array
-    speed_ratio: Array  # coupling output / input speed (TC speed ratio; 1 when locked)
-    input_speed_radps: Array
-    wheel_power_w: Array
-    wheel_force_n: Array  # tractive force of the drivetrain at the wheels (negative = braking)
-    transmission_input_power_w: Array
-    ratio_rate_ps: Array  # variator rate actually applied after the limits
+class StepCommand(NamedTuple):
+    """One car's inputs of one step, as the compiled step reads them (:class:`StepInputs`)."""
+
+    pedal_frac: float
+    brake_force_n: float
+    ratio_rate_ps: float
+    gear_cmd: int
+    lock_cmd: bool
 
 
+class PowertrainTab(NamedTuple):
+    """Every table of a powertrain as the compiled step reads them."""
+
+    engine: EngineTab
+    tc: TcTab  # inert without a converter
+    unit: UnitTab
+    vehicle: VehicleTab
+    clutch: LaunchClutchTab  # the CVPST's launch clutch
+    has_tc: bool
+    engine_side_inertia_kgm2: float  # crank (+ impeller with half the fluid)
+    input_side_inertia_kgm2: float  # on the transmission input shaft
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def overall_ratio(p: PowertrainTab, var: float, gear: int) -> float:
+    """``R = R_tx i_fd``."""
+    return unit_ratio(p.unit, var, gear) * p.vehicle.final_drive_ratio
+
+
+@njit(**JIT)
+def coupling_capacity(p: PowertrainTab, pedal: float, w_e: float, w_in: float, locked: bool, lock: bool) -> float:
+    """Torque capacity of the coupling's friction clutch: the launch clutch of a driveline
+    without a converter, else the lock-up clutch (commanded: ``lock``)."""
+    if not p.has_tc:
+        return launch_clutch_capacity(p.clutch, pedal, w_e, w_in, locked)
+    return lockup_capacity(p.tc, lock)
+
+
+@njit(**JIT)
+def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, t_slip: float) -> float:
+    net = brake_torque(p.engine, pedal, w_e) - accessory_torque(p.engine, w_e) - t_slip
+    if p.has_tc:
+        net = net - tc_torques(p.tc, w_e, w_in)[0]
+    return net
+
+
+@njit(**JIT)
+def step_slot(p: PowertrainTab, s: np.void, led: np.void, o: np.void, cmd: StepCommand, road: Road,
+              dt: float) -> None:
+    """Advance one car's state record ``s`` by ``dt``, book its energy in its ledger record
+    ``led`` and write its outputs record ``o``, in place; ``road`` is the car's :func:`road_of`.
+    The equations are in the module doc."""
+    veh = p.vehicle
+    r_w, i_fd, eta_fd = veh.wheel_radius_m, veh.final_drive_ratio, veh.final_drive_eff
+    pedal = clampf(cmd.pedal_frac, 0.0, 1.0)
+    f_b = max(cmd.brake_force_n, 0.0)
+
+    # 1. ratio state
+    var, var_new, gear, dwell, rate = advance_ratio(p.unit, s.variator_ratio, s.gear, s.dwell_s, cmd.ratio_rate_ps,
+                                                    cmd.gear_cmd, dt)
+    r_tx = unit_ratio(p.unit, var, gear)
+    r_tx_new = unit_ratio(p.unit, var_new, gear)
+    big_r = r_tx * i_fd
+    big_r_dot = (r_tx_new - r_tx) * i_fd / dt
+
+    # 2. coupling at the start of the step
+    v = s.v_mps
+    w0 = s.engine_speed_radps
+    locked = s.locked
+    w_in = big_r * v / r_w
+    j_e, j_in = p.engine_side_inertia_kgm2, p.input_side_inertia_kgm2
+    lock_cmd = False
+    if p.has_tc:
+        lock_cmd = lockup_command(p.tc, v, locked, w_in / max(w0, 1e-6), cmd.lock_cmd)
+    cap = coupling_capacity(p, pedal, w0, w_in, locked, lock_cmd)
+    t_slip = cap * np.sign(w0 - w_in)
+
+    # 3. engine speed by backward Euler, Newton from w0 (a locked coupling holds it at w0)
+    w_pred = w0
+    w_cap = 1.2 * p.engine.max_speed_radps
+    for _ in range(0 if locked else _NEWTON_ITERS):
+        net_a = _engine_net_torque(p, pedal, w_pred, w_in, t_slip)
+        net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
+        dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
+        resid = w_pred - w0 - dt * net_a / j_e
+        w_pred = clampf(w_pred - resid / max(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
+    w_e = w0 if locked else max(w_pred, 1.0)
+    u_eff, t_e, fuel = engine_operate(p.engine, pedal, w_e)
+    t_acc = accessory_torque(p.engine, w_e)
+    if p.has_tc:
+        t_imp, t_tur, sr = tc_torques(p.tc, w_e, w_in)
+    else:
+        t_imp = t_tur = 0.0
+        sr = w_in / max(w_e, 1e-6)
+    t_in = t_e - t_acc if locked else t_tur + t_slip
+    j = j_e + j_in if locked else j_in
+
+    # 4. vehicle: driveline equation, power-flow direction resolved after
+    eta_tx = unit_efficiency(p.unit, var, gear, w_in, t_in)
+    eta = eta_tx * eta_fd
+    aero, rolling, grade = road_forces(veh, v, road)
+    m_eff = effective_mass(veh, s.mass_kg)
+    f_res = aero + rolling + grade + f_b
+    a = 0.0
+    t_x = 0.0
+    drive = False
+    coast = False
+    for mode in range(3):  # drive (eta), coast (1 / eta), neither (1)
+        k_eta = eta if mode == 0 else (1.0 / eta if mode == 1 else 1.0)
+        a = (k_eta * big_r * t_in / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
+            m_eff + k_eta * j * big_r**2 / r_w**2)
+        t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
+        if mode == 0 and t_x >= 0.0:
+            drive = True
+            break
+        if mode == 1 and t_x <= 0.0:
+            coast = True
+            break
+    if v <= 0.0 and a < 0.0:  # brakes / hill holder: no rolling back
+        a = 0.0
+        t_x = t_in - j * big_r_dot * v / r_w
+    v_new = max(v + a * dt, 0.0)
+    v_mid = 0.5 * (v + v_new)
+    w_in_new = r_tx_new * i_fd * v_new / r_w
+
+    # 5. engine speed and coupling state
+    w_slip = max(w0 + dt * (t_e - t_acc - t_imp - t_slip) / j_e, 1.0)
+    closes = (not locked) and cap > 0.0 and (w_slip - w_in_new) * (w0 - w_in) <= 0.0
+    opens = locked and abs(t_e - t_acc - t_imp - j_e * (w_in_new - w_in) / dt) > cap
+    new_locked = (not opens) if locked else closes
+    w_e_new = w_in_new if (locked or closes) else w_slip
+
+    # 6. energy audit at mid-step speeds
+    w_e_mid = 0.5 * (w0 + (w_in_new if locked else w_slip))
+    w_in_mid = 0.5 * (w_in + w_in_new)
+    p_x = t_x * w_in_mid
+    if drive:
+        p_w = eta * p_x
+        tx_loss = (1.0 - eta_tx) * p_x
+        fd_loss = eta_tx * (1.0 - eta_fd) * p_x
+        k_w = eta
+    elif coast:
+        p_w = p_x / eta
+        tx_loss = -p_w * eta_fd * (1.0 - eta_tx)
+        fd_loss = -p_w * (1.0 - eta_fd)
+        k_w = 1.0 / eta
+    else:
+        p_w = p_x
+        tx_loss = 0.0
+        fd_loss = 0.0
+        k_w = 1.0
+    p_engine = t_e * w_e_mid
+    led.engine += p_engine * dt
+    led.accessories += t_acc * w_e_mid * dt
+    led.torque_converter += ((t_imp * w_e_mid - t_tur * w_in_mid) if not locked else 0.0) * dt
+    jump = 0.5 * j_e * (w_slip**2 - w_in_new**2) if closes else 0.0
+    led.clutch += ((t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) + jump / dt) * dt
+    led.transmission += tx_loss * dt
+    led.final_drive += fd_loss * dt
+    led.brakes += f_b * v_mid * dt
+    led.aero += aero * v_mid * dt
+    led.rolling += rolling * v_mid * dt
+    led.grade += grade * v_mid * dt
+    led.wheel_drive += max(p_w, 0.0) * dt
+    led.engine_drive += max(p_engine - t_acc * w_e_mid, 0.0) * dt
+
+    s.t_s = s.t_s + dt
+    s.v_mps = v_new
+    s.x_m = s.x_m + v_mid * dt
+    s.engine_speed_radps = w_e_new
+    s.variator_ratio = var_new
+    s.gear = gear
+    s.locked = new_locked
+    s.dwell_s = dwell
+    s.fuel_g = s.fuel_g + fuel * dt
+    o.engine_torque_nm = t_e
+    o.effective_throttle_frac = u_eff
+    o.fuel_rate_gps = fuel
+    o.accel_mps2 = a
+    o.speed_ratio = 1.0 if locked else sr
+    o.input_speed_radps = w_in
+    o.wheel_power_w = p_w
+    o.wheel_force_n = k_w * big_r * t_x / r_w
+    o.transmission_input_power_w = p_x
+    o.ratio_rate_ps = rate
+
+
+@njit(**JIT_NO_NRT)
+def step_batch(tab: NDArray[np.void], state: NDArray[np.void], ledger: NDArray[np.void], out: NDArray[np.void],
+               pedal: Array, brake: Array, rate: Array, gear_cmd: IntArray, lock: BoolArray, dt: float) -> None:
+    """:func:`step_slot` for every car of the state records."""
+    p = tab[0]
+    for i in range(pedal.size):
+        s = state[i]
+        road = road_of(s.mass_kg, s.grade_pct, s.wind_mps, s.drag_coeff)
+        step_slot(p, s, ledger[i], out[i], StepCommand(pedal[i], brake[i], rate[i], gear_cmd[i], lock[i]), road, dt)
+
+
+_coupling_capacity = numpy_face(coupling_capacity, (_F, _F, _F, _B, _B))
+
+
+# ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
-class Powertrain:
-    """Compiled powertrain: parameters plus loaded component models."""
+class Powertrain(Tabled):
+    """A driveline: parameters plus its component models."""
 
     params: PowertrainParams
     transmission: str
@@ -211,82 +440,50 @@ class Powertrain:
         r_tx = self.unit.overall_ratio(state.variator_ratio, state.gear)
         return r_tx * self.params.vehicle.final_drive_ratio
 
+    @cached_property
+    def table(self) -> PowertrainTab:
+        """Every table and parameter of the powertrain as the compiled step reads them."""
+        return PowertrainTab(
+            engine=self.engine.table, tc=self.tc.table if self.tc is not None else inert_tc_table(),
+            unit=unit_table(self.unit), vehicle=vehicle_tab(self.params.vehicle),
+            clutch=launch_clutch_table(self.params.cvpst, self.engine.peak_wot_torque_nm), has_tc=self.tc is not None,
+            engine_side_inertia_kgm2=self.engine_side_inertia_kgm2, input_side_inertia_kgm2=self.input_side_inertia_kgm2)
+
     # ------------------------------------------------------------------ state
     def initial_state(self, n: int, *, v_mps: float | Array = 0.0,
                       mass_kg: Array | None = None, grade_pct: Array | None = None,
                       wind_mps: Array | None = None, drag_coeff: Array | None = None) -> DrivelineState:
-        """Rest (or rolling at ``v_mps``) with the ratio at its low limit and the engine idling."""
+        """Rest (or rolling at ``v_mps``) with the ratio at its low limit and the engine idling;
+        the car's mass, grade, wind and drag coefficient default to the vehicle's."""
         vp = self.params.vehicle
+        state = DrivelineState(np.zeros(n, dtype=STATE_DTYPE))
         gear = np.zeros(n, dtype=np.int64)
-        _, hi = self.unit.variator_limits(gear)
-        zeros = np.zeros(n)
-        v = np.broadcast_to(np.asarray(v_mps, dtype=np.float64), (n,)).copy()
-        state = DrivelineState(
-            t_s=zeros.copy(), v_mps=v, x_m=zeros.copy(),
-            engine_speed_radps=np.full(n, self.engine.idle_speed_radps),
-            variator_ratio=hi.copy(), gear=gear, locked=np.zeros(n, dtype=bool),
-            dwell_s=np.full(n, 1e9), fuel_g=zeros.copy(),
-            mass_kg=_per_slot(mass_kg, vp.mass_kg, n), grade_pct=_per_slot(grade_pct, vp.grade_pct, n),
-            wind_mps=_per_slot(wind_mps, vp.wind_mps, n), drag_coeff=_per_slot(drag_coeff, vp.drag_coeff, n),
-            energy_j={k: zeros.copy() for k in _ENERGY_TERMS},
-        )
-        w_in = self.overall_ratio(state) * v / vp.wheel_radius_m
+        state.variator_ratio = self.unit.variator_limits(gear)[1]
+        state.v_mps = v_mps
+        state.engine_speed_radps = self.engine.idle_speed_radps
+        state.dwell_s = 1e9
+        state.mass_kg = vp.mass_kg if mass_kg is None else mass_kg
+        state.grade_pct = vp.grade_pct if grade_pct is None else grade_pct
+        state.wind_mps = vp.wind_mps if wind_mps is None else wind_mps
+        state.drag_coeff = vp.drag_coeff if drag_coeff is None else drag_coeff
+        w_in = self.overall_ratio(state) * state.v_mps / vp.wheel_radius_m
         state.engine_speed_radps = np.maximum(state.engine_speed_radps, w_in)
         return state
-
-    @cached_property
-    def tab(self) -> NDArray[np.void]:
-        """:attr:`table` as the record the compiled kernels read."""
-        return K.as_record(self.table)
-
-    @cached_property
-    def table(self) -> K.PtTab:
-        """Every table and parameter of the powertrain as the compiled step reads them."""
-        tc = self.tc.table if self.tc is not None else K.TcTab(
-            sr=np.array([0.0, 1.0]), cap=np.zeros(2), tr=np.ones(2), cap_slope=np.zeros(1), tr_slope=np.zeros(1),
-            sr_c=np.array([1.0, 2.0]), cap_c=np.zeros(2), tr_coast=1.0)
-        tcp, cp = self.params.torque_converter, self.params.cvpst
-        lockup = {"never": K.LOCK_NEVER, "schedule": K.LOCK_SCHEDULE, "agent": K.LOCK_AGENT}[self.lockup_mode]
-        return K.PtTab(
-            e=self.engine.table, tc=tc, u=self.unit.table, v=vehicle_tab(self.params.vehicle),
-            has_tc=self.tc is not None, lockup=lockup, lk_sr=tcp.lockup_speed_ratio, lk_vmin=tcp.lockup_min_speed_mps,
-            lk_cap=tcp.lockup_capacity_nm, cl_engage=cp.clutch_engage_speed_radps,
-            cl_release=cp.clutch_release_speed_radps, cl_full_idle=cp.clutch_full_speed_idle_radps,
-            cl_full_wot=cp.clutch_full_speed_wot_radps, cl_factor=cp.clutch_capacity_factor,
-            peak_torque=self.engine.peak_wot_torque_nm, j_e=self.engine_side_inertia_kgm2,
-            j_in=self.input_side_inertia_kgm2, span_lo=float(self.unit.overall_ratio_span[0]),
-            span_hi=float(self.unit.overall_ratio_span[1]))
 
     # ------------------------------------------------------------------ coupling
     def coupling_capacity_nm(self, pedal: Array, w_e: Array, w_in: Array, locked: BoolArray,
                              lock: BoolArray) -> Array:
-        """Torque capacity of the coupling's friction clutch.
-
-        CVPST launch clutch (automatic engagement; an assumption, the thesis gives no model):
-        while launching, ``c = k T_peak x^2`` with
-        ``x = max(clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1), clip(w_in / w_close(u), 0, 1))``
-        with ``w_full(u) = w_full_idle + u (w_full_wot - w_full_idle)`` and
-        ``w_close(u) = w_engage + u^2 (w_full_wot - w_engage)`` (the second term only while the
-        pedal is pressed): a harder launch lets the engine rev higher before the clutch bites,
-        and the clutch closes as the input shaft comes up to a closing speed that rises with
-        the pedal (light launches lock early for economy, full-pedal launches keep the engine
-        near its power peak), as production launch control does. Once
-        engaged the clutch is held at full capacity ``k T_peak`` while the input shaft turns
-        faster than ``clutch_release_speed``; below it the launch schedule applies again and
-        the clutch opens as the engine nears idle.
-        Torque-converter lock-up clutch: its capacity when commanded, 0 otherwise.
-        """
-        shape, args = K.flat_args(pedal, w_e, w_in, locked, lock,
-                                  dtypes=(np.float64, np.float64, np.float64, np.bool_, np.bool_))
-        return K.coupling_capacity_map(self.tab, *args).reshape(shape)
+        """Torque capacity of the coupling's friction clutch: the CVPST's launch clutch
+        (launch_clutch.py) or the converter's lock-up clutch (torque_converter.py)."""
+        return _coupling_capacity(self.tab, pedal, w_e, w_in, locked, lock)
 
     # ------------------------------------------------------------------ step
     def step(self, s: DrivelineState, inp: StepInputs, dt: float) -> tuple[DrivelineState, StepOutputs]:
         """Advance every slot by ``dt`` seconds. Pure: returns a new state.
 
-        The equations (module doc) are compiled in :func:`envs.physics.kernels.step_slot`.
-        Lock-up modes (``lockup``): never; schedule (speed ratio and vehicle speed, 20 % speed
-        hysteresis); agent (``inp.lock_cmd``).
+        The equations (module doc) are compiled in :func:`step_slot`. Lock-up modes
+        (``lockup``): never; schedule (speed ratio and vehicle speed, 20 % speed hysteresis);
+        agent (``inp.lock_cmd``).
 
         Args:
             s: state, fields of shape (n,).
@@ -295,22 +492,20 @@ class Powertrain:
         """
         n = s.n
         new = s.copy()
-        en = np.stack([new.energy_j[k] for k in _ENERGY_TERMS])
-        out = np.zeros((len(K.OUTPUT_FIELDS), n))
+        out = StepOutputs.zeros(n)
         gear_cmd = np.full(n, -1, dtype=np.int64) if inp.gear_cmd is None else np.asarray(inp.gear_cmd, np.int64)
         lock = np.zeros(n, dtype=bool) if inp.lock_cmd is None else np.asarray(inp.lock_cmd, dtype=bool)
-        K.step_batch(self.tab, new.arrays(), en, out, _f64(inp.pedal_frac, n), _f64(inp.brake_force_n, n),
-                     _f64(inp.ratio_rate_ps, n), np.broadcast_to(gear_cmd, (n,)).copy(),
-                     np.broadcast_to(lock, (n,)).copy(), float(dt))
-        new.energy_j = {k: en[i] for i, k in enumerate(_ENERGY_TERMS)}
-        return new, StepOutputs(*out)
+        step_batch(self.tab, new.data, new.ledger.data, out.data, as_f64(inp.pedal_frac, n),
+                   as_f64(inp.brake_force_n, n), as_f64(inp.ratio_rate_ps, n), np.broadcast_to(gear_cmd, (n,)).copy(),
+                   np.broadcast_to(lock, (n,)).copy(), float(dt))
+        return new, out
 
     # ------------------------------------------------------------------ audit
     def kinetic_energy_j(self, s: DrivelineState) -> Array:
         """Vehicle (with M_eff), input-shaft and engine-side rotational kinetic energy."""
         vp = self.params.vehicle
         w_in = self.overall_ratio(s) * s.v_mps / vp.wheel_radius_m
-        return (0.5 * vp.rotating_mass_factor * s.mass_kg * s.v_mps**2
+        return (0.5 * effective_mass_kg(vp, s.mass_kg) * s.v_mps**2
                 + 0.5 * self.input_side_inertia_kgm2 * w_in**2
                 + 0.5 * self.engine_side_inertia_kgm2 * s.engine_speed_radps**2)
 
@@ -324,8 +519,11 @@ def energy_balance(pt: Powertrain, start: DrivelineState, end: DrivelineState) -
         (engine work - losses - delta kinetic energy; grade and road work are among the
         losses), each shape (n,).
     """
-    d = {k: end.energy_j[k] - start.energy_j[k] for k in end.energy_j}
+    d = {k: end.energy_j[k] - start.energy_j[k] for k in ENERGY_TERMS}
     losses = np.sum([d[k] for k in LOSS_TERMS], axis=0)
     dke = pt.kinetic_energy_j(end) - pt.kinetic_energy_j(start)
     return {"engine_work_j": d["engine"], "losses_j": losses, "delta_kinetic_j": dke,
             "residual_j": d["engine"] - losses - dke}
+
+
+drop_stale_caches(globals())

@@ -21,7 +21,9 @@ Model and data policy (each choice the data did not settle is listed):
 * **Idle governor**: proportional throttle below idle speed,
   ``u_gov = clip(k_gov * (w_idle - w), 0, 1)``; effective throttle ``max(u_pedal, u_gov)``.
 * **Rev limiter** at the map's top speed: throttle fades linearly to zero over the last
-  ``rev_limiter_band_frac`` of the speed range (soft limiter).
+  ``rev_limiter_band_frac`` of the speed range (soft limiter). The controllers and the
+  protection layer ask for at most :attr:`EngineModel.protected_max_speed_radps`, one band
+  width below the band.
 * **Accessories**: ``T_acc = a0 + a1 * w`` (SPEC 1.2).
 
 The operating lines (economy and performance OOL) are computed here from the same functions,
@@ -32,20 +34,169 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from . import kernels as K
 from .data import engine_data
+from .jit import JIT, drop_stale_caches
+from .lookup import clampf, interp1, interp2_at, interp_sloped, is_uniform, segment, slopes
 from .params import EngineParams
+from .tables import as_record, numpy_face
 
 Array = NDArray[np.float64]
+_F = np.float64
 
 
+class EngineTab(NamedTuple):
+    """The map and :class:`~cvtgym.envs.physics.params.EngineParams` as the kernels read them.
+    ``*_slopes`` are the per-piece slopes of a curve on the speed grid (:func:`slopes`), which
+    :func:`interp_sloped` reads instead of dividing at every lookup."""
+
+    speed_grid_radps: Array
+    speed_grid_uniform: bool
+    torque_grid_nm: Array
+    torque_grid_uniform: bool
+    fuel_map_gps: Array  # (speed, torque)
+    fuel_at_min_torque_gps: Array  # the map at its lowest torque, per grid speed
+    willans_slope_gpspnm: Array  # d(fuel)/d(torque) of the Willans line, per grid speed
+    wot_torque_nm: Array
+    ct_torque_nm: Array
+    fuel_at_min_torque_slopes: Array
+    willans_slope_slopes: Array
+    wot_torque_slopes: Array
+    ct_torque_slopes: Array
+    max_speed_radps: float  # rev limit: the map's top speed
+    idle_speed_radps: float
+    idle_governor_gain_per_radps: float
+    rev_limiter_band_frac: float
+    fuel_cutoff_speed_radps: float
+    accessory_torque_nm: float
+    accessory_torque_slope_nmpradps: float
+
+
+class LinesTab(NamedTuple):
+    """The operating lines derived from the map (:class:`EngineModel` computes them)."""
+
+    econ_power_w: Array  # economy OOL: engine power ...
+    econ_speed_radps: Array  # ... and its least-fuel speed
+    max_power_throttle_frac: Array  # performance OOL: throttle ...
+    max_power_speed_radps: Array  # ... and its speed of maximum power
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
+    """(closed-throttle, full-load) torque at ``w``, read off their common speed grid with one
+    search (:func:`ct_torque` and :func:`wot_torque` are its halves)."""
+    sg = e.speed_grid_radps
+    k = segment(w, sg)
+    return (interp_sloped(k, w, sg, e.ct_torque_nm, e.ct_torque_slopes),
+            interp_sloped(k, w, sg, e.wot_torque_nm, e.wot_torque_slopes))
+
+
+@njit(**JIT)
+def wot_torque(e: EngineTab, w: float) -> float:
+    return torque_curves(e, w)[1]
+
+
+@njit(**JIT)
+def ct_torque(e: EngineTab, w: float) -> float:
+    return torque_curves(e, w)[0]
+
+
+@njit(**JIT)
+def accessory_torque(e: EngineTab, w: float) -> float:
+    """``T_acc = a0 + a1 w``, zero when the engine stands still."""
+    return e.accessory_torque_nm + e.accessory_torque_slope_nmpradps * w if w > 0.0 else 0.0
+
+
+@njit(**JIT)
+def effective_throttle(e: EngineTab, u_pedal: float, w: float) -> float:
+    """Throttle after the idle governor and the soft rev limiter, in [0, 1]."""
+    u_gov = clampf(e.idle_governor_gain_per_radps * (e.idle_speed_radps - w), 0.0, 1.0)
+    u = max(clampf(u_pedal, 0.0, 1.0), u_gov)
+    band = e.rev_limiter_band_frac * e.max_speed_radps
+    return u * clampf((e.max_speed_radps - w) / band, 0.0, 1.0)
+
+
+@njit(**JIT)
+def engine_torque(e: EngineTab, u: float, w: float) -> float:
+    """Brake torque at effective throttle ``u`` (SPEC 1.2 throttle model)."""
+    t_ct, t_wot = torque_curves(e, w)
+    return t_ct + u * (t_wot - t_ct)
+
+
+@njit(**JIT)
+def throttle_for_torque(e: EngineTab, t: float, w: float) -> float:
+    """Inverse of :func:`engine_torque`, clipped to [0, 1]."""
+    t_ct, t_wot = torque_curves(e, w)
+    return clampf((t - t_ct) / (t_wot - t_ct), 0.0, 1.0)
+
+
+@njit(**JIT)
+def fuel_rate(e: EngineTab, w: float, t: float) -> float:
+    """Fuel rate without cut-off: map, Willans line below it, constant BSFC below its speeds."""
+    sg, tg = e.speed_grid_radps, e.torque_grid_nm
+    w_c = clampf(w, sg[0], sg[sg.size - 1])
+    if t < tg[0]:
+        k = segment(w_c, sg)
+        fuel = (interp_sloped(k, w_c, sg, e.fuel_at_min_torque_gps, e.fuel_at_min_torque_slopes)
+                + interp_sloped(k, w_c, sg, e.willans_slope_gpspnm, e.willans_slope_slopes) * (t - tg[0]))
+    else:
+        fuel = interp2_at(w_c, t, sg, e.speed_grid_uniform, tg, e.torque_grid_uniform, e.fuel_map_gps)
+    if w < sg[0]:
+        fuel = fuel * (max(w, 0.0) / sg[0])
+    return max(fuel, 0.0)
+
+
+@njit(**JIT)
+def brake_torque(e: EngineTab, u_pedal: float, w: float) -> float:
+    """Brake torque at pedal ``u_pedal`` after governor and limiter."""
+    return engine_torque(e, effective_throttle(e, u_pedal, w), w)
+
+
+@njit(**JIT)
+def engine_operate(e: EngineTab, u_pedal: float, w: float) -> tuple[float, float, float]:
+    """(effective throttle, brake torque, fuel rate with overrun cut-off)."""
+    u = effective_throttle(e, u_pedal, w)
+    t = engine_torque(e, u, w)
+    cut = (u_pedal <= 0.0) and (u <= 0.0) and (w > e.fuel_cutoff_speed_radps)
+    fuel = 0.0 if (cut or w <= 0.0) else fuel_rate(e, w, t)
+    return u, t, fuel
+
+
+@njit(**JIT)
+def economy_speed(lines: LinesTab, power_w: float) -> float:
+    """Engine speed on the economy OOL for an engine power (ends held)."""
+    return interp1(power_w, lines.econ_power_w, lines.econ_speed_radps)
+
+
+@njit(**JIT)
+def max_power_speed(lines: LinesTab, u: float) -> float:
+    """Performance OOL: speed of maximum power at throttle ``u``."""
+    return interp1(u, lines.max_power_throttle_frac, lines.max_power_speed_radps)
+
+
+_wot = numpy_face(wot_torque, (_F,))
+_ct = numpy_face(ct_torque, (_F,))
+_acc = numpy_face(accessory_torque, (_F,))
+_throttle = numpy_face(effective_throttle, (_F, _F))
+_torque = numpy_face(engine_torque, (_F, _F))
+_inverse = numpy_face(throttle_for_torque, (_F, _F))
+_fuel = numpy_face(fuel_rate, (_F, _F))
+_brake = numpy_face(brake_torque, (_F, _F))
+_operate = numpy_face(engine_operate, (_F, _F), (_F, _F, _F))
+_economy = numpy_face(economy_speed, (_F,))
+_max_power = numpy_face(max_power_speed, (_F,))
+
+
+# ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
 class EngineModel:
-    """Engine map plus parameters; every method takes and returns arrays of shape (n,)."""
+    """Engine map plus parameters; every method takes and returns arrays of any shape."""
 
     params: EngineParams
 
@@ -88,93 +239,107 @@ class EngineModel:
         return float(self.speed_grid_radps[-1])
 
     @property
+    def protected_max_speed_radps(self) -> float:
+        """The highest engine speed a controller may ask for: one limiter band width below
+        where the soft limiter starts (a ratio servo's overshoot must not reach the limiter).
+        The performance OOL searches below it, the protection layer shifts up above it, and the
+        DP treats faster intervals as infeasible."""
+        return self.max_speed_radps * (1.0 - 2.0 * self.params.rev_limiter_band_frac)
+
+    @property
     def idle_speed_radps(self) -> float:
         return float(self.params.idle_speed_radps)
-
-    @cached_property
-    def tab(self) -> NDArray[np.void]:
-        """:attr:`table` as the record the compiled kernels read."""
-        return K.as_record(self.table)
-
-    @cached_property
-    def table(self) -> K.EngineTab:
-        """The map and parameters as the compiled kernels read them."""
-        p, d = self.params, self._d
-        sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
-        fm0, willans = np.ascontiguousarray(fm[:, 0]), self._willans_slope_gpspnm
-        wot, ct = np.asarray(d["wot_torque_nm"], dtype=np.float64), np.asarray(d["ct_torque_nm"], dtype=np.float64)
-        return K.EngineTab(
-            sg=sg, sg_uniform=K.is_uniform(sg), tg=tg, tg_uniform=K.is_uniform(tg), fm=np.ascontiguousarray(fm),
-            fm0=fm0, willans=willans, wot=wot, ct=ct, fm0_slope=K.slopes(sg, fm0),
-            willans_slope=K.slopes(sg, willans), wot_slope=K.slopes(sg, wot), ct_slope=K.slopes(sg, ct),
-            idle=float(p.idle_speed_radps), gov_gain=float(p.idle_governor_gain_per_radps),
-            max_speed=self.max_speed_radps, limiter_band=float(p.rev_limiter_band_frac) * self.max_speed_radps,
-            cutoff=float(p.fuel_cutoff_speed_radps), acc0=float(p.accessory_torque_nm),
-            acc1=float(p.accessory_torque_slope_nmpradps))
-
-    @cached_property
-    def lines(self) -> NDArray[np.void]:
-        """The economy line and the maximum-power table as the record the compiled controllers read."""
-        line = self.economy_line
-        us, best = self._max_power_table
-        return K.as_record(K.LinesTab(econ_power=line["power_w"], econ_speed=line["speed_radps"], mp_throttle=us,
-                                      mp_speed=best))
-
-    def wot_torque_nm(self, w_radps: Array) -> Array:
-        """Wide-open-throttle torque, shape of ``w_radps``."""
-        return K.vmap(K.wot_torque, self.tab, w_radps)
-
-    def ct_torque_nm(self, w_radps: Array) -> Array:
-        """Closed-throttle (motoring, negative) torque."""
-        return K.vmap(K.ct_torque, self.tab, w_radps)
 
     @cached_property
     def peak_wot_torque_nm(self) -> float:
         return float(np.max(self._d["wot_torque_nm"]))
 
+    @cached_property
+    def table(self) -> EngineTab:
+        """The map and parameters as the compiled kernels read them."""
+        p, d = self.params, self._d
+        sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
+        fm0, willans = np.ascontiguousarray(fm[:, 0]), self._willans_slope_gpspnm
+        wot, ct = np.asarray(d["wot_torque_nm"], dtype=np.float64), np.asarray(d["ct_torque_nm"], dtype=np.float64)
+        return EngineTab(
+            speed_grid_radps=sg, speed_grid_uniform=is_uniform(sg), torque_grid_nm=tg,
+            torque_grid_uniform=is_uniform(tg), fuel_map_gps=np.ascontiguousarray(fm), fuel_at_min_torque_gps=fm0,
+            willans_slope_gpspnm=willans, wot_torque_nm=wot, ct_torque_nm=ct, fuel_at_min_torque_slopes=slopes(sg, fm0),
+            willans_slope_slopes=slopes(sg, willans), wot_torque_slopes=slopes(sg, wot),
+            ct_torque_slopes=slopes(sg, ct), max_speed_radps=self.max_speed_radps,
+            idle_speed_radps=float(p.idle_speed_radps), idle_governor_gain_per_radps=float(p.idle_governor_gain_per_radps),
+            rev_limiter_band_frac=float(p.rev_limiter_band_frac), fuel_cutoff_speed_radps=float(p.fuel_cutoff_speed_radps),
+            accessory_torque_nm=float(p.accessory_torque_nm),
+            accessory_torque_slope_nmpradps=float(p.accessory_torque_slope_nmpradps))
+
+    @cached_property
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return as_record(self.table)
+
+    @cached_property
+    def lines_table(self) -> LinesTab:
+        """The economy line and the maximum-power table as the compiled controllers read them."""
+        line = self.economy_line
+        us, best = self._max_power_table
+        return LinesTab(econ_power_w=line["power_w"], econ_speed_radps=line["speed_radps"],
+                        max_power_throttle_frac=us, max_power_speed_radps=best)
+
+    @cached_property
+    def lines(self) -> NDArray[np.void]:
+        """:attr:`lines_table` as a record."""
+        return as_record(self.lines_table)
+
+    def wot_torque_nm(self, w_radps: Array) -> Array:
+        """Wide-open-throttle torque, shape of ``w_radps``."""
+        return _wot(self.tab, w_radps)
+
+    def ct_torque_nm(self, w_radps: Array) -> Array:
+        """Closed-throttle (motoring, negative) torque."""
+        return _ct(self.tab, w_radps)
+
     def accessory_torque_nm(self, w_radps: Array) -> Array:
         """``T_acc = a0 + a1 * w`` (SPEC 1.2), zero when the engine stands still."""
-        return K.vmap(K.accessory_torque, self.tab, w_radps)
+        return _acc(self.tab, w_radps)
 
     def effective_throttle(self, u_pedal: Array, w_radps: Array) -> Array:
         """Throttle after the idle governor and the soft rev limiter, in [0, 1]."""
-        return K.vmap(K.effective_throttle, self.tab, u_pedal, w_radps)
+        return _throttle(self.tab, u_pedal, w_radps)
 
     def torque_nm(self, u: Array, w_radps: Array) -> Array:
         """Brake torque at effective throttle ``u`` (SPEC 1.2 throttle model)."""
-        return K.vmap(K.engine_torque, self.tab, u, w_radps)
+        return _torque(self.tab, u, w_radps)
 
     def throttle_for_torque(self, t_nm: Array, w_radps: Array) -> Array:
         """Inverse of :meth:`torque_nm`, clipped to [0, 1]."""
-        return K.vmap(K.throttle_for_torque, self.tab, t_nm, w_radps)
+        return _inverse(self.tab, t_nm, w_radps)
+
+    def fuel_rate_gps(self, w_radps: Array, t_nm: Array) -> Array:
+        """Fuel mass flow at brake torque ``t_nm`` without cut-off logic (see module doc)."""
+        return _fuel(self.tab, w_radps, t_nm)
+
+    def brake_torque_nm(self, u_pedal: Array, w_radps: Array) -> Array:
+        """Brake torque at pedal ``u_pedal`` after governor and limiter (no fuel computed)."""
+        return _brake(self.tab, u_pedal, w_radps)
+
+    def operate(self, u_pedal: Array, w_radps: Array) -> tuple[Array, Array, Array]:
+        """Engine at pedal ``u_pedal`` and speed ``w``.
+
+        Returns:
+            (effective throttle, brake torque N*m, fuel rate g/s), each of the broadcast shape.
+        """
+        return _operate(self.tab, u_pedal, w_radps)  # type: ignore[no-any-return]
 
     @cached_property
     def _willans_slope_gpspnm(self) -> Array:
         """Least-squares d(fuel)/d(torque) per grid speed over map points inside WOT."""
         tg, fm = self.torque_grid_nm, self.fuel_map_gps
         wot = self._d["wot_torque_nm"]
-        slopes = []
+        out = []
         for i in range(fm.shape[0]):
             inside = tg <= max(wot[i], tg[1])
-            slopes.append(np.polyfit(tg[inside], fm[i, inside], 1)[0])
-        return np.asarray(slopes, dtype=np.float64)
-
-    def fuel_rate_gps(self, w_radps: Array, t_nm: Array) -> Array:
-        """Fuel mass flow at brake torque ``t_nm`` without cut-off logic (see module doc)."""
-        return K.vmap(K.fuel_rate, self.tab, w_radps, t_nm)
-
-    def brake_torque_nm(self, u_pedal: Array, w_radps: Array) -> Array:
-        """Brake torque at pedal ``u_pedal`` after governor and limiter (no fuel computed)."""
-        return K.vmap(K.brake_torque, self.tab, u_pedal, w_radps)
-
-    def operate(self, u_pedal: Array, w_radps: Array) -> tuple[Array, Array, Array]:
-        """Engine at pedal ``u_pedal`` and speed ``w``.
-
-        Returns:
-            (effective throttle, brake torque N*m, fuel rate g/s), each shape (n,).
-        """
-        shape, (u, w) = K.flat_args(u_pedal, w_radps, dtypes=(np.float64, np.float64))
-        return tuple(a.reshape(shape) for a in K.engine_operate_map(self.tab, u, w))  # type: ignore[return-value]
+            out.append(np.polyfit(tg[inside], fm[i, inside], 1)[0])
+        return np.asarray(out, dtype=np.float64)
 
     # ------------------------------------------------------------------ operating lines
     @cached_property
@@ -211,7 +376,7 @@ class EngineModel:
 
     def economy_speed_radps(self, power_w: Array) -> Array:
         """Engine speed on the economy OOL for the given power (clamped to the line's ends)."""
-        return K.vmap(K.economy_speed, self.lines, power_w)
+        return _economy(self.lines, power_w)
 
     def min_fuel_rate_gps(self, power_w: Array) -> Array:
         """Least fuel rate that delivers ``power_w`` (the ideal car's engine); 0 for P <= 0."""
@@ -224,20 +389,21 @@ class EngineModel:
 
     @cached_property
     def _max_power_table(self) -> tuple[Array, Array]:
-        """Speed of maximum power per throttle, searched below the rev-limiter band with one
-        more band-width of margin (a ratio servo's overshoot must not reach the limiter)."""
-        top = self.max_speed_radps * (1.0 - 2.0 * self.params.rev_limiter_band_frac)
-        w = np.linspace(self._fine_speed_radps[0], top, 400)
+        """Speed of maximum power per throttle, searched up to :attr:`protected_max_speed_radps`."""
+        w = np.linspace(self._fine_speed_radps[0], self.protected_max_speed_radps, 400)
         us = np.linspace(0.0, 1.0, 21)
         best = np.array([w[np.argmax(w * self.torque_nm(np.full_like(w, ui), w))] for ui in us])
         return us, best
 
     def max_power_speed_radps(self, u: Array) -> Array:
         """Performance OOL: for throttle ``u``, the speed of maximum power (below the limiter)."""
-        return K.vmap(K.max_power_speed, self.lines, u)
+        return _max_power(self.lines, u)
 
     def bsfc_g_per_kwh(self, w_radps: Array, t_nm: Array) -> Array:
         """Brake-specific fuel consumption for plots (inf where T <= 0)."""
         p = np.asarray(w_radps) * np.asarray(t_nm)
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p > 0, self.fuel_rate_gps(w_radps, t_nm) / p * 3.6e6, np.inf)
+
+
+drop_stale_caches(globals())

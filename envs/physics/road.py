@@ -1,21 +1,112 @@
-"""Road load (SPEC 1.1): aerodynamic drag, rolling resistance and grade, all arrays (n,)."""
+"""Vehicle body and road load (SPEC 1.1): effective mass, aerodynamic drag, rolling resistance
+and grade.
+
+* effective mass ``M_eff = k_rot m`` with ``k_rot = rotating_mass_factor`` (1.034: wheels,
+  driveline and CVT secondary inertia, SPEC 1.1); the engine-side inertia is reflected through
+  the ratio by the driveline equation (driveline.py);
+* aero ``F_D = 0.5 rho C_D A_f V_r |V_r|`` with ``V_r = V + V_wind`` (headwind positive);
+* rolling ``R_r = f_r W cos(theta)``, ``f_r = a + b V``; zero at standstill (no creep force);
+* grade ``R_G = W sin(theta)``, ``theta = atan(G / 100)`` (the exact angle, not the thesis'
+  small-angle ``W G / 100``).
+
+Mass, grade, headwind and drag coefficient are per car (domain randomisation): they live in the
+driveline state, and :func:`road_of` turns them into a :class:`Road` once per control period.
+"""
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from . import kernels as K
+from .jit import JIT, drop_stale_caches
 from .params import VehicleParams
+from .tables import as_record, numpy_face
+from .units import GRAVITY_MPS2
 
 Array = NDArray[np.float64]
+_F = np.float64
 
 
-def effective_mass_kg(p: VehicleParams) -> float:
-    """``M_eff = 1.034 m`` (SPEC 1.1): wheels, driveline and CVT secondary inertia."""
-    return p.rotating_mass_factor * p.mass_kg
+class VehicleTab(NamedTuple):
+    """:class:`~cvtgym.envs.physics.params.VehicleParams` as the kernels read them (the per-car
+    fields, mass, grade, wind and drag coefficient, come from the state)."""
+
+    wheel_radius_m: float
+    final_drive_ratio: float
+    final_drive_eff: float
+    rotating_mass_factor: float
+    air_density_kgpm3: float
+    frontal_area_m2: float
+    rolling_coeff_a: float
+    rolling_coeff_b_spm: float
+    brake_max_decel_mps2: float
+
+
+class Road(NamedTuple):
+    """One car's road over an episode (:func:`road_of`)."""
+
+    mass_kg: float
+    cos_grade: float
+    sin_grade: float
+    wind_mps: float
+    drag_coeff: float
+
+
+@lru_cache(maxsize=64)
+def vehicle_tab(p: VehicleParams) -> VehicleTab:
+    """The vehicle parameters as the compiled kernels read them."""
+    return VehicleTab(**{f: getattr(p, f) for f in VehicleTab._fields})
+
+
+@lru_cache(maxsize=64)
+def _vehicle_record(p: VehicleParams) -> NDArray[np.void]:
+    return as_record(vehicle_tab(p))
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def road_of(mass_kg: float, grade_pct: float, wind_mps: float, drag_coeff: float) -> Road:
+    """One car's :class:`Road` with ``theta = atan(G / 100)`` (fixed over an episode, so the
+    callers compute it once per period)."""
+    theta = np.arctan(grade_pct / 100.0)
+    return Road(mass_kg, np.cos(theta), np.sin(theta), wind_mps, drag_coeff)
+
+
+@njit(**JIT)
+def effective_mass(veh: VehicleTab, mass_kg: float) -> float:
+    """``M_eff = k_rot m`` (kg)."""
+    return veh.rotating_mass_factor * mass_kg
+
+
+@njit(**JIT)
+def road_forces(veh: VehicleTab, speed: float, road: Road) -> tuple[float, float, float]:
+    """(aero, rolling, grade) resisting forces (N) at ``speed`` (m/s) on ``road``."""
+    v_r = speed + road.wind_mps
+    aero = 0.5 * veh.air_density_kgpm3 * road.drag_coeff * veh.frontal_area_m2 * v_r * abs(v_r)
+    weight = road.mass_kg * GRAVITY_MPS2
+    rolling = (veh.rolling_coeff_a + veh.rolling_coeff_b_spm * speed) * weight * road.cos_grade if speed > 0.0 else 0.0
+    return aero, rolling, weight * road.sin_grade
+
+
+@njit(**JIT)
+def road_forces_at(veh: VehicleTab, speed: float, mass_kg: float, grade_pct: float, wind_mps: float,
+                   drag_coeff: float) -> tuple[float, float, float]:
+    """:func:`road_forces` of a car given by its per-car fields."""
+    return road_forces(veh, speed, road_of(mass_kg, grade_pct, wind_mps, drag_coeff))
+
+
+# ---------------------------------------------------------------------- numpy faces
+_road_forces = numpy_face(road_forces_at, (_F,) * 5, (_F,) * 3)
+_effective_mass = numpy_face(effective_mass, (_F,))
+
+
+def effective_mass_kg(p: VehicleParams, mass_kg: Array | float | None = None) -> Array:
+    """``M_eff`` (kg) of the test mass, or of per-car masses ``mass_kg`` (any shape)."""
+    return _effective_mass(_vehicle_record(p), p.mass_kg if mass_kg is None else mass_kg)
 
 
 def road_forces_n(
@@ -23,40 +114,21 @@ def road_forces_n(
     grade_pct: Array | float | None = None, wind_mps: Array | float | None = None,
     drag_coeff: Array | float | None = None,
 ) -> tuple[Array, Array, Array]:
-    """Resisting forces at vehicle speed ``v`` (positive oppose forward motion).
-
-    * aero ``F_D = 0.5 rho C_D A_f V_r |V_r|`` with ``V_r = V + V_wind`` (headwind positive);
-    * rolling ``R_r = f_r W cos(theta)``, ``f_r = a + b V``; zero at standstill (no creep force);
-    * grade ``R_G = W sin(atan(G / 100))`` (exact angle, not the thesis' small-angle form).
+    """Resisting forces at vehicle speed ``v`` (positive oppose forward motion; module doc).
 
     Args:
         v_mps: speed, shape (n,), >= 0.
         p: vehicle parameters (defaults for every override).
-        mass_kg, grade_pct, wind_mps, drag_coeff: per-slot values, shape (n,) or scalar
+        mass_kg, grade_pct, wind_mps, drag_coeff: per-car values, shape (n,) or scalar
             (domain randomisation); ``None`` takes the value from ``p``.
 
     Returns:
         (aero N, rolling N, grade N), each shape (n,).
     """
-    shape, args = K.flat_args(
-        v_mps, p.mass_kg if mass_kg is None else mass_kg, p.grade_pct if grade_pct is None else grade_pct,
-        p.wind_mps if wind_mps is None else wind_mps, p.drag_coeff if drag_coeff is None else drag_coeff,
-        dtypes=(np.float64,) * 5)
-    aero, rolling, grade = K.road_forces_map(_vehicle_record(p), *args)
-    return aero.reshape(shape), rolling.reshape(shape), grade.reshape(shape)
-
-
-@lru_cache(maxsize=64)
-def _vehicle_record(p: VehicleParams) -> NDArray[np.void]:
-    return K.as_record(vehicle_tab(p))
-
-
-@lru_cache(maxsize=64)
-def vehicle_tab(p: VehicleParams) -> K.VehTab:
-    """The vehicle parameters as the compiled kernels read them."""
-    return K.VehTab(r_w=p.wheel_radius_m, i_fd=p.final_drive_ratio, eta_fd=p.final_drive_eff,
-                    rot=p.rotating_mass_factor, rho=p.air_density_kgpm3, area=p.frontal_area_m2,
-                    roll_a=p.rolling_coeff_a, roll_b=p.rolling_coeff_b_spm, brake_decel=p.brake_max_decel_mps2)
+    return _road_forces(
+        _vehicle_record(p), v_mps, p.mass_kg if mass_kg is None else mass_kg,
+        p.grade_pct if grade_pct is None else grade_pct, p.wind_mps if wind_mps is None else wind_mps,
+        p.drag_coeff if drag_coeff is None else drag_coeff)
 
 
 def total_road_force_n(
@@ -68,3 +140,6 @@ def total_road_force_n(
     aero, rolling, grade = road_forces_n(v_mps, p, mass_kg=mass_kg, grade_pct=grade_pct,
                                          wind_mps=wind_mps, drag_coeff=drag_coeff)
     return aero + rolling + grade
+
+
+drop_stale_caches(globals())

@@ -15,16 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .control import (
-    DriverModel,
-    DriverParams,
-    RatioControlParams,
-    ool_economy_rate,
-    ool_performance_rate,
-    shift_map_gear,
-)
+from .automatic import shift_map_gear
 from .cycles import Cycle
 from .driveline import LOSS_TERMS, DrivelineState, Powertrain, StepInputs, StepOutputs, energy_balance
+from .driver import DriverModel, DriverParams
+from .ratio_control import RatioControlParams, ool_economy_rate, ool_performance_rate
 from .units import MPS_TO_KMH, litres_per_100km
 
 Array = NDArray[np.float64]
@@ -45,16 +40,20 @@ def check_controller(name: str, transmission: str) -> str:
     return name
 
 
-def controller_fn(name: str, params: RatioControlParams | None = None) -> RatioController:
-    """Ratio/gear command from (state, pedal, demanded wheel power, last outputs)."""
+def controller_fn(name: str, params: RatioControlParams | None = None,
+                  driver: DriverParams | None = None) -> RatioController:
+    """Ratio/gear command from (state, pedal, demanded wheel power, last outputs); the economy
+    OOL reads the driver's nominal efficiency."""
+    rc = params or RatioControlParams()
+    nominal_eff = (driver or DriverParams()).nominal_eff
 
     def economy(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
         acc = None if last is None else last.accel_mps2
-        return ool_economy_rate(pt, s, p_dem, params, acc), None
+        return ool_economy_rate(pt, s, p_dem, rc, nominal_eff, acc), None
 
     def performance(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
         acc = None if last is None else last.accel_mps2
-        return ool_performance_rate(pt, s, pedal, params, acc), None
+        return ool_performance_rate(pt, s, pedal, rc, acc), None
 
     def shift(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
         return np.zeros(s.n), shift_map_gear(pt, s, last)
@@ -100,8 +99,8 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
                    ratio_params: RatioControlParams | None = None) -> RunResult:
     """Follow ``cycle`` with the driver model and the named controller (one car)."""
     check_controller(controller, pt.transmission)
-    ctrl = controller_fn(controller, ratio_params)
     drv = DriverModel(pt, 1, driver)
+    ctrl = controller_fn(controller, ratio_params, drv.params)
     s = pt.initial_state(1)
     start = s.copy()
     hist = History()

@@ -1,4 +1,5 @@
-"""Hydrodynamic torque converter from the ADVISOR TX_AUTO4 characteristic (SPEC 1.3).
+"""Hydrodynamic torque converter from the ADVISOR TX_AUTO4 characteristic, with its lock-up
+clutch (SPEC 1.3).
 
 Speed ratio ``SR = w_turbine / w_impeller``, K-factor ``K = w_impeller / sqrt(T_impeller)``,
 so ``T_impeller = C(SR) * w_impeller^2`` with capacity factor ``C = 1 / K^2`` and
@@ -17,23 +18,120 @@ Choices the data did not settle (documented, tested):
   ``T_turbine = TR_c * T_impeller`` with ``TR_c = 1.01317`` (so the converter dissipates power
   in coast too).
 * The turbine never turns backwards here (no reverse gear).
+
+Lock-up clutch (``lockup``; the thesis never locks it): ``never``; ``schedule`` locks when the
+speed ratio reaches ``lockup_speed_ratio`` with the car above ``lockup_min_speed_mps`` and stays
+locked down to 80 % of that speed; ``agent`` follows the agent's command. A commanded clutch
+carries up to ``lockup_capacity_nm``; how it engages and slips is the driveline step's
+(driveline.py).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from . import kernels as K
 from .data import torque_converter_data
+from .jit import JIT, drop_stale_caches
+from .lookup import interp1, interp_sloped, segment, slopes
 from .params import TorqueConverterParams
+from .tables import as_record, numpy_face
 
 Array = NDArray[np.float64]
+_F = np.float64
+
+LOCKUP_MODES = ("never", "schedule", "agent")
+LOCK_NEVER, LOCK_SCHEDULE, LOCK_AGENT = range(len(LOCKUP_MODES))
 
 
+class TcTab(NamedTuple):
+    """The characteristic and the lock-up clutch (fields of
+    :class:`~cvtgym.envs.physics.params.TorqueConverterParams`) as the kernels read them.
+    ``lockup`` is the index of the mode in :data:`LOCKUP_MODES`."""
+
+    speed_ratio: Array  # drive side: speed ratio grid ...
+    capacity: Array  # ... capacity factor (N m s^2 / rad^2) ...
+    torque_ratio: Array  # ... and torque ratio on it
+    capacity_slopes: Array  # slopes(speed_ratio, capacity)
+    torque_ratio_slopes: Array
+    coast_speed_ratio: Array  # coast side (SR >= 1)
+    coast_capacity: Array
+    coast_torque_ratio: float
+    lockup: int
+    lockup_speed_ratio: float
+    lockup_min_speed_mps: float
+    lockup_capacity_nm: float
+
+
+def inert_tc_table() -> TcTab:
+    """The table of a driveline without a converter (never read by its step)."""
+    return TcTab(speed_ratio=np.array([0.0, 1.0]), capacity=np.zeros(2), torque_ratio=np.ones(2),
+                 capacity_slopes=np.zeros(1), torque_ratio_slopes=np.zeros(1), coast_speed_ratio=np.array([1.0, 2.0]),
+                 coast_capacity=np.zeros(2), coast_torque_ratio=1.0, lockup=LOCK_NEVER, lockup_speed_ratio=0.0,
+                 lockup_min_speed_mps=0.0, lockup_capacity_nm=0.0)
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def tc_characteristic(c: TcTab, sr: float) -> tuple[float, float]:
+    """(capacity factor, torque ratio) at speed ratio ``sr``: the drive side with one search of
+    its common grid for ``sr <= 1``, the coast side (its capacity negative) above."""
+    if sr <= 1.0:
+        k = segment(sr, c.speed_ratio)
+        return (interp_sloped(k, sr, c.speed_ratio, c.capacity, c.capacity_slopes),
+                interp_sloped(k, sr, c.speed_ratio, c.torque_ratio, c.torque_ratio_slopes))
+    return -interp1(sr, c.coast_speed_ratio, c.coast_capacity), c.coast_torque_ratio
+
+
+@njit(**JIT)
+def tc_capacity(c: TcTab, sr: float) -> float:
+    return tc_characteristic(c, sr)[0]
+
+
+@njit(**JIT)
+def tc_torque_ratio(c: TcTab, sr: float) -> float:
+    """Drive-side torque ratio TR(SR) (SR <= 1)."""
+    return interp_sloped(segment(sr, c.speed_ratio), sr, c.speed_ratio, c.torque_ratio, c.torque_ratio_slopes)
+
+
+@njit(**JIT)
+def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, float]:
+    """(impeller torque, turbine torque, speed ratio)."""
+    w_i = max(w_imp, 1e-6)
+    sr = max(w_tur, 0.0) / w_i
+    cap, tr = tc_characteristic(c, sr)
+    t_imp = cap * w_i**2
+    return t_imp, tr * t_imp, sr
+
+
+@njit(**JIT)
+def lockup_command(c: TcTab, v: float, locked: bool, sr: float, agent_cmd: bool) -> bool:
+    """Whether the lock-up clutch is commanded closed (module doc)."""
+    if c.lockup == LOCK_NEVER:
+        return False
+    if c.lockup == LOCK_AGENT:
+        return agent_cmd
+    engage = sr >= c.lockup_speed_ratio and v >= c.lockup_min_speed_mps
+    return engage or (locked and v >= 0.8 * c.lockup_min_speed_mps)
+
+
+@njit(**JIT)
+def lockup_capacity(c: TcTab, commanded: bool) -> float:
+    """Torque capacity (N m) of the lock-up clutch: its rating when commanded, else 0."""
+    return c.lockup_capacity_nm if commanded else 0.0
+
+
+_capacity = numpy_face(tc_capacity, (_F,))
+_torque_ratio = numpy_face(tc_torque_ratio, (_F,))
+_torques = numpy_face(tc_torques, (_F, _F), (_F, _F, _F))
+
+
+# ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
 class TorqueConverterModel:
     params: TorqueConverterParams
@@ -74,25 +172,29 @@ class TorqueConverterModel:
         return float(self._d["coast_torque_ratio"])
 
     @cached_property
-    def tab(self) -> NDArray[np.void]:
-        """:attr:`table` as the record the compiled kernels read."""
-        return K.as_record(self.table)
-
-    @cached_property
-    def table(self) -> K.TcTab:
-        """The characteristic as the compiled kernels read it."""
+    def table(self) -> TcTab:
+        """The characteristic and the lock-up clutch as the compiled kernels read them."""
+        p = self.params
         sr_t, cap_t, tr_t = self._drive_table
         sr_c, cap_c = self._coast_table
-        return K.TcTab(sr=sr_t, cap=cap_t, tr=tr_t, cap_slope=K.slopes(sr_t, cap_t), tr_slope=K.slopes(sr_t, tr_t),
-                       sr_c=sr_c, cap_c=cap_c, tr_coast=self.coast_torque_ratio)
+        return TcTab(speed_ratio=sr_t, capacity=cap_t, torque_ratio=tr_t, capacity_slopes=slopes(sr_t, cap_t),
+                     torque_ratio_slopes=slopes(sr_t, tr_t), coast_speed_ratio=sr_c, coast_capacity=cap_c,
+                     coast_torque_ratio=self.coast_torque_ratio, lockup=LOCKUP_MODES.index(p.lockup),
+                     lockup_speed_ratio=p.lockup_speed_ratio, lockup_min_speed_mps=p.lockup_min_speed_mps,
+                     lockup_capacity_nm=p.lockup_capacity_nm)
+
+    @cached_property
+    def tab(self) -> NDArray[np.void]:
+        """:attr:`table` as the record the compiled kernels read."""
+        return as_record(self.table)
 
     def torque_ratio(self, sr: Array) -> Array:
         """Drive-side torque ratio TR(SR) (SR <= 1)."""
-        return K.vmap(K.tc_torque_ratio, self.tab, sr)
+        return _torque_ratio(self.tab, sr)
 
     def capacity(self, sr: Array) -> Array:
         """Signed capacity factor: ``T_impeller = capacity(SR) * w_impeller^2`` (N*m*s^2/rad^2)."""
-        return K.vmap(K.tc_capacity, self.tab, sr)
+        return _capacity(self.tab, sr)
 
     def torques(self, w_impeller_radps: Array, w_turbine_radps: Array) -> tuple[Array, Array, Array]:
         """Impeller and turbine torque for the given shaft speeds.
@@ -104,8 +206,7 @@ class TorqueConverterModel:
         Returns:
             (T_impeller N*m, T_turbine N*m, SR), each shape (n,).
         """
-        shape, (wi, wt) = K.flat_args(w_impeller_radps, w_turbine_radps, dtypes=(np.float64, np.float64))
-        return tuple(a.reshape(shape) for a in K.tc_torques_map(self.tab, wi, wt))  # type: ignore[return-value]
+        return _torques(self.tab, w_impeller_radps, w_turbine_radps)  # type: ignore[no-any-return]
 
     def speed_ratio_for_turbine_load(self, load_nm_s2: Array) -> Array:
         """Drive-side SR at which ``T_turbine / w_turbine^2`` equals ``load`` (inverse lookup).
@@ -120,3 +221,6 @@ class TorqueConverterModel:
     @cached_property
     def _inverse_grid(self) -> Array:
         return np.linspace(0.002, 1.0, 2000)
+
+
+drop_stale_caches(globals())

@@ -1,189 +1,159 @@
-"""Ratio-changing units: belt CVT (SPEC 1.4), CVPST power split (SPEC 1.5), 4-speed automatic
-(SPEC 1.6).
+"""The ratio unit between the coupling and the final drive: which of the three rooms a
+driveline uses, and the one interface the driveline step and the numpy callers see.
 
-Each unit maps its ratio state to an overall transmission ratio ``R_tx = w_in / w_out``
-(final drive excluded) and gives its efficiency for power flowing input -> output.
-
-Belt CVT efficiency. The Subaru Justy ECVT bench data (ADVISOR TX_CVT50_SUBARU) include that
-car's final drive; we divide out ``efficiency_map_final_drive_eff`` (default 0.98, the same
-value as our own final drive: an assumption, the data do not say) and cap the result at 1.
-Lookups are trilinear in (pulley ratio, input speed, |input torque|) and held at the table
-edges: below 13.6 N*m and 1500 rpm the edge value is used, above 95 N*m (the Justy's limit)
-too. The same efficiency is used in both power-flow directions.
-
-CVPST (power split). ``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` and its inverse
-``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5), overall ratio
-``R_tx = i_cvpst * s_k`` with step-up stage ``s_k``. Unit efficiency is the thesis polynomial
-in variator ratio (percent), clamped to [0.5, 2] in ratio; the step-up stage adds
-``stepup_eff``.
+* belt CVT: ``belt_cvt.py`` (SPEC 1.4); CVPST power split: ``power_split.py`` (SPEC 1.5);
+  4-speed automatic: ``automatic.py`` (SPEC 1.6). Each room holds its equations, its table,
+  its kernels and its numpy face.
+* Every unit maps its ratio state (the variator ratio, or the engaged gear's ratio, plus the
+  CVPST step-up stage or the automatic's gear) to an overall transmission ratio
+  ``R_tx = w_in / w_out`` (final drive excluded) and gives its efficiency for power flowing
+  input -> output.
+* Compiled code reads one :class:`UnitTab` (its ``kind`` picks the room; the other rooms'
+  tables are inert) through the dispatch kernels below; numpy code calls the room's face
+  (:data:`RatioUnit`) directly.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
-from typing import Any
+from typing import NamedTuple, Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from . import kernels as K
-from .data import cvt_efficiency_data
-from .params import AutomaticParams, CvpstParams, CvtParams
+from .automatic import Automatic, SteppedTab, gear_limits, gear_ratio, gearbox_efficiency, inert_stepped_table, select_gear
+from .belt_cvt import BeltCvt, BeltTab, belt_efficiency, belt_limits, belt_ratio, belt_ratio_derivative, inert_belt_table
+from .jit import JIT, drop_stale_caches
+from .lookup import clampf
+from .power_split import (
+    PowerSplitCvt,
+    SplitTab,
+    inert_split_table,
+    shift_stepup,
+    split_efficiency,
+    split_limits,
+    split_overall_ratio,
+    split_ratio_derivative,
+)
 
 Array = NDArray[np.float64]
-_NONE = np.zeros(2)
+BELT, SPLIT, STEPPED = range(3)
 
 
-def unit_tab(kind: int, rate_limit: float, **fields: Any) -> K.UnitTab:
-    """A :class:`~envs.physics.kernels.UnitTab` with the fields of the other kinds inert."""
-    base: dict[str, Any] = {
-        "ratio_min": 0.0, "ratio_max": 0.0, "eff_r": _NONE, "eff_r_uniform": True, "eff_w": _NONE,
-        "eff_w_uniform": True, "eff_t": _NONE, "eff_t_uniform": True, "eff": np.zeros((2, 2, 2)),
-        "sun_ring": 0.0, "countershaft": 1.0, "stepups": np.ones(1), "var_min": 0.0, "var_max": 0.0,
-        "overall_min": 0.0, "overall_max": 0.0, "stepup_eff": 1.0, "stepup_dwell": 0.0, "gears": np.ones(1),
-        "gearbox_eff": 1.0, "shift_dwell": 0.0,
-    }
-    base.update(fields)
-    return K.UnitTab(kind=kind, rate_limit=float(rate_limit), **base)
+class RatioUnit(Protocol):
+    """The numpy face every ratio unit offers (``BeltCvt``, ``PowerSplitCvt``, ``Automatic``)."""
 
+    @property
+    def ratio_rate_limit_ps(self) -> float: ...
 
-class _Unit:
-    """The array methods every unit shares, over its compiled kernels (``tab``)."""
+    @property
+    def overall_ratio_span(self) -> tuple[float, float]: ...
 
-    table: K.UnitTab
+    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array: ...
 
-    @cached_property
-    def tab(self) -> NDArray[np.void]:
-        """:attr:`table` as the record the compiled kernels read."""
-        return K.as_record(self.table)
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return K.vmap(K.unit_ratio, self.tab, variator_ratio, gear)
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        """d R_tx / d (variator ratio)."""
-        return K.vmap(K.unit_ratio_derivative, self.tab, variator_ratio, gear)
+    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array: ...
 
     def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        """Efficiency of the power flowing input -> output (module doc)."""
-        return K.vmap(K.unit_efficiency, self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
+                   t_in_nm: Array) -> Array: ...
 
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        shape, (g,) = K.flat_args(gear, dtypes=(np.int64,))
-        lo, hi = K.variator_limits_map(self.tab, g)
-        return lo.reshape(shape), hi.reshape(shape)
+    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]: ...
 
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return self.table.rate_limit
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]: ...
 
 
-@dataclass(frozen=True)
-class BeltCvt(_Unit):
-    params: CvtParams
+class UnitTab(NamedTuple):
+    """The ratio unit as the driveline step reads it. ``ratio_rate_limit_ps`` is the active
+    unit's variator limit (0 for the automatic); ``ratio_span_*`` its overall ratio span."""
 
-    @cached_property
-    def table(self) -> K.UnitTab:  # type: ignore[override]
-        d = cvt_efficiency_data(self.params.efficiency_map)
-        eff = np.minimum(d["eff"] / self.params.efficiency_map_final_drive_eff, 1.0)
-        p = self.params
-        return unit_tab(K.BELT, p.ratio_rate_limit_ps, ratio_min=p.ratio_min, ratio_max=p.ratio_max,
-                        eff_r=d["ratio"], eff_r_uniform=K.is_uniform(d["ratio"]), eff_w=d["speed_radps"],
-                        eff_w_uniform=K.is_uniform(d["speed_radps"]), eff_t=d["torque_nm"],
-                        eff_t_uniform=K.is_uniform(d["torque_nm"]), eff=np.ascontiguousarray(eff))
-
-    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
-        """(variator ratio, stage) that realise the overall ratio ``r_tx``."""
-        r = np.asarray(r_tx, dtype=np.float64)
-        return r, np.zeros(r.shape, dtype=np.int64)
-
-    @property
-    def overall_ratio_span(self) -> tuple[float, float]:
-        return self.params.ratio_min, self.params.ratio_max
+    kind: int  # BELT | SPLIT | STEPPED
+    belt: BeltTab
+    split: SplitTab
+    stepped: SteppedTab
+    ratio_rate_limit_ps: float
+    ratio_span_lo: float
+    ratio_span_hi: float
 
 
-@dataclass(frozen=True)
-class PowerSplitCvt(_Unit):
-    params: CvpstParams
-
-    @cached_property
-    def table(self) -> K.UnitTab:  # type: ignore[override]
-        p = self.params
-        return unit_tab(K.SPLIT, p.ratio_rate_limit_ps, sun_ring=p.sun_ring_ratio, countershaft=p.countershaft_ratio,
-                        stepups=np.asarray(p.stepup_ratios, dtype=np.float64), var_min=p.variator_ratio_min,
-                        var_max=p.variator_ratio_max, overall_min=p.overall_ratio_min,
-                        overall_max=p.overall_ratio_max, stepup_eff=p.stepup_eff, stepup_dwell=p.stepup_min_dwell_s)
-
-    def split_ratio(self, variator_ratio: Array) -> Array:
-        """``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` (SPEC 1.5; thesis)."""
-        return K.vmap(K.split_ratio, self.tab, variator_ratio)
-
-    def variator_for_split(self, split_ratio: Array) -> Array:
-        """Inverse: ``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5)."""
-        return K.vmap(K.variator_for_split, self.tab, split_ratio)
-
-    @property
-    def stepups(self) -> Array:
-        return self.table.stepups
-
-    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
-        """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range
-        holds ``r_tx`` (stage ranges only touch at the switch points)."""
-        r = np.asarray(r_tx, dtype=np.float64)
-        gear = np.zeros(r.shape, dtype=np.int64)
-        for k in range(1, self.stepups.size):
-            lo_prev, _ = self.variator_limits(np.array([k - 1]))
-            r_switch = float(self.overall_ratio(lo_prev, np.array([k - 1]))[0])
-            gear = np.where(r < r_switch, k, gear)
-        return self.variator_for_split(r / self.stepups[gear]), gear
-
-    @property
-    def overall_ratio_span(self) -> tuple[float, float]:
-        g = np.arange(self.stepups.size)
-        lo, hi = self.variator_limits(g)
-        return float(np.min(self.overall_ratio(lo, g))), float(np.max(self.overall_ratio(hi, g)))
-
-    def shift_stepup(self, variator_ratio: Array, gear: NDArray[np.int64], rate_ps: Array,
-                     dwell_s: Array) -> tuple[Array, NDArray[np.int64], NDArray[np.bool_]]:
-        """Switch step-up stage at the variator's ends, keeping the overall ratio unchanged.
-
-        Up (stage k -> k+1) when the variator sits at its overdrive end of stage k and the
-        command asks for more overdrive; down when it sits at its low end of stage k+1 and the
-        command asks for more underdrive; never sooner than ``stepup_min_dwell_s`` after the
-        last switch (hysteresis in time). The variator jumps so that ``R_tx`` is continuous
-        (instantaneous switch, thesis assumption).
-
-        Returns:
-            (new variator ratio, new stage, switched mask).
-        """
-        shape, args = K.flat_args(variator_ratio, gear, rate_ps, dwell_s,
-                                  dtypes=(np.float64, np.int64, np.float64, np.float64))
-        var, g, sw = K.shift_stepup_map(self.tab, *args)
-        return var.reshape(shape), g.reshape(shape), sw.reshape(shape)
+def unit_table(unit: RatioUnit) -> UnitTab:
+    """The :class:`UnitTab` of a ratio unit's face."""
+    lo, hi = unit.overall_ratio_span
+    tables = {"belt": inert_belt_table(), "split": inert_split_table(), "stepped": inert_stepped_table()}
+    if isinstance(unit, BeltCvt):
+        kind, tables["belt"] = BELT, unit.table
+    elif isinstance(unit, PowerSplitCvt):
+        kind, tables["split"] = SPLIT, unit.table
+    elif isinstance(unit, Automatic):
+        kind, tables["stepped"] = STEPPED, unit.table
+    else:
+        raise TypeError(f"not a ratio unit: {unit!r}")
+    return UnitTab(kind=kind, ratio_rate_limit_ps=float(unit.ratio_rate_limit_ps), ratio_span_lo=float(lo),
+                   ratio_span_hi=float(hi), **tables)
 
 
-@dataclass(frozen=True)
-class Automatic(_Unit):
-    params: AutomaticParams
+# ---------------------------------------------------------------------- dispatch
+@njit(**JIT)
+def unit_ratio(u: UnitTab, var: float, gear: int) -> float:
+    """Overall transmission ratio ``R_tx`` (final drive excluded)."""
+    if u.kind == BELT:
+        return belt_ratio(u.belt, var, gear)
+    if u.kind == SPLIT:
+        return split_overall_ratio(u.split, var, gear)
+    return gear_ratio(u.stepped, var, gear)
 
-    @cached_property
-    def table(self) -> K.UnitTab:  # type: ignore[override]
-        p = self.params
-        return unit_tab(K.STEPPED, 0.0, gears=np.asarray(p.gear_ratios, dtype=np.float64),
-                        gearbox_eff=p.gearbox_eff, shift_dwell=p.shift_min_dwell_s)
 
-    @property
-    def gear_ratios(self) -> Array:
-        return self.table.gears
+@njit(**JIT)
+def unit_ratio_derivative(u: UnitTab, var: float, gear: int) -> float:
+    """d R_tx / d (variator ratio)."""
+    if u.kind == BELT:
+        return belt_ratio_derivative(u.belt, var, gear)
+    if u.kind == SPLIT:
+        return split_ratio_derivative(u.split, var, gear)
+    return 0.0
 
-    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
-        """(gear ratio, gear) of the gear nearest to ``r_tx``."""
-        r = np.asarray(r_tx, dtype=np.float64)
-        gear = np.argmin(np.abs(r[..., None] - self.gear_ratios), axis=-1).astype(np.int64)
-        return self.gear_ratios[gear], gear
 
-    @property
-    def overall_ratio_span(self) -> tuple[float, float]:
-        return float(self.gear_ratios[-1]), float(self.gear_ratios[0])
+@njit(**JIT)
+def variator_limits(u: UnitTab, gear: int) -> tuple[float, float]:
+    """(overdrive, low) limits of the variator ratio state in stage ``gear``."""
+    if u.kind == BELT:
+        return belt_limits(u.belt, gear)
+    if u.kind == SPLIT:
+        return split_limits(u.split, gear)
+    return gear_limits(u.stepped, gear)
+
+
+@njit(**JIT)
+def unit_efficiency(u: UnitTab, var: float, gear: int, w_in: float, t_in: float) -> float:
+    """Efficiency of the power flowing input -> output."""
+    if u.kind == BELT:
+        return belt_efficiency(u.belt, var, gear, w_in, t_in)
+    if u.kind == SPLIT:
+        return split_efficiency(u.split, var, gear, w_in, t_in)
+    return gearbox_efficiency(u.stepped, var, gear, w_in, t_in)
+
+
+@njit(**JIT)
+def advance_ratio(u: UnitTab, var: float, gear: int, dwell: float, rate_cmd_ps: float, gear_cmd: int,
+                  dt: float) -> tuple[float, float, int, float, float]:
+    """The ratio state over one step: (variator ratio at the start after any step-up switch or
+    gear change, at the end, stage or gear, time since the last change, applied rate).
+
+    The automatic engages ``gear_cmd`` (``select_gear``); a variator follows the commanded rate
+    clipped to its hydraulic limit (NaN reads 0) and to its limits, the CVPST switching its
+    step-up stage first (``shift_stepup``)."""
+    dwell = dwell + dt
+    if u.kind == STEPPED:
+        gear, dwell = select_gear(u.stepped, gear, gear_cmd, dwell)
+        var = u.stepped.gear_ratios[gear]
+        return var, var, gear, dwell, 0.0
+    lim = u.ratio_rate_limit_ps
+    rate = clampf(rate_cmd_ps if rate_cmd_ps == rate_cmd_ps else 0.0, -lim, lim)
+    if u.kind == SPLIT:
+        var, gear, switched = shift_stepup(u.split, var, gear, rate, dwell)
+        if switched:
+            dwell = 0.0
+    lo, hi = variator_limits(u, gear)
+    var_new = clampf(var + rate * dt, lo, hi)
+    return var, var_new, gear, dwell, (var_new - var) / dt
+
+
+drop_stale_caches(globals())

@@ -1,0 +1,159 @@
+"""4-speed automatic with torque converter, the thesis' comparison vehicle (SPEC 1.6).
+
+Gear ratios 2.77 / 1.54 / 1.00 / 0.69 with a constant gearbox efficiency of 0.96 (thesis, Ford
+AX4S). Shifts are instantaneous (thesis assumption): a requested gear is engaged at once, one
+change at a time, no sooner than ``shift_min_dwell_s`` after the last (anti-hunting).
+
+Shift schedule (:func:`shift_map_gear`): ADVISOR's PTC_CONVAT up and down lines, engine speed
+against load fraction ``T_e / T_wot(w_e)`` (``envs/data``): up N -> N+1 when the engine speed is
+above the up line at the current load fraction, down N -> N-1 when below the down line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from .data import shift_schedule_data
+from .jit import JIT, drop_stale_caches
+from .lookup import clamp
+from .params import AutomaticParams
+from .tables import Tabled, numpy_face
+
+if TYPE_CHECKING:
+    from .driveline import DrivelineState, Powertrain, StepOutputs
+
+Array = NDArray[np.float64]
+_F, _I = np.float64, np.int64
+
+
+class SteppedTab(NamedTuple):
+    """:class:`~cvtgym.envs.physics.params.AutomaticParams` as the kernels read them."""
+
+    gear_ratios: Array
+    gearbox_eff: float
+    shift_min_dwell_s: float
+
+
+def inert_stepped_table() -> SteppedTab:
+    """The table of a driveline without a stepped gearbox (never read by its step)."""
+    return SteppedTab(gear_ratios=np.ones(1), gearbox_eff=1.0, shift_min_dwell_s=0.0)
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def gear_ratio(a: SteppedTab, var: float, gear: int) -> float:
+    """Overall transmission ratio of the engaged gear."""
+    return a.gear_ratios[gear]
+
+
+@njit(**JIT)
+def gear_ratio_derivative(a: SteppedTab, var: float, gear: int) -> float:
+    """No continuous ratio: 0."""
+    return 0.0
+
+
+@njit(**JIT)
+def gear_limits(a: SteppedTab, gear: int) -> tuple[float, float]:
+    """The engaged gear's ratio, as both limits of the (absent) variator."""
+    r = a.gear_ratios[gear]
+    return r, r
+
+
+@njit(**JIT)
+def gearbox_efficiency(a: SteppedTab, var: float, gear: int, w_in: float, t_in: float) -> float:
+    """Constant gearbox efficiency (thesis)."""
+    return a.gearbox_eff
+
+
+@njit(**JIT)
+def select_gear(a: SteppedTab, gear: int, gear_cmd: int, dwell: float) -> tuple[int, float]:
+    """(gear, time since the last shift) after a request for ``gear_cmd`` (-1: hold)."""
+    want = gear if gear_cmd < 0 else min(max(gear_cmd, 0), a.gear_ratios.size - 1)
+    if want != gear and dwell >= a.shift_min_dwell_s:
+        return want, 0.0
+    return gear, dwell
+
+
+_ratio = numpy_face(gear_ratio, (_F, _I))
+_derivative = numpy_face(gear_ratio_derivative, (_F, _I))
+_limits = numpy_face(gear_limits, (_I,), (_F, _F))
+_efficiency = numpy_face(gearbox_efficiency, (_F, _I, _F, _F))
+
+
+# ---------------------------------------------------------------------- numpy face
+@dataclass(frozen=True)
+class Automatic(Tabled):
+    """The automatic's numpy face (the ratio-unit interface of ``transmissions.py``)."""
+
+    params: AutomaticParams
+
+    @cached_property
+    def table(self) -> SteppedTab:
+        p = self.params
+        return SteppedTab(gear_ratios=np.asarray(p.gear_ratios, dtype=np.float64), gearbox_eff=p.gearbox_eff,
+                          shift_min_dwell_s=p.shift_min_dwell_s)
+
+    @property
+    def ratio_rate_limit_ps(self) -> float:
+        return 0.0
+
+    @property
+    def gear_ratios(self) -> Array:
+        return self.table.gear_ratios
+
+    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        return _ratio(self.tab, variator_ratio, gear)
+
+    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        return _derivative(self.tab, variator_ratio, gear)
+
+    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
+                   t_in_nm: Array) -> Array:
+        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
+
+    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+        return _limits(self.tab, gear)  # type: ignore[no-any-return]
+
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(gear ratio, gear) of the gear nearest to ``r_tx``."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        gear = np.argmin(np.abs(r[..., None] - self.gear_ratios), axis=-1).astype(np.int64)
+        return self.gear_ratios[gear], gear
+
+    @property
+    def overall_ratio_span(self) -> tuple[float, float]:
+        return float(self.gear_ratios[-1]), float(self.gear_ratios[0])
+
+
+def shift_map_gear(pt: Powertrain, state: DrivelineState, last: StepOutputs | None) -> NDArray[np.int64]:
+    """The gear the shift schedule asks for (module doc): one gear at a time from the engaged
+    one; the step enforces the minimum dwell."""
+    sched = shift_schedule_data(pt.params.automatic.shift_schedule, pt.params.engine.map)
+    w_e = state.engine_speed_radps
+    load = np.zeros_like(w_e) if last is None else clamp(
+        last.engine_torque_nm / pt.engine.wot_torque_nm(w_e), 0.0, 1.0)
+    gear = state.gear.copy()
+    new = gear.copy()
+    for g0 in range(pt.n_gears):
+        here = gear == g0
+        if not here.any():
+            continue
+        g1 = g0 + 1  # schedule gears are 1-based
+        if g1 in sched["up"]:
+            lf, ws = sched["up"][g1]
+            up = here & (w_e > np.interp(load, lf, ws))
+            new = np.where(up, g0 + 1, new)
+        if g1 in sched["down"]:
+            lf, ws = sched["down"][g1]
+            down = here & (w_e < np.interp(load, lf, ws))
+            new = np.where(down, g0 - 1, new)
+    return new
+
+
+drop_stale_caches(globals())

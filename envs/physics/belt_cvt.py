@@ -1,0 +1,140 @@
+"""Belt/chain variator behind the torque converter (SPEC 1.4).
+
+Ratio ``i = w_primary / w_secondary`` between ``ratio_min`` (overdrive, 0.434) and ``ratio_max``
+(low, 2.326); the ratio is a state and the action is its rate ``di/dt``, limited to
+``+-ratio_rate_limit_ps`` (the hydraulic limit; no citable number exists, 1.0 /s by default).
+The overall transmission ratio is the variator's: ``R_tx = i`` (final drive excluded).
+Torque ``T_s = eta i T_p``.
+
+Efficiency: the Subaru Justy ECVT bench data (ADVISOR TX_CVT50_SUBARU, ``envs/data``) include
+that car's final drive; we divide out ``efficiency_map_final_drive_eff`` (default 0.98, the same
+value as our own final drive: an assumption, the data do not say) and cap the result at 1.
+Lookups are trilinear in (pulley ratio, input speed, |input torque|) and held at the table
+edges: below 13.6 N*m and 1500 rpm the edge value is used, above 95 N*m (the Justy's limit)
+too. The same efficiency is used in both power-flow directions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from .data import cvt_efficiency_data
+from .jit import JIT, drop_stale_caches
+from .lookup import interp3_at, is_uniform
+from .params import CvtParams
+from .tables import Tabled, numpy_face
+
+Array = NDArray[np.float64]
+_F, _I = np.float64, np.int64
+
+
+class BeltTab(NamedTuple):
+    """:class:`~cvtgym.envs.physics.params.CvtParams` and the efficiency map as the kernels
+    read them."""
+
+    ratio_min: float
+    ratio_max: float
+    ratio_rate_limit_ps: float
+    efficiency_ratio: Array  # map grid: pulley ratio ...
+    efficiency_ratio_uniform: bool
+    efficiency_speed_radps: Array  # ... input speed ...
+    efficiency_speed_uniform: bool
+    efficiency_torque_nm: Array  # ... |input torque|
+    efficiency_torque_uniform: bool
+    efficiency: Array  # (ratio, speed, torque), final drive divided out
+
+
+def inert_belt_table() -> BeltTab:
+    """The table of a driveline without a belt variator (never read by its step)."""
+    g = np.zeros(2)
+    return BeltTab(ratio_min=0.0, ratio_max=0.0, ratio_rate_limit_ps=0.0, efficiency_ratio=g,
+                   efficiency_ratio_uniform=True, efficiency_speed_radps=g, efficiency_speed_uniform=True,
+                   efficiency_torque_nm=g, efficiency_torque_uniform=True, efficiency=np.zeros((2, 2, 2)))
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def belt_ratio(b: BeltTab, var: float, gear: int) -> float:
+    """Overall transmission ratio ``R_tx = i``."""
+    return var
+
+
+@njit(**JIT)
+def belt_ratio_derivative(b: BeltTab, var: float, gear: int) -> float:
+    """``d R_tx / d i = 1``."""
+    return 1.0
+
+
+@njit(**JIT)
+def belt_limits(b: BeltTab, gear: int) -> tuple[float, float]:
+    """(overdrive, low) ratio limits."""
+    return b.ratio_min, b.ratio_max
+
+
+@njit(**JIT)
+def belt_efficiency(b: BeltTab, var: float, gear: int, w_in: float, t_in: float) -> float:
+    """Efficiency from the measured map (module doc), either power-flow direction."""
+    return interp3_at(var, w_in, abs(t_in), b.efficiency_ratio, b.efficiency_ratio_uniform, b.efficiency_speed_radps,
+                      b.efficiency_speed_uniform, b.efficiency_torque_nm, b.efficiency_torque_uniform, b.efficiency)
+
+
+_ratio = numpy_face(belt_ratio, (_F, _I))
+_derivative = numpy_face(belt_ratio_derivative, (_F, _I))
+_limits = numpy_face(belt_limits, (_I,), (_F, _F))
+_efficiency = numpy_face(belt_efficiency, (_F, _I, _F, _F))
+
+
+# ---------------------------------------------------------------------- numpy face
+@dataclass(frozen=True)
+class BeltCvt(Tabled):
+    """The belt variator's numpy face (the ratio-unit interface of ``transmissions.py``)."""
+
+    params: CvtParams
+
+    @cached_property
+    def table(self) -> BeltTab:
+        d = cvt_efficiency_data(self.params.efficiency_map)
+        eff = np.minimum(d["eff"] / self.params.efficiency_map_final_drive_eff, 1.0)
+        p = self.params
+        return BeltTab(ratio_min=p.ratio_min, ratio_max=p.ratio_max, ratio_rate_limit_ps=float(p.ratio_rate_limit_ps),
+                       efficiency_ratio=d["ratio"], efficiency_ratio_uniform=is_uniform(d["ratio"]),
+                       efficiency_speed_radps=d["speed_radps"], efficiency_speed_uniform=is_uniform(d["speed_radps"]),
+                       efficiency_torque_nm=d["torque_nm"], efficiency_torque_uniform=is_uniform(d["torque_nm"]),
+                       efficiency=np.ascontiguousarray(eff))
+
+    @property
+    def ratio_rate_limit_ps(self) -> float:
+        return self.table.ratio_rate_limit_ps
+
+    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        return _ratio(self.tab, variator_ratio, gear)
+
+    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        """d R_tx / d (variator ratio)."""
+        return _derivative(self.tab, variator_ratio, gear)
+
+    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
+                   t_in_nm: Array) -> Array:
+        """Efficiency of the power flowing input -> output (module doc)."""
+        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
+
+    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+        return _limits(self.tab, gear)  # type: ignore[no-any-return]
+
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(variator ratio, stage) that realise the overall ratio ``r_tx``."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        return r, np.zeros(r.shape, dtype=np.int64)
+
+    @property
+    def overall_ratio_span(self) -> tuple[float, float]:
+        return self.params.ratio_min, self.params.ratio_max
+
+
+drop_stale_caches(globals())

@@ -1,0 +1,210 @@
+"""CVPST: continuously variable power-split transmission with a two-stage step-up gearbox
+(SPEC 1.5; thesis).
+
+The engine drives the variator primary and the planetary sun. Overall ratio of the split unit
+``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` and its inverse
+``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` with sun/ring ``i_g = 0.373`` and
+control/counter-shaft ``i_cg = 0.44`` (SPEC 1.5), variator 2.5 to 0.4. The step-up stage ``s_k``
+(1.108, 0.413) extends the span: ``R_tx = i_cvpst s_k``. The overall span is capped to the
+automatic's, 2.77 to 0.69, which narrows each stage's variator range (:func:`split_limits`).
+
+Step-up switch: up (stage k -> k+1) when the variator sits at its overdrive end of stage k and
+the command asks for more overdrive; down when it sits at its low end of stage k+1 and the
+command asks for more underdrive; never sooner than ``stepup_min_dwell_s`` after the last
+switch (hysteresis in time). The variator jumps so that ``R_tx`` is continuous (instantaneous
+switch, thesis assumption).
+
+Efficiency: the thesis' polynomial fit in variator ratio, in percent, for the whole split unit,
+clamped to its range 0.5 <= i <= 2; the step-up stage adds ``stepup_eff`` (1.0: the thesis
+lumps the unit). The launch clutch of the CVPST is its own room (launch_clutch.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from .jit import JIT, drop_stale_caches
+from .lookup import clampf
+from .params import CvpstParams
+from .tables import Tabled, numpy_face
+
+Array = NDArray[np.float64]
+_F, _I, _B = np.float64, np.int64, np.bool_
+
+
+class SplitTab(NamedTuple):
+    """:class:`~cvtgym.envs.physics.params.CvpstParams` (the split unit's fields) as the
+    kernels read them."""
+
+    sun_ring_ratio: float
+    countershaft_ratio: float
+    variator_ratio_min: float
+    variator_ratio_max: float
+    stepup_ratios: Array
+    stepup_eff: float
+    overall_ratio_min: float
+    overall_ratio_max: float
+    ratio_rate_limit_ps: float
+    stepup_min_dwell_s: float
+
+
+def inert_split_table() -> SplitTab:
+    """The table of a driveline without a power split (never read by its step)."""
+    return SplitTab(sun_ring_ratio=0.0, countershaft_ratio=1.0, variator_ratio_min=0.0, variator_ratio_max=0.0,
+                    stepup_ratios=np.ones(1), stepup_eff=1.0, overall_ratio_min=0.0, overall_ratio_max=0.0,
+                    ratio_rate_limit_ps=0.0, stepup_min_dwell_s=0.0)
+
+
+# ---------------------------------------------------------------------- kernels
+@njit(**JIT)
+def split_ratio(s: SplitTab, var: float) -> float:
+    """``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` (SPEC 1.5; thesis)."""
+    return var * (1.0 + s.sun_ring_ratio) / (var * s.sun_ring_ratio + s.countershaft_ratio)
+
+
+@njit(**JIT)
+def variator_for_split(s: SplitTab, split: float) -> float:
+    """``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5)."""
+    return s.countershaft_ratio * split / ((1.0 + s.sun_ring_ratio) - split * s.sun_ring_ratio)
+
+
+@njit(**JIT)
+def split_overall_ratio(s: SplitTab, var: float, gear: int) -> float:
+    """``R_tx = i_cvpst s_k``."""
+    return split_ratio(s, var) * s.stepup_ratios[gear]
+
+
+@njit(**JIT)
+def split_ratio_derivative(s: SplitTab, var: float, gear: int) -> float:
+    """``d R_tx / d i_cvt = s_k (1 + i_g) i_cg / (i_cvt i_g + i_cg)^2``."""
+    den = var * s.sun_ring_ratio + s.countershaft_ratio
+    return s.stepup_ratios[gear] * (1.0 + s.sun_ring_ratio) * s.countershaft_ratio / den**2
+
+
+@njit(**JIT)
+def split_limits(s: SplitTab, gear: int) -> tuple[float, float]:
+    """The variator's (overdrive, low) limits in stage ``gear``: its own range, narrowed by the
+    overall span cap (and kept 0.1 % short of the split's pole ``(1 + i_g) / i_g``)."""
+    k = s.stepup_ratios[gear]
+    lo = max(s.variator_ratio_min, variator_for_split(s, s.overall_ratio_min / k))
+    hi_split = min(s.overall_ratio_max / k, (1.0 + s.sun_ring_ratio) / s.sun_ring_ratio * 0.999)
+    return lo, min(s.variator_ratio_max, variator_for_split(s, hi_split))
+
+
+@njit(**JIT)
+def split_efficiency(s: SplitTab, var: float, gear: int, w_in: float, t_in: float) -> float:
+    """The thesis' efficiency polynomial in variator ratio (module doc), times the step-up's."""
+    i = clampf(var, 0.5, 2.0)
+    # percent; SPEC 1.5 (thesis' fit, continuous at i = 1)
+    pct = -36.091 * i**2 + 69.84 * i + 59.47 if i <= 1.0 else -4.2592 * i**2 + 7.9364 * i + 89.54
+    return pct / 100.0 * s.stepup_eff
+
+
+@njit(**JIT)
+def shift_stepup(s: SplitTab, var: float, gear: int, rate: float, dwell: float) -> tuple[float, int, bool]:
+    """(variator ratio, stage, switched) after the step-up switch rule (module doc) for a
+    commanded variator ``rate`` with ``dwell`` seconds since the last switch."""
+    lo, hi = split_limits(s, gear)
+    ready = dwell >= s.stepup_min_dwell_s
+    top = s.stepup_ratios.size - 1
+    up = ready and gear < top and var <= lo + 1e-9 and rate < 0.0
+    down = ready and gear > 0 and var >= hi - 1e-9 and rate > 0.0
+    if not (up or down):
+        lo2, hi2 = split_limits(s, gear)
+        return clampf(var, lo2, hi2), gear, False
+    new_gear = gear + 1 if up else gear - 1
+    new_var = variator_for_split(s, split_overall_ratio(s, var, gear) / s.stepup_ratios[new_gear])
+    lo2, hi2 = split_limits(s, new_gear)
+    return clampf(new_var, lo2, hi2), new_gear, True
+
+
+_split = numpy_face(split_ratio, (_F,))
+_inverse = numpy_face(variator_for_split, (_F,))
+_ratio = numpy_face(split_overall_ratio, (_F, _I))
+_derivative = numpy_face(split_ratio_derivative, (_F, _I))
+_limits = numpy_face(split_limits, (_I,), (_F, _F))
+_efficiency = numpy_face(split_efficiency, (_F, _I, _F, _F))
+_shift = numpy_face(shift_stepup, (_F, _I, _F, _F), (_F, _I, _B))
+
+
+# ---------------------------------------------------------------------- numpy face
+@dataclass(frozen=True)
+class PowerSplitCvt(Tabled):
+    """The CVPST's numpy face (the ratio-unit interface of ``transmissions.py``)."""
+
+    params: CvpstParams
+
+    @cached_property
+    def table(self) -> SplitTab:
+        p = self.params
+        return SplitTab(sun_ring_ratio=p.sun_ring_ratio, countershaft_ratio=p.countershaft_ratio,
+                        variator_ratio_min=p.variator_ratio_min, variator_ratio_max=p.variator_ratio_max,
+                        stepup_ratios=np.asarray(p.stepup_ratios, dtype=np.float64), stepup_eff=p.stepup_eff,
+                        overall_ratio_min=p.overall_ratio_min, overall_ratio_max=p.overall_ratio_max,
+                        ratio_rate_limit_ps=float(p.ratio_rate_limit_ps), stepup_min_dwell_s=p.stepup_min_dwell_s)
+
+    @property
+    def ratio_rate_limit_ps(self) -> float:
+        return self.table.ratio_rate_limit_ps
+
+    @property
+    def stepups(self) -> Array:
+        return self.table.stepup_ratios
+
+    def split_ratio(self, variator_ratio: Array) -> Array:
+        """``i_cvpst = i_cvt (1 + i_g) / (i_cvt i_g + i_cg)`` (SPEC 1.5; thesis)."""
+        return _split(self.tab, variator_ratio)
+
+    def variator_for_split(self, split_ratio: Array) -> Array:
+        """Inverse: ``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5)."""
+        return _inverse(self.tab, split_ratio)
+
+    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        return _ratio(self.tab, variator_ratio, gear)
+
+    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
+        """d R_tx / d (variator ratio)."""
+        return _derivative(self.tab, variator_ratio, gear)
+
+    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
+                   t_in_nm: Array) -> Array:
+        """Efficiency of the power flowing input -> output (module doc)."""
+        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
+
+    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
+        return _limits(self.tab, gear)  # type: ignore[no-any-return]
+
+    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
+        """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range
+        holds ``r_tx`` (stage ranges only touch at the switch points)."""
+        r = np.asarray(r_tx, dtype=np.float64)
+        gear = np.zeros(r.shape, dtype=np.int64)
+        for k in range(1, self.stepups.size):
+            lo_prev, _ = self.variator_limits(np.array([k - 1]))
+            r_switch = float(self.overall_ratio(lo_prev, np.array([k - 1]))[0])
+            gear = np.where(r < r_switch, k, gear)
+        return self.variator_for_split(r / self.stepups[gear]), gear
+
+    @property
+    def overall_ratio_span(self) -> tuple[float, float]:
+        g = np.arange(self.stepups.size)
+        lo, hi = self.variator_limits(g)
+        return float(np.min(self.overall_ratio(lo, g))), float(np.max(self.overall_ratio(hi, g)))
+
+    def shift_stepup(self, variator_ratio: Array, gear: NDArray[np.int64], rate_ps: Array,
+                     dwell_s: Array) -> tuple[Array, NDArray[np.int64], NDArray[np.bool_]]:
+        """The step-up switch rule (module doc) applied element-wise.
+
+        Returns:
+            (new variator ratio, new stage, switched mask).
+        """
+        return _shift(self.tab, variator_ratio, gear, rate_ps, dwell_s)  # type: ignore[no-any-return]
+
+
+drop_stale_caches(globals())
