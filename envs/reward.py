@@ -19,6 +19,7 @@ from typing import NamedTuple
 from numba import njit
 
 from .physics.jit import JIT, drop_stale_caches
+from .physics.tables import table_from
 
 REWARD_TERMS = ("fuel", "tracking", "ratio_rate", "protection", "progress")
 
@@ -33,7 +34,7 @@ class RewardWeights:
 
     @property
     def table(self) -> RewardTab:
-        return RewardTab(*(float(getattr(self, t)) for t in REWARD_TERMS))
+        return table_from(RewardTab, self)
 
 
 class RewardTab(NamedTuple):

@@ -20,10 +20,10 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .data import shift_schedule_data
+from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import clamp
-from .params import AutomaticParams
-from .tables import Tabled, numpy_face
+from .tables import Tabled, numpy_face, table_from
 
 if TYPE_CHECKING:
     from .driveline import DrivelineState, Powertrain, StepOutputs
@@ -32,8 +32,20 @@ Array = NDArray[np.float64]
 _F, _I = np.float64, np.int64
 
 
+@dataclass(frozen=True, kw_only=True)
+class AutomaticParams:
+    """4-speed automatic with torque converter (SPEC 1.6)."""
+
+    gear_ratios: tuple[float, ...] = param((2.77, 1.54, 1.00, 0.69), doc="thesis (Ford AX4S)")
+    gearbox_eff: float = param(0.96, 0.5, 1.0, "constant gearbox efficiency (thesis)")
+    shift_schedule: str = param("advisor_convat", doc="shift lines data name")
+    shift_min_dwell_s: float = param(
+        1.0, 0.0, 10.0, "minimum time in a gear before the next shift (anti-hunting)"
+    )
+
+
 class SteppedTab(NamedTuple):
-    """:class:`~cvtgym.envs.physics.params.AutomaticParams` as the kernels read them."""
+    """:class:`AutomaticParams` as the kernels read them."""
 
     gear_ratios: Array
     gearbox_eff: float
@@ -95,9 +107,7 @@ class Automatic(Tabled):
 
     @cached_property
     def table(self) -> SteppedTab:
-        p = self.params
-        return SteppedTab(gear_ratios=np.asarray(p.gear_ratios, dtype=np.float64), gearbox_eff=p.gearbox_eff,
-                          shift_min_dwell_s=p.shift_min_dwell_s)
+        return table_from(SteppedTab, self.params, gear_ratios=np.asarray(self.params.gear_ratios, dtype=np.float64))
 
     @property
     def ratio_rate_limit_ps(self) -> float:

@@ -25,18 +25,34 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .data import cvt_efficiency_data
+from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import interp3_at, is_uniform
-from .params import CvtParams
-from .tables import Tabled, numpy_face
+from .tables import Tabled, numpy_face, table_from
 
 Array = NDArray[np.float64]
 _F, _I = np.float64, np.int64
 
 
+@dataclass(frozen=True, kw_only=True)
+class CvtParams:
+    """Belt/chain variator behind the torque converter (SPEC 1.4)."""
+
+    ratio_min: float = param(0.434, 0.2, 1.5, "overdrive limit")
+    ratio_max: float = param(2.326, 1.0, 5.0, "low limit")
+    ratio_rate_limit_ps: float = param(
+        1.0, 0.05, 20.0, "hydraulic ratio-rate limit |di/dt| (no citable number; assumption)"
+    )
+    primary_inertia_kgm2: float = param(0.0, 0.0, 0.5, "primary pulley (turbine side) inertia")
+    efficiency_map: str = param("subaru_justy_ecvt", doc="efficiency data in envs/data")
+    efficiency_map_final_drive_eff: float = param(
+        0.98, 0.8, 1.0,
+        "final-drive efficiency assumed inside the measured map; divided out of it",
+    )
+
+
 class BeltTab(NamedTuple):
-    """:class:`~cvtgym.envs.physics.params.CvtParams` and the efficiency map as the kernels
-    read them."""
+    """:class:`CvtParams` and the efficiency map as the kernels read them."""
 
     ratio_min: float
     ratio_max: float
@@ -101,12 +117,10 @@ class BeltCvt(Tabled):
     def table(self) -> BeltTab:
         d = cvt_efficiency_data(self.params.efficiency_map)
         eff = np.minimum(d["eff"] / self.params.efficiency_map_final_drive_eff, 1.0)
-        p = self.params
-        return BeltTab(ratio_min=p.ratio_min, ratio_max=p.ratio_max, ratio_rate_limit_ps=float(p.ratio_rate_limit_ps),
-                       efficiency_ratio=d["ratio"], efficiency_ratio_uniform=is_uniform(d["ratio"]),
-                       efficiency_speed_radps=d["speed_radps"], efficiency_speed_uniform=is_uniform(d["speed_radps"]),
-                       efficiency_torque_nm=d["torque_nm"], efficiency_torque_uniform=is_uniform(d["torque_nm"]),
-                       efficiency=np.ascontiguousarray(eff))
+        return table_from(BeltTab, self.params, efficiency_ratio=d["ratio"],
+                          efficiency_ratio_uniform=is_uniform(d["ratio"]), efficiency_speed_radps=d["speed_radps"],
+                          efficiency_speed_uniform=is_uniform(d["speed_radps"]), efficiency_torque_nm=d["torque_nm"],
+                          efficiency_torque_uniform=is_uniform(d["torque_nm"]), efficiency=np.ascontiguousarray(eff))
 
     @property
     def ratio_rate_limit_ps(self) -> float:

@@ -52,18 +52,18 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from .automatic import Automatic
+from .belt_cvt import BeltCvt
 from .engine import EngineModel, EngineTab, accessory_torque, brake_torque, engine_operate
 from .jit import JIT, JIT_NO_NRT, drop_stale_caches
 from .launch_clutch import LaunchClutchTab, launch_clutch_capacity, launch_clutch_table
 from .lookup import clampf
 from .params import PowertrainParams
+from .power_split import PowerSplitCvt
 from .road import Road, VehicleTab, effective_mass, effective_mass_kg, road_forces, road_of, vehicle_tab
 from .tables import Records, Tabled, as_f64, numpy_face, record_dtype
 from .torque_converter import TcTab, TorqueConverterModel, inert_tc_table, lockup_capacity, lockup_command, tc_torques
 from .transmissions import UnitTab, advance_ratio, unit_efficiency, unit_ratio, unit_table
-from .automatic import Automatic
-from .belt_cvt import BeltCvt
-from .power_split import PowerSplitCvt
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -447,7 +447,8 @@ class Powertrain(Tabled):
             engine=self.engine.table, tc=self.tc.table if self.tc is not None else inert_tc_table(),
             unit=unit_table(self.unit), vehicle=vehicle_tab(self.params.vehicle),
             clutch=launch_clutch_table(self.params.cvpst, self.engine.peak_wot_torque_nm), has_tc=self.tc is not None,
-            engine_side_inertia_kgm2=self.engine_side_inertia_kgm2, input_side_inertia_kgm2=self.input_side_inertia_kgm2)
+            engine_side_inertia_kgm2=self.engine_side_inertia_kgm2,
+            input_side_inertia_kgm2=self.input_side_inertia_kgm2)
 
     # ------------------------------------------------------------------ state
     def initial_state(self, n: int, *, v_mps: float | Array = 0.0,

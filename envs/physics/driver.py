@@ -26,7 +26,7 @@ from .engine import accessory_torque, throttle_for_torque
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
 from .road import Road, effective_mass, road_forces, road_of
-from .tables import as_f64
+from .tables import as_f64, table_from
 from .torque_converter import tc_torque_ratio
 
 Array = NDArray[np.float64]
@@ -43,7 +43,7 @@ class DriverParams:
 
     @property
     def table(self) -> DriverTab:
-        return DriverTab(**{f: getattr(self, f) for f in DriverTab._fields})
+        return table_from(DriverTab, self)
 
 
 class DriverTab(NamedTuple):
@@ -88,7 +88,8 @@ def driver_act(p: PowertrainTab, d: DriverTab, s: np.void, road: Road, integral:
     w_e = s.engine_speed_radps
     t_wheel = (f_cmd / d.nominal_eff if f_cmd > 0.0 else f_cmd * d.nominal_eff) * p.vehicle.wheel_radius_m
     t_e_req = t_wheel / (big_r * tr) + accessory_torque(p.engine, w_e)
-    pedal = throttle_for_torque(p.engine, t_e_req, w_e) if (f_cmd > 0.0 or w_e > p.engine.fuel_cutoff_speed_radps) else 0.0
+    on_overrun = w_e > p.engine.fuel_cutoff_speed_radps
+    pedal = throttle_for_torque(p.engine, t_e_req, w_e) if (f_cmd > 0.0 or on_overrun) else 0.0
     drivetrain = last.wheel_force_n if has_last else 0.0
     brake = 0.0 if f_cmd > 0.0 else max(-f_cmd + drivetrain, 0.0)
     return pedal, brake, f_ff, integ

@@ -41,17 +41,44 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .data import engine_data
+from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf, interp1, interp2_at, interp_sloped, is_uniform, segment, slopes
-from .params import EngineParams
-from .tables import as_record, numpy_face
+from .tables import as_record, numpy_face, table_from
+from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F = np.float64
 
 
+@dataclass(frozen=True, kw_only=True)
+class EngineParams:
+    """Spark-ignition engine from a measured fuel map (SPEC 1.2)."""
+
+    map: str = param("fc_si95", doc="engine map name in envs/data (fc_si95 | fc_si102_v6)")
+    idle_speed_radps: float = param(750.0 * RPM_TO_RADPS, 40.0, 150.0, "idle speed (SPEC default)")
+    fuel_cutoff_speed_radps: float = param(
+        1200.0 * RPM_TO_RADPS, 60.0, 400.0,
+        "overrun fuel cut-off above this speed when the pedal is released (assumption)",
+    )
+    accessory_torque_nm: float = param(2.0, 0.0, 30.0, "a0 of T_acc = a0 + a1*w (assumption)")
+    accessory_torque_slope_nmpradps: float = param(
+        0.003, 0.0, 0.1, "a1 of T_acc = a0 + a1*w (assumption)"
+    )
+    inertia_kgm2: float | None = param(
+        None, 0.01, 1.0, "crank inertia; None takes the map file's value (ADVISOR 0.1)"
+    )
+    rev_limiter_band_frac: float = param(
+        0.02, 0.001, 0.2, "throttle fades linearly to 0 over this fraction below the rev limit"
+    )
+    idle_governor_gain_per_radps: float = param(
+        0.2, 0.001, 5.0, "idle governor throttle per rad/s below idle (proportional)"
+    )
+
+
 class EngineTab(NamedTuple):
-    """The map and :class:`~cvtgym.envs.physics.params.EngineParams` as the kernels read them.
+    """The map and :class:`EngineParams` as the kernels read them (fields named as a parameter
+    are filled from it, :func:`~cvtgym.envs.physics.tables.table_from`).
     ``*_slopes`` are the per-piece slopes of a curve on the speed grid (:func:`slopes`), which
     :func:`interp_sloped` reads instead of dividing at every lookup."""
 
@@ -257,20 +284,16 @@ class EngineModel:
     @cached_property
     def table(self) -> EngineTab:
         """The map and parameters as the compiled kernels read them."""
-        p, d = self.params, self._d
+        d = self._d
         sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
         fm0, willans = np.ascontiguousarray(fm[:, 0]), self._willans_slope_gpspnm
         wot, ct = np.asarray(d["wot_torque_nm"], dtype=np.float64), np.asarray(d["ct_torque_nm"], dtype=np.float64)
-        return EngineTab(
-            speed_grid_radps=sg, speed_grid_uniform=is_uniform(sg), torque_grid_nm=tg,
+        return table_from(
+            EngineTab, self.params, speed_grid_radps=sg, speed_grid_uniform=is_uniform(sg), torque_grid_nm=tg,
             torque_grid_uniform=is_uniform(tg), fuel_map_gps=np.ascontiguousarray(fm), fuel_at_min_torque_gps=fm0,
             willans_slope_gpspnm=willans, wot_torque_nm=wot, ct_torque_nm=ct, fuel_at_min_torque_slopes=slopes(sg, fm0),
             willans_slope_slopes=slopes(sg, willans), wot_torque_slopes=slopes(sg, wot),
-            ct_torque_slopes=slopes(sg, ct), max_speed_radps=self.max_speed_radps,
-            idle_speed_radps=float(p.idle_speed_radps), idle_governor_gain_per_radps=float(p.idle_governor_gain_per_radps),
-            rev_limiter_band_frac=float(p.rev_limiter_band_frac), fuel_cutoff_speed_radps=float(p.fuel_cutoff_speed_radps),
-            accessory_torque_nm=float(p.accessory_torque_nm),
-            accessory_torque_slope_nmpradps=float(p.accessory_torque_slope_nmpradps))
+            ct_torque_slopes=slopes(sg, ct), max_speed_radps=self.max_speed_radps)
 
     @cached_property
     def tab(self) -> NDArray[np.void]:

@@ -26,12 +26,13 @@ from numba import njit
 
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
-from .params import CvpstParams
+from .power_split import CvpstParams
+from .tables import table_from
 
 
 class LaunchClutchTab(NamedTuple):
-    """The clutch fields of :class:`~cvtgym.envs.physics.params.CvpstParams` as the kernel reads
-    them, with the engine's peak full-load torque (the capacity's scale)."""
+    """The clutch fields of :class:`~cvtgym.envs.physics.power_split.CvpstParams` as the kernel
+    reads them, with the engine's peak full-load torque (the capacity's scale)."""
 
     clutch_engage_speed_radps: float
     clutch_release_speed_radps: float
@@ -42,11 +43,7 @@ class LaunchClutchTab(NamedTuple):
 
 
 def launch_clutch_table(p: CvpstParams, engine_peak_torque_nm: float) -> LaunchClutchTab:
-    return LaunchClutchTab(clutch_engage_speed_radps=p.clutch_engage_speed_radps,
-                           clutch_release_speed_radps=p.clutch_release_speed_radps,
-                           clutch_full_speed_idle_radps=p.clutch_full_speed_idle_radps,
-                           clutch_full_speed_wot_radps=p.clutch_full_speed_wot_radps,
-                           clutch_capacity_factor=p.clutch_capacity_factor, engine_peak_torque_nm=engine_peak_torque_nm)
+    return table_from(LaunchClutchTab, p, engine_peak_torque_nm=engine_peak_torque_nm)
 
 
 @njit(**JIT)

@@ -29,18 +29,51 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
-from .params import CvpstParams
-from .tables import Tabled, numpy_face
+from .tables import Tabled, numpy_face, table_from
+from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F, _I, _B = np.float64, np.int64, np.bool_
 
 
+@dataclass(frozen=True, kw_only=True)
+class CvpstParams:
+    """Power-split CVT with two-stage step-up gearbox and launch clutch (SPEC 1.5)."""
+
+    sun_ring_ratio: float = param(0.373, 0.1, 1.0, "i_g")
+    countershaft_ratio: float = param(0.44, 0.1, 2.0, "i_cg")
+    variator_ratio_min: float = param(0.4, 0.2, 1.5, "variator overdrive limit")
+    variator_ratio_max: float = param(2.5, 1.0, 5.0, "variator low limit")
+    stepup_ratios: tuple[float, ...] = param((1.108, 0.413), doc="step-up stages 1 and 2")
+    stepup_eff: float = param(1.0, 0.8, 1.0, "step-up gear efficiency (thesis lumps the unit)")
+    overall_ratio_min: float = param(0.69, 0.2, 2.0, "span cap = the automatic's top gear")
+    overall_ratio_max: float = param(2.77, 1.0, 6.0, "span cap = the automatic's first gear")
+    ratio_rate_limit_ps: float = param(1.0, 0.05, 20.0, "variator |di/dt| limit (assumption)")
+    stepup_min_dwell_s: float = param(1.0, 0.0, 10.0, "time hysteresis between step-up switches")
+    primary_inertia_kgm2: float = param(0.02, 0.0, 0.5, "CVPST input (primary + sun) inertia")
+    clutch_engage_speed_radps: float = param(
+        1000.0 * RPM_TO_RADPS, 60.0, 400.0, "launch clutch starts to carry torque"
+    )
+    clutch_release_speed_radps: float = param(
+        900.0 * RPM_TO_RADPS, 60.0, 400.0,
+        "an engaged clutch stays fully closed while the input shaft turns faster than this",
+    )
+    clutch_full_speed_idle_radps: float = param(
+        1500.0 * RPM_TO_RADPS, 80.0, 700.0, "full capacity reached here at zero pedal"
+    )
+    clutch_full_speed_wot_radps: float = param(
+        4000.0 * RPM_TO_RADPS, 80.0, 700.0, "full capacity reached here at full pedal"
+    )
+    clutch_capacity_factor: float = param(
+        1.5, 1.0, 5.0, "full capacity / peak WOT torque of the engine"
+    )
+
+
 class SplitTab(NamedTuple):
-    """:class:`~cvtgym.envs.physics.params.CvpstParams` (the split unit's fields) as the
-    kernels read them."""
+    """:class:`CvpstParams` (the split unit's fields) as the kernels read them."""
 
     sun_ring_ratio: float
     countershaft_ratio: float
@@ -142,12 +175,7 @@ class PowerSplitCvt(Tabled):
 
     @cached_property
     def table(self) -> SplitTab:
-        p = self.params
-        return SplitTab(sun_ring_ratio=p.sun_ring_ratio, countershaft_ratio=p.countershaft_ratio,
-                        variator_ratio_min=p.variator_ratio_min, variator_ratio_max=p.variator_ratio_max,
-                        stepup_ratios=np.asarray(p.stepup_ratios, dtype=np.float64), stepup_eff=p.stepup_eff,
-                        overall_ratio_min=p.overall_ratio_min, overall_ratio_max=p.overall_ratio_max,
-                        ratio_rate_limit_ps=float(p.ratio_rate_limit_ps), stepup_min_dwell_s=p.stepup_min_dwell_s)
+        return table_from(SplitTab, self.params, stepup_ratios=np.asarray(self.params.stepup_ratios, dtype=np.float64))
 
     @property
     def ratio_rate_limit_ps(self) -> float:

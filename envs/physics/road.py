@@ -15,6 +15,7 @@ driveline state, and :func:`road_of` turns them into a :class:`Road` once per co
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -22,13 +23,38 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from .fields import param
 from .jit import JIT, drop_stale_caches
-from .params import VehicleParams
-from .tables import as_record, numpy_face
-from .units import GRAVITY_MPS2
+from .tables import as_record, numpy_face, table_from
+from .units import GRAVITY_MPS2, KMH_TO_MPS
 
 Array = NDArray[np.float64]
 _F = np.float64
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleParams:
+    """Vehicle body and road (SPEC 1.1; thesis values)."""
+
+    mass_kg: float = param(1300.0, 300.0, 5000.0, "vehicle test mass")
+    rotating_mass_factor: float = param(
+        1.034, 1.0, 1.5, "M_eff = factor * m: wheels, driveline, CVT secondary (SPEC 1.1)"
+    )
+    wheel_radius_m: float = param(0.3273, 0.15, 0.6, "rolling radius")
+    final_drive_ratio: float = param(4.125, 1.0, 10.0, "differential ratio")
+    final_drive_eff: float = param(0.98, 0.5, 1.0, "final-drive efficiency, both directions")
+    frontal_area_m2: float = param(1.9, 0.5, 10.0, "A_f")
+    drag_coeff: float = param(0.30, 0.05, 1.5, "C_D")
+    air_density_kgpm3: float = param(1.227, 0.8, 1.5, "rho (thesis value)")
+    rolling_coeff_a: float = param(0.015, 0.0, 0.1, "f_r = a + b*V")
+    rolling_coeff_b_spm: float = param(
+        1.5e-5 * 3.6, 0.0, 1e-3, "b of f_r = a + b*V in s/m (thesis 1.5e-5 h/km, radial tyres)"
+    )
+    grade_pct: float = param(0.0, -22.0, 22.0, "road grade G in percent, uphill positive")
+    wind_mps: float = param(5.0 * KMH_TO_MPS, -30.0, 30.0, "headwind positive (thesis 5 km/h)")
+    brake_max_decel_mps2: float = param(
+        9.0, 1.0, 15.0, "service-brake capacity expressed as deceleration of the test mass"
+    )
 
 
 class VehicleTab(NamedTuple):
@@ -59,7 +85,7 @@ class Road(NamedTuple):
 @lru_cache(maxsize=64)
 def vehicle_tab(p: VehicleParams) -> VehicleTab:
     """The vehicle parameters as the compiled kernels read them."""
-    return VehicleTab(**{f: getattr(p, f) for f in VehicleTab._fields})
+    return table_from(VehicleTab, p)
 
 
 @lru_cache(maxsize=64)

@@ -65,6 +65,17 @@ def as_record(tab: Any) -> NDArray[np.void]:
     return rec
 
 
+def table_from(cls: Any, params: Any, **derived: Any) -> Any:
+    """The table ``cls`` (a :class:`~typing.NamedTuple`): each field from ``derived`` when given
+    there, else the parameter of the same name in ``params``. A parameter thus reaches the
+    kernels under its own name, and adding one is three lines of its room: the dataclass field,
+    the table field, the kernel that reads it."""
+    unknown = set(derived) - set(cls._fields)
+    if unknown:
+        raise TypeError(f"{cls.__name__} has no field(s) {sorted(unknown)}")
+    return cls(**{f: derived[f] if f in derived else getattr(params, f) for f in cls._fields})
+
+
 class Tabled:
     """Mixin of a component's numpy face: ``tab`` is its ``table`` as a record, built once."""
 

@@ -37,10 +37,11 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .data import torque_converter_data
+from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import interp1, interp_sloped, segment, slopes
-from .params import TorqueConverterParams
-from .tables import as_record, numpy_face
+from .tables import as_record, numpy_face, table_from
+from .units import KMH_TO_MPS
 
 Array = NDArray[np.float64]
 _F = np.float64
@@ -49,10 +50,26 @@ LOCKUP_MODES = ("never", "schedule", "agent")
 LOCK_NEVER, LOCK_SCHEDULE, LOCK_AGENT = range(len(LOCKUP_MODES))
 
 
+@dataclass(frozen=True, kw_only=True)
+class TorqueConverterParams:
+    """Torque converter with optional lock-up clutch (SPEC 1.3)."""
+
+    map: str = param("advisor_auto4", doc="converter data name in envs/data")
+    lockup: str = param("never", doc="never | schedule | agent (thesis: never)")
+    lockup_speed_ratio: float = param(0.85, 0.5, 0.99, "schedule: lock above this speed ratio")
+    lockup_min_speed_mps: float = param(
+        30.0 * KMH_TO_MPS, 0.0, 60.0, "schedule: lock only above this vehicle speed"
+    )
+    lockup_capacity_nm: float = param(400.0, 50.0, 2000.0, "lock-up clutch torque capacity")
+    stall_drop_speed_ratio: float = param(
+        0.95, 0.8, 0.995,
+        "last data point kept; capacity falls linearly to 0 at SR = 1 above it (see module doc)",
+    )
+
+
 class TcTab(NamedTuple):
-    """The characteristic and the lock-up clutch (fields of
-    :class:`~cvtgym.envs.physics.params.TorqueConverterParams`) as the kernels read them.
-    ``lockup`` is the index of the mode in :data:`LOCKUP_MODES`."""
+    """The characteristic and the lock-up clutch (the fields of :class:`TorqueConverterParams`)
+    as the kernels read them. ``lockup`` is the index of the mode in :data:`LOCKUP_MODES`."""
 
     speed_ratio: Array  # drive side: speed ratio grid ...
     capacity: Array  # ... capacity factor (N m s^2 / rad^2) ...
@@ -177,11 +194,10 @@ class TorqueConverterModel:
         p = self.params
         sr_t, cap_t, tr_t = self._drive_table
         sr_c, cap_c = self._coast_table
-        return TcTab(speed_ratio=sr_t, capacity=cap_t, torque_ratio=tr_t, capacity_slopes=slopes(sr_t, cap_t),
-                     torque_ratio_slopes=slopes(sr_t, tr_t), coast_speed_ratio=sr_c, coast_capacity=cap_c,
-                     coast_torque_ratio=self.coast_torque_ratio, lockup=LOCKUP_MODES.index(p.lockup),
-                     lockup_speed_ratio=p.lockup_speed_ratio, lockup_min_speed_mps=p.lockup_min_speed_mps,
-                     lockup_capacity_nm=p.lockup_capacity_nm)
+        return table_from(TcTab, p, speed_ratio=sr_t, capacity=cap_t, torque_ratio=tr_t,
+                          capacity_slopes=slopes(sr_t, cap_t), torque_ratio_slopes=slopes(sr_t, tr_t),
+                          coast_speed_ratio=sr_c, coast_capacity=cap_c, coast_torque_ratio=self.coast_torque_ratio,
+                          lockup=LOCKUP_MODES.index(p.lockup))
 
     @cached_property
     def tab(self) -> NDArray[np.void]:

@@ -21,8 +21,24 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .automatic import Automatic, SteppedTab, gear_limits, gear_ratio, gearbox_efficiency, inert_stepped_table, select_gear
-from .belt_cvt import BeltCvt, BeltTab, belt_efficiency, belt_limits, belt_ratio, belt_ratio_derivative, inert_belt_table
+from .automatic import (
+    Automatic,
+    SteppedTab,
+    gear_limits,
+    gear_ratio,
+    gearbox_efficiency,
+    inert_stepped_table,
+    select_gear,
+)
+from .belt_cvt import (
+    BeltCvt,
+    BeltTab,
+    belt_efficiency,
+    belt_limits,
+    belt_ratio,
+    belt_ratio_derivative,
+    inert_belt_table,
+)
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
 from .power_split import (
