@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 import cvtgym  # noqa: F401
-from cvtgym.envs import task_kernels as TK
 from cvtgym.envs.batch import SlotRunner
+from cvtgym.envs.period import PARALLEL_MIN_SLOTS
 from cvtgym.envs.physics import Powertrain, StepInputs
-from cvtgym.envs.physics import kernels as K
+from cvtgym.envs.physics.engine import fuel_rate
+from cvtgym.envs.physics.jit import compiled_sources, drop_stale_caches
+from cvtgym.envs.physics.lookup import interp_sloped, segment
 
 
 def _big_batch_sum(n: int) -> float:
@@ -27,7 +29,7 @@ def _big_batch_sum(n: int) -> float:
 def test_a_process_that_ran_the_parallel_period_can_fork_workers():
     """The benchmark, the DP and the thesis runs fork pools after the parent stepped big batches
     (GNU OpenMP would kill the children)."""
-    n = TK.PARALLEL_MIN_SLOTS + 16  # the thread pool has run in this process
+    n = PARALLEL_MIN_SLOTS + 16  # the thread pool has run in this process
     here = _big_batch_sum(n)
     with ProcessPoolExecutor(max_workers=1) as pool:
         there = pool.submit(_big_batch_sum, n).result(timeout=120)
@@ -35,7 +37,7 @@ def test_a_process_that_ran_the_parallel_period_can_fork_workers():
 
 
 def test_parallel_and_serial_periods_agree_bit_for_bit():
-    n = TK.PARALLEL_MIN_SLOTS + 16
+    n = PARALLEL_MIN_SLOTS + 16
     picks = (0, n // 2 + 1, n - 1)
     big = SlotRunner(n, "cvpst", "cycle", action_mode="ool_residual", randomize=True)
     big.seed(list(range(n)))
@@ -61,12 +63,8 @@ def test_batched_step_equals_one_slot_at_a_time(thesis):
     for _ in range(30):
         s_new, out = pt.step(s, inp, 0.05)
         for i in range(n):
-            one = pt.initial_state(1, v_mps=s.v_mps[i])
-            for f, arr in zip(("t_s", "v_mps", "x_m", "engine_speed_radps", "variator_ratio", "gear", "locked",
-                               "dwell_s", "fuel_g"), s.arrays()[:9], strict=True):
-                getattr(one, f)[0] = arr[i]
-            for k in one.energy_j:
-                one.energy_j[k][0] = s.energy_j[k][i]
+            one = pt.initial_state(1)
+            one.data[0], one.ledger.data[0] = s.data[i], s.ledger.data[i]
             one_new, one_out = pt.step(one, StepInputs(inp.pedal_frac[i : i + 1], inp.brake_force_n[i : i + 1],
                                                        inp.ratio_rate_ps[i : i + 1]), 0.05)
             assert one_new.v_mps[0] == s_new.v_mps[i]
@@ -85,7 +83,7 @@ def test_component_methods_use_the_step_kernels(thesis):
     tab = pt.engine.tab[0]
     for i in range(4):
         for j in range(6):
-            assert f[i, j] == K.fuel_rate(tab, w[i, j], t[i, j])
+            assert f[i, j] == fuel_rate(tab, w[i, j], t[i, j])
     assert pt.engine.fuel_rate_gps(300.0, 50.0).shape == ()
 
 
@@ -115,25 +113,31 @@ def test_bad_actions_are_refused_before_the_compiled_code(bad):
 def test_the_compiled_cache_is_dropped_when_an_inlined_source_changes(tmp_path, monkeypatch):
     # numba keys a cache by its own file's timestamp: a caller that inlines another file's
     # kernels must not keep running the old copy after that file changes
-    (tmp_path / "cvtgym_cache_probe.py").write_text(
-        "from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x + 1.0\n")
-    dep = tmp_path / "dep.py"
-    dep.write_text("# version 1\n")
+    pkg = tmp_path / "cvtgym_cache_probe"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    dep = pkg / "dep.py"
+    dep.write_text("from numba import njit\n\n\n@njit(cache=True)\ndef g(x):\n    return x + 1.0\n")
+    (pkg / "mod.py").write_text("from numba import njit\n\nfrom .dep import g\n\n\n"
+                                "@njit(cache=True)\ndef f(x):\n    return g(x) * 2.0\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    import cvtgym_cache_probe as probe
+    from cvtgym_cache_probe import mod
+
+    assert set(compiled_sources(vars(mod))) >= {mod.__file__, str(dep)}  # found through the imported kernel
 
     def cached() -> int:
-        return len(probe.f._cache._cache_file._load_index())
+        return len(mod.f._cache._cache_file._load_index())
 
-    sources = [probe.__file__, str(dep)]
-    K.drop_stale_caches(vars(probe), sources)  # first stamp
-    assert probe.f(1.0) == 2.0 and cached() == 1
-    K.drop_stale_caches(vars(probe), sources)  # nothing changed: the cache stays
+    drop_stale_caches(vars(mod))  # first stamp
+    assert mod.f(1.0) == 4.0 and cached() == 1
+    drop_stale_caches(vars(mod))  # nothing changed: the cache stays
     assert cached() == 1
-    K.drop_stale_caches(vars(probe), [*sources, str(tmp_path / "gone.py")])  # unreadable: best effort
+    text = dep.read_text()
+    dep.unlink()  # unreadable: best effort, the cache stays
+    drop_stale_caches(vars(mod))
     assert cached() == 1
-    dep.write_text("# version 2\n")
-    K.drop_stale_caches(vars(probe), sources)
+    dep.write_text(text + "# version 2\n")
+    drop_stale_caches(vars(mod))
     assert cached() == 0
 
 
@@ -142,11 +146,15 @@ def test_the_tables_precomputed_slopes_are_the_quotients_of_their_curves(thesis)
     # move every lookup off the tabulated line
     for transmission in ("cvt-tc", "cvpst"):
         tab = Powertrain(thesis, transmission).tab
-        e, c = tab["e"][0], tab["tc"][0]
-        for grid, curve, slope in ((e["sg"], e["wot"], e["wot_slope"]), (e["sg"], e["ct"], e["ct_slope"]),
-                                   (e["sg"], e["fm0"], e["fm0_slope"]), (e["sg"], e["willans"], e["willans_slope"]),
-                                   (c["sr"], c["cap"], c["cap_slope"]), (c["sr"], c["tr"], c["tr_slope"])):
+        e, c = tab["engine"][0], tab["tc"][0]
+        sg, sr = e["speed_grid_radps"], c["speed_ratio"]
+        for grid, curve, slope in ((sg, e["wot_torque_nm"], e["wot_torque_slopes"]),
+                                   (sg, e["ct_torque_nm"], e["ct_torque_slopes"]),
+                                   (sg, e["fuel_at_min_torque_gps"], e["fuel_at_min_torque_slopes"]),
+                                   (sg, e["willans_slope_gpspnm"], e["willans_slope_slopes"]),
+                                   (sr, c["capacity"], c["capacity_slopes"]),
+                                   (sr, c["torque_ratio"], c["torque_ratio_slopes"])):
             np.testing.assert_array_equal(slope, np.diff(curve) / np.diff(grid))
             x = np.linspace(grid[0] - 1.0, grid[-1] + 1.0, 997)
-            looked_up = np.array([K.interp_sloped(K.segment(v, grid), v, grid, curve, slope) for v in x])
+            looked_up = np.array([interp_sloped(segment(v, grid), v, grid, curve, slope) for v in x])
             np.testing.assert_array_equal(looked_up, np.interp(x, grid, curve))
