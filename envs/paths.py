@@ -1,21 +1,16 @@
-"""Where the YAML data lives: ``configs/`` beside the packages (checkout or editable install)
-or the installed ``configs`` namespace package (wheel install)."""
+"""Where the YAML data lives: ``configs/`` at the package root (``cvtgym/configs`` in a wheel;
+the repository's ``configs/`` in a checkout or an editable install)."""
 
 from __future__ import annotations
 
-import importlib.util
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 
 @lru_cache(maxsize=1)
 def configs_dir() -> Path:
-    beside = Path(__file__).resolve().parent.parent / "configs"
-    if beside.is_dir():
-        return beside
-    spec = importlib.util.find_spec("configs")
-    if spec is not None and spec.submodule_search_locations:
-        for loc in spec.submodule_search_locations:
-            if Path(loc).is_dir():
-                return Path(loc)
-    raise FileNotFoundError("cvtgym's configs/ directory was not found beside the envs package")
+    path = Path(str(resources.files("cvtgym").joinpath("configs")))
+    if not path.is_dir():
+        raise FileNotFoundError(f"cvtgym's configs directory {str(path)!r} is missing (a broken install?)")
+    return path

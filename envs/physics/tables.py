@@ -26,7 +26,7 @@ from numba.core import types as nbtypes
 from numba.extending import overload
 from numpy.typing import NDArray
 
-from .jit import JIT
+from .jit import JIT, drop_stale_caches
 
 Array = NDArray[np.float64]
 
@@ -248,3 +248,6 @@ def _contiguous(a: NDArray[Any], shape: tuple[int, ...]) -> NDArray[Any]:
 def as_f64(x: Any, n: int) -> Array:
     """``x`` as a contiguous float64 array of shape (n,) (broadcast and copied when needed)."""
     return _contiguous(np.asarray(x, dtype=np.float64), (n,))
+
+
+drop_stale_caches(globals())
