@@ -21,13 +21,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
+
 from cvtgym.baselines.rule_based import RULE_BASED
 from cvtgym.envs.config import load_vehicle
 from cvtgym.envs.physics import Powertrain, load_cycle
 from cvtgym.envs.physics.backward import ideal_fuel_g
 from cvtgym.envs.physics.simulate import History, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
-from tqdm import tqdm
 
 from .evaluation import (
     FLOOR_BAND_KMH,

@@ -14,9 +14,10 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cvtgym  # noqa: F401  (registers the ids)
 import gymnasium as gym
 import numpy as np
+
+import cvtgym  # noqa: F401  (registers the ids)
 from cvtgym.baselines.dp import DpReplayPolicy, DpResult, solve_dp
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv

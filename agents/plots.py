@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from cvtgym.envs.physics import Powertrain  # noqa: E402
 from cvtgym.envs.physics.simulate import History  # noqa: E402
 from cvtgym.envs.physics.units import MPS_TO_KMH, RADPS_TO_RPM  # noqa: E402

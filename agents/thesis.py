@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from cvtgym.envs.config import load_vehicle
 from cvtgym.envs.physics import TRANSMISSIONS, Powertrain, load_cycle
 from cvtgym.envs.physics.backward import ideal_fuel_g

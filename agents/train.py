@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+
 from cvtgym.envs.config import ConfigError
 from cvtgym.envs.paths import configs_dir
 
@@ -137,10 +138,11 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
           command: str = "", torch_threads: int | None = None) -> dict[str, Any]:
     """Train (or resume) one agent; returns a summary with the final step count and paths."""
     import torch
-    from cvtgym.envs.sb3_vec import make_sb3_vec_env
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
     from .evaluation import check_env_id
 

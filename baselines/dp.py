@@ -55,13 +55,14 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
 from cvtgym.envs.env_config import EnvConfig
 from cvtgym.envs.observation import ObservationDecoder
 from cvtgym.envs.physics import Cycle, Powertrain
 from cvtgym.envs.physics.backward import evaluate, launch_intervals
 from cvtgym.envs.physics.protection import input_floor_acts
 from cvtgym.envs.physics.units import litres_per_100km
-from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 _STAGE_BATCH = 16

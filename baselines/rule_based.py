@@ -26,6 +26,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
+
 from cvtgym.envs.actions import speed_action
 from cvtgym.envs.observation import ObservationDecoder
 from cvtgym.envs.physics import DrivelineState, Powertrain
@@ -37,7 +39,6 @@ from cvtgym.envs.physics.ratio_control import (
     ratio_rate_for_engine_speed,
 )
 from cvtgym.envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
-from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track")

@@ -34,6 +34,7 @@ from .physics.driveline import PowertrainTab
 from .physics.jit import JIT, drop_stale_caches
 from .physics.lookup import clamp, clampf
 from .physics.ratio_control import rate_for_speed
+from .physics.tables import Record
 from .physics.transmissions import unit_ratio, unit_ratio_derivative
 
 Array = NDArray[np.float64]
@@ -86,7 +87,7 @@ def speed_target(mode: int, a: float, w_lo: float, w_hi: float, w_base: float, r
 
 
 @njit(**JIT)
-def ratio_command(p: PowertrainTab, act: ActionTab, s: np.void, a: float, w_base: float) -> float:
+def ratio_command(p: PowertrainTab, act: ActionTab, s: Record, a: float, w_base: float) -> float:
     """The variator rate the ratio action ``a`` (clipped to [-1, 1]) asks for, for the car in state
     record ``s``; ``w_base``: the residual mode's OOL target (module doc)."""
     u = p.unit

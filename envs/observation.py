@@ -28,6 +28,7 @@ from .physics.engine import wot_torque
 from .physics.jit import JIT, JIT_NO_NRT, drop_stale_caches
 from .physics.lookup import clampf
 from .physics.power_split import PowerSplitCvt
+from .physics.tables import Record
 from .physics.transmissions import SPLIT, unit_ratio
 from .reference import ref_speed
 
@@ -95,7 +96,7 @@ def _widths(preview_s: int) -> list[int]:
 
 def observation_layout(preview_s: int) -> ObsLayout:
     starts = np.cumsum([0, *_widths(preview_s)])[:-1]
-    return ObsLayout(*(int(c) for c in starts), ref_count=preview_s + 1)
+    return ObsLayout(**{e.name: int(c) for e, c in zip(OBSERVATION, starts, strict=True)}, ref_count=preview_s + 1)
 
 
 def observation_size(preview_s: int) -> int:
@@ -163,7 +164,7 @@ def _put(obs: NDArray[np.float32], i: int, c: int, x: float, columns: Array) -> 
 
 
 @njit(**JIT)
-def observe_slot(p: PowertrainTab, launch: bool, ix: ObsLayout, columns: Array, s: np.void, last: np.void,
+def observe_slot(p: PowertrainTab, launch: bool, ix: ObsLayout, columns: Array, s: Record, last: Record,
                  has_last: bool, ref_row: Array, ref_len: int, obs: NDArray[np.float32], i: int) -> None:
     """The observation of the car in state record ``s`` (its last outputs ``last``, read when
     ``has_last``; its reference row) into ``obs[i]``; ``ix``: the layout, ``columns``:

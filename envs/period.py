@@ -27,7 +27,7 @@ from .physics.lookup import clampf
 from .physics.protection import ProtectionTab, protect
 from .physics.ratio_control import ool_target
 from .physics.road import effective_mass, road_of
-from .physics.tables import record_dtype
+from .physics.tables import Record, record_dtype
 from .physics.units import KMH_TO_MPS, MPS_TO_KMH, litres_per_100km
 from .reference import ref_speed
 from .reward import RewardTab, reward_terms
@@ -81,8 +81,8 @@ class TaskTab(NamedTuple):
 
 
 @njit(**JIT)
-def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: np.void, led: np.void, o: np.void,
-                 has_last: bool, sl: np.void, ref_row: Array, actions: Array, r: np.void, i: int) -> None:
+def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led: Record, o: Record,
+                 has_last: bool, sl: Record, ref_row: Array, actions: Array, r: Record, i: int) -> None:
     """:func:`period` for slot ``i``."""
     k_sub = tk.substeps
     lim = p.unit.ratio_rate_limit_ps
@@ -153,7 +153,7 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: np.void, led
 
 
 @njit(**JIT)
-def slot_metrics(sl: np.void, density_gpl: float, r: np.void) -> None:
+def slot_metrics(sl: Record, density_gpl: float, r: Record) -> None:
     """Episode-so-far metrics (the ``simulate`` keys; errors at control steps) into ``r``."""
     f, dist, samples = sl.fuel_g, sl.distance_m, sl.samples
     r.fuel_l_per_100km = _l100(f, dist, density_gpl) if dist > 0 else 0.0

@@ -4,8 +4,8 @@ table, one import name, and the same numbers as before the restructure, bit for 
 from __future__ import annotations
 
 import ast
-import inspect
 import dataclasses
+import inspect
 import json
 import subprocess
 import sys
@@ -139,8 +139,9 @@ def test_layering_envs_never_imports_agents_and_physics_stays_light():
     for path in (ROOT / "envs").rglob("*.py"):
         bad = {m for m in _imports(path) if "agents" in m.split(".")}
         assert not bad, (path, bad)
+    heavy_packages = ("gymnasium", "torch", "matplotlib", "stable_baselines3", "yaml")
     for path in (ROOT / "envs" / "physics").glob("*.py"):
-        heavy = {m for m in _imports(path) if m.split(".")[0] in ("gymnasium", "torch", "matplotlib", "stable_baselines3")}
+        heavy = {m for m in _imports(path) if m.split(".")[0] in heavy_packages}
         assert not heavy, (path, heavy)
 
 
@@ -199,8 +200,8 @@ def test_a_users_own_envs_package_does_not_hide_cvtgym(tmp_path):
 
 
 def test_the_wheel_installs_one_package(tmp_path):
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path),
-                    str(ROOT)], check=True, capture_output=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
+                    str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
     (wheel,) = tmp_path.glob("cvtgym-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert {n.split("/")[0] for n in names} == {"cvtgym", wheel.name.split("-py3")[0] + ".dist-info"}

@@ -61,7 +61,7 @@ from .lookup import clampf
 from .params import PowertrainParams
 from .power_split import PowerSplitCvt
 from .road import Road, VehicleTab, effective_mass, effective_mass_kg, road_forces, road_of, vehicle_tab
-from .tables import Records, Tabled, as_f64, numpy_face, record_dtype
+from .tables import Record, Records, Tabled, as_f64, numpy_face, record_dtype
 from .torque_converter import TcTab, TorqueConverterModel, inert_tc_table, lockup_capacity, lockup_command, tc_torques
 from .transmissions import UnitTab, advance_ratio, unit_efficiency, unit_ratio, unit_table
 
@@ -115,7 +115,6 @@ class DrivelineState(Records):
     """Batch state: one :data:`STATE_DTYPE` record per car, and its :class:`EnergyLedger`."""
 
     DTYPE = STATE_DTYPE
-    __slots__ = ("ledger",)
     t_s: Array
     v_mps: Array
     x_m: Array
@@ -218,7 +217,7 @@ def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, 
 
 
 @njit(**JIT)
-def step_slot(p: PowertrainTab, s: np.void, led: np.void, o: np.void, cmd: StepCommand, road: Road,
+def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepCommand, road: Road,
               dt: float) -> None:
     """Advance one car's state record ``s`` by ``dt``, book its energy in its ledger record
     ``led`` and write its outputs record ``o``, in place; ``road`` is the car's :func:`road_of`.
@@ -457,16 +456,16 @@ class Powertrain(Tabled):
         """Rest (or rolling at ``v_mps``) with the ratio at its low limit and the engine idling;
         the car's mass, grade, wind and drag coefficient default to the vehicle's."""
         vp = self.params.vehicle
-        state = DrivelineState(np.zeros(n, dtype=STATE_DTYPE))
-        gear = np.zeros(n, dtype=np.int64)
-        state.variator_ratio = self.unit.variator_limits(gear)[1]
-        state.v_mps = v_mps
-        state.engine_speed_radps = self.engine.idle_speed_radps
-        state.dwell_s = 1e9
-        state.mass_kg = vp.mass_kg if mass_kg is None else mass_kg
-        state.grade_pct = vp.grade_pct if grade_pct is None else grade_pct
-        state.wind_mps = vp.wind_mps if wind_mps is None else wind_mps
-        state.drag_coeff = vp.drag_coeff if drag_coeff is None else drag_coeff
+        data = np.zeros(n, dtype=STATE_DTYPE)
+        data["variator_ratio"] = self.unit.variator_limits(np.zeros(n, dtype=np.int64))[1]
+        data["v_mps"] = v_mps
+        data["engine_speed_radps"] = self.engine.idle_speed_radps
+        data["dwell_s"] = 1e9
+        data["mass_kg"] = vp.mass_kg if mass_kg is None else mass_kg
+        data["grade_pct"] = vp.grade_pct if grade_pct is None else grade_pct
+        data["wind_mps"] = vp.wind_mps if wind_mps is None else wind_mps
+        data["drag_coeff"] = vp.drag_coeff if drag_coeff is None else drag_coeff
+        state = DrivelineState(data)
         w_in = self.overall_ratio(state) * state.v_mps / vp.wheel_radius_m
         state.engine_speed_radps = np.maximum(state.engine_speed_radps, w_in)
         return state

@@ -26,7 +26,7 @@ from .engine import accessory_torque, throttle_for_torque
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
 from .road import Road, effective_mass, road_forces, road_of
-from .tables import as_f64, table_from
+from .tables import Record, as_f64, table_from
 from .torque_converter import tc_torque_ratio
 
 Array = NDArray[np.float64]
@@ -68,8 +68,8 @@ def demanded_force(p: PowertrainTab, road: Road, v_ref: float, a_ref: float) -> 
 
 
 @njit(**JIT)
-def driver_act(p: PowertrainTab, d: DriverTab, s: np.void, road: Road, integral: float, v_ref: float,
-               v_ahead: float, dt: float, has_last: bool, last: np.void) -> tuple[float, float, float, float]:
+def driver_act(p: PowertrainTab, d: DriverTab, s: Record, road: Road, integral: float, v_ref: float,
+               v_ahead: float, dt: float, has_last: bool, last: Record) -> tuple[float, float, float, float]:
     """(pedal, brake force, feedforward force, new integrator) of the car in state record ``s``
     on ``road`` (:func:`road_of`), with the outputs record ``last`` of its previous step (read
     only when ``has_last``)."""

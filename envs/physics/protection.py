@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from .driveline import Powertrain, PowertrainTab, overall_ratio
 from .jit import JIT, drop_stale_caches
+from .tables import Record
 
 MIN_CAR_SPEED_MPS = 2.0  # the input-shaft floor acts on a moving car only (not while launching)
 
@@ -39,7 +40,7 @@ def protection_table(pt: Powertrain, input_speed_min_radps: float) -> Protection
 
 
 @njit(**JIT)
-def protect(p: PowertrainTab, prot: ProtectionTab, s: np.void, rate: float) -> tuple[float, bool]:
+def protect(p: PowertrainTab, prot: ProtectionTab, s: Record, rate: float) -> tuple[float, bool]:
     """(rate to apply, overridden) for a commanded variator ``rate`` of the car in state record
     ``s`` (module doc)."""
     lim = p.unit.ratio_rate_limit_ps

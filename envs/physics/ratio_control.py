@@ -35,7 +35,7 @@ from .engine import LinesTab, economy_speed
 from .jit import JIT, drop_stale_caches
 from .lookup import clamp, clampf
 from .road import Road, road_of
-from .tables import as_f64, numpy_face
+from .tables import Record, as_f64, numpy_face
 from .transmissions import unit_ratio, unit_ratio_derivative
 from .units import RPM_TO_RADPS
 
@@ -52,7 +52,7 @@ class RatioControlParams:
 
 # ---------------------------------------------------------------------- kernels
 @njit(**JIT)
-def rate_for_speed(p: PowertrainTab, s: np.void, w_target: float, gain: float, accel: float, has_accel: bool,
+def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, accel: float, has_accel: bool,
                    input_feedback: bool) -> float:
     """Variator rate moving the engine (or the input shaft) of the car in state record ``s``
     toward ``w_target`` (the ratio servo, module doc)."""

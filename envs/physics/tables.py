@@ -29,6 +29,9 @@ from numpy.typing import NDArray
 from .jit import JIT, drop_stale_caches
 
 Array = NDArray[np.float64]
+# One car's record (a numpy structured scalar) as a kernel reads and writes it, by field name
+# (``s.v_mps``); static type checkers see no fields, so kernels annotate records with this alias.
+Record = Any
 
 
 # ---------------------------------------------------------------------- parameter tables
@@ -99,7 +102,6 @@ class Records:
     the compiled code's arrays). Subclasses set ``DTYPE``."""
 
     DTYPE: ClassVar[np.dtype]
-    __slots__ = ("data",)
 
     def __init__(self, data: NDArray[np.void]) -> None:
         if data.dtype != self.DTYPE:
@@ -144,8 +146,9 @@ def as_tuple(x: Any) -> tuple[Any, ...]:
     return x if isinstance(x, tuple) else (x,)
 
 
-@overload(as_tuple, jit_options={"cache": True})
-def _as_tuple(x):  # type: ignore[no-untyped-def]  (numba matches the implementation's signature)
+# (unannotated: numba matches the typing signature against the implementation's)
+@overload(as_tuple, jit_options={"cache": True})  # type: ignore[typeddict-unknown-key]
+def _as_tuple(x):  # type: ignore[no-untyped-def]
     if isinstance(x, nbtypes.BaseTuple):
         return lambda x: x
     return lambda x: (x,)

@@ -93,17 +93,18 @@ class UnitTab(NamedTuple):
 def unit_table(unit: RatioUnit) -> UnitTab:
     """The :class:`UnitTab` of a ratio unit's face."""
     lo, hi = unit.overall_ratio_span
-    tables = {"belt": inert_belt_table(), "split": inert_split_table(), "stepped": inert_stepped_table()}
+    belt, split, stepped = inert_belt_table(), inert_split_table(), inert_stepped_table()
     if isinstance(unit, BeltCvt):
-        kind, tables["belt"] = BELT, unit.table
+        kind, belt = BELT, unit.table
     elif isinstance(unit, PowerSplitCvt):
-        kind, tables["split"] = SPLIT, unit.table
+        kind, split = SPLIT, unit.table
     elif isinstance(unit, Automatic):
-        kind, tables["stepped"] = STEPPED, unit.table
+        kind, stepped = STEPPED, unit.table
     else:
         raise TypeError(f"not a ratio unit: {unit!r}")
-    return UnitTab(kind=kind, ratio_rate_limit_ps=float(unit.ratio_rate_limit_ps), ratio_span_lo=float(lo),
-                   ratio_span_hi=float(hi), **tables)
+    limit = float(unit.ratio_rate_limit_ps)
+    return UnitTab(kind=kind, belt=belt, split=split, stepped=stepped, ratio_rate_limit_ps=limit,
+                   ratio_span_lo=float(lo), ratio_span_hi=float(hi))
 
 
 # ---------------------------------------------------------------------- dispatch
