@@ -21,7 +21,7 @@ Choices the data did not settle (documented, tested):
 
 Lock-up clutch (``lockup``; the thesis never locks it): ``never``; ``schedule`` locks when the
 speed ratio reaches ``lockup_speed_ratio`` with the car above ``lockup_min_speed_mps`` and stays
-locked down to 80 % of that speed; ``agent`` follows the agent's command. A commanded clutch
+locked down to ``lockup_release_speed_frac`` (80 %) of that speed; ``agent`` follows the agent's command. A commanded clutch
 carries up to ``lockup_capacity_nm``; how it engages and slips is the driveline step's
 (driveline.py).
 """
@@ -60,6 +60,9 @@ class TorqueConverterParams:
     lockup_min_speed_mps: float = param(
         30.0 * KMH_TO_MPS, 0.0, 60.0, "schedule: lock only above this vehicle speed"
     )
+    lockup_release_speed_frac: float = param(
+        0.8, 0.1, 1.0, "schedule: a locked clutch stays locked down to this share of lockup_min_speed_mps"
+    )
     lockup_capacity_nm: float = param(400.0, 50.0, 2000.0, "lock-up clutch torque capacity")
     stall_drop_speed_ratio: float = param(
         0.95, 0.8, 0.995,
@@ -82,6 +85,7 @@ class TcTab(NamedTuple):
     lockup: int
     lockup_speed_ratio: float
     lockup_min_speed_mps: float
+    lockup_release_speed_frac: float
     lockup_capacity_nm: float
 
 
@@ -90,7 +94,7 @@ def inert_tc_table() -> TcTab:
     return TcTab(speed_ratio=np.array([0.0, 1.0]), capacity=np.zeros(2), torque_ratio=np.ones(2),
                  capacity_slopes=np.zeros(1), torque_ratio_slopes=np.zeros(1), coast_speed_ratio=np.array([1.0, 2.0]),
                  coast_capacity=np.zeros(2), coast_torque_ratio=1.0, lockup=LOCK_NEVER, lockup_speed_ratio=0.0,
-                 lockup_min_speed_mps=0.0, lockup_capacity_nm=0.0)
+                 lockup_min_speed_mps=0.0, lockup_release_speed_frac=1.0, lockup_capacity_nm=0.0)
 
 
 # ---------------------------------------------------------------------- kernels
@@ -134,7 +138,7 @@ def lockup_command(c: TcTab, v: float, locked: bool, sr: float, agent_cmd: bool)
     if c.lockup == LOCK_AGENT:
         return agent_cmd
     engage = sr >= c.lockup_speed_ratio and v >= c.lockup_min_speed_mps
-    return engage or (locked and v >= 0.8 * c.lockup_min_speed_mps)
+    return engage or (locked and v >= c.lockup_release_speed_frac * c.lockup_min_speed_mps)
 
 
 @njit(**JIT)
