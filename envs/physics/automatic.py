@@ -23,7 +23,8 @@ from .data import shift_schedule_data
 from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import clamp
-from .tables import Tabled, numpy_face, table_from
+from .tables import numpy_face, table_from
+from .unit_face import UnitFace
 
 if TYPE_CHECKING:
     from .driveline import DrivelineState, Powertrain, StepOutputs
@@ -100,35 +101,19 @@ _efficiency = numpy_face(gearbox_efficiency, (_F, _I, _F, _F))
 
 # ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
-class Automatic(Tabled):
+class Automatic(UnitFace):
     """The automatic's numpy face (the ratio-unit interface of ``transmissions.py``)."""
 
     params: AutomaticParams
+    faces = {"ratio": _ratio, "ratio_derivative": _derivative, "limits": _limits, "efficiency": _efficiency}
 
     @cached_property
     def table(self) -> SteppedTab:
         return table_from(SteppedTab, self.params, gear_ratios=np.asarray(self.params.gear_ratios, dtype=np.float64))
 
     @property
-    def ratio_rate_limit_ps(self) -> float:
-        return 0.0
-
-    @property
     def gear_ratios(self) -> Array:
         return self.table.gear_ratios
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return _ratio(self.tab, variator_ratio, gear)
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return _derivative(self.tab, variator_ratio, gear)
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        return _limits(self.tab, gear)  # type: ignore[no-any-return]
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(gear ratio, gear) of the gear nearest to ``r_tx``."""

@@ -28,7 +28,8 @@ from .data import cvt_efficiency_data
 from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import interp3_at, is_uniform
-from .tables import Tabled, numpy_face, table_from
+from .tables import numpy_face, table_from
+from .unit_face import UnitFace
 
 Array = NDArray[np.float64]
 _F, _I = np.float64, np.int64
@@ -108,10 +109,11 @@ _efficiency = numpy_face(belt_efficiency, (_F, _I, _F, _F))
 
 # ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
-class BeltCvt(Tabled):
+class BeltCvt(UnitFace):
     """The belt variator's numpy face (the ratio-unit interface of ``transmissions.py``)."""
 
     params: CvtParams
+    faces = {"ratio": _ratio, "ratio_derivative": _derivative, "limits": _limits, "efficiency": _efficiency}
 
     @cached_property
     def table(self) -> BeltTab:
@@ -121,25 +123,6 @@ class BeltCvt(Tabled):
                           efficiency_ratio_uniform=is_uniform(d["ratio"]), efficiency_speed_radps=d["speed_radps"],
                           efficiency_speed_uniform=is_uniform(d["speed_radps"]), efficiency_torque_nm=d["torque_nm"],
                           efficiency_torque_uniform=is_uniform(d["torque_nm"]), efficiency=np.ascontiguousarray(eff))
-
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return self.table.ratio_rate_limit_ps
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return _ratio(self.tab, variator_ratio, gear)
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        """d R_tx / d (variator ratio)."""
-        return _derivative(self.tab, variator_ratio, gear)
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        """Efficiency of the power flowing input -> output (module doc)."""
-        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        return _limits(self.tab, gear)  # type: ignore[no-any-return]
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, stage) that realise the overall ratio ``r_tx``."""

@@ -32,7 +32,8 @@ from numpy.typing import NDArray
 from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import clampf
-from .tables import Tabled, numpy_face, table_from
+from .tables import numpy_face, table_from
+from .unit_face import UnitFace
 from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
@@ -168,18 +169,15 @@ _shift = numpy_face(shift_stepup, (_F, _I, _F, _F), (_F, _I, _B))
 
 # ---------------------------------------------------------------------- numpy face
 @dataclass(frozen=True)
-class PowerSplitCvt(Tabled):
+class PowerSplitCvt(UnitFace):
     """The CVPST's numpy face (the ratio-unit interface of ``transmissions.py``)."""
 
     params: CvpstParams
+    faces = {"ratio": _ratio, "ratio_derivative": _derivative, "limits": _limits, "efficiency": _efficiency}
 
     @cached_property
     def table(self) -> SplitTab:
         return table_from(SplitTab, self.params, stepup_ratios=np.asarray(self.params.stepup_ratios, dtype=np.float64))
-
-    @property
-    def ratio_rate_limit_ps(self) -> float:
-        return self.table.ratio_rate_limit_ps
 
     @property
     def stepups(self) -> Array:
@@ -192,21 +190,6 @@ class PowerSplitCvt(Tabled):
     def variator_for_split(self, split_ratio: Array) -> Array:
         """Inverse: ``i_cvt = i_cg i_cvpst / ((1 + i_g) - i_cvpst i_g)`` (SPEC 1.5)."""
         return _inverse(self.tab, split_ratio)
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        return _ratio(self.tab, variator_ratio, gear)
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array:
-        """d R_tx / d (variator ratio)."""
-        return _derivative(self.tab, variator_ratio, gear)
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array:
-        """Efficiency of the power flowing input -> output (module doc)."""
-        return _efficiency(self.tab, variator_ratio, gear, w_in_radps, t_in_nm)
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]:
-        return _limits(self.tab, gear)  # type: ignore[no-any-return]
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, step-up stage) for the overall ratio: the lowest stage whose range

@@ -21,9 +21,9 @@ Choices the data did not settle (documented, tested):
 
 Lock-up clutch (``lockup``; the thesis never locks it): ``never``; ``schedule`` locks when the
 speed ratio reaches ``lockup_speed_ratio`` with the car above ``lockup_min_speed_mps`` and stays
-locked down to ``lockup_release_speed_frac`` (80 %) of that speed; ``agent`` follows the agent's command. A commanded clutch
-carries up to ``lockup_capacity_nm``; how it engages and slips is the driveline step's
-(driveline.py).
+locked down to ``lockup_release_speed_frac`` (80 %) of that speed; ``agent`` follows the agent's
+command. A commanded clutch carries up to ``lockup_capacity_nm``; how it engages and slips is the
+driveline step's (driveline.py).
 """
 
 from __future__ import annotations

@@ -10,12 +10,12 @@ driveline uses, and the one interface the driveline step and the numpy callers s
   input -> output.
 * Compiled code reads one :class:`UnitTab` (its ``kind`` picks the room; the other rooms'
   tables are inert) through the dispatch kernels below; numpy code calls the room's face
-  (:data:`RatioUnit`) directly.
+  (a :class:`~cvtgym.envs.physics.unit_face.UnitFace`) directly.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -51,30 +51,13 @@ from .power_split import (
     split_overall_ratio,
     split_ratio_derivative,
 )
+from .unit_face import UnitFace
 
 Array = NDArray[np.float64]
 BELT, SPLIT, STEPPED = range(3)
 
 
-class RatioUnit(Protocol):
-    """The numpy face every ratio unit offers (``BeltCvt``, ``PowerSplitCvt``, ``Automatic``)."""
-
-    @property
-    def ratio_rate_limit_ps(self) -> float: ...
-
-    @property
-    def overall_ratio_span(self) -> tuple[float, float]: ...
-
-    def overall_ratio(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array: ...
-
-    def ratio_derivative(self, variator_ratio: Array, gear: NDArray[np.int64]) -> Array: ...
-
-    def efficiency(self, variator_ratio: Array, gear: NDArray[np.int64], w_in_radps: Array,
-                   t_in_nm: Array) -> Array: ...
-
-    def variator_limits(self, gear: NDArray[np.int64]) -> tuple[Array, Array]: ...
-
-    def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]: ...
+RatioUnit = UnitFace  # the numpy face every ratio unit offers (unit_face.py)
 
 
 class UnitTab(NamedTuple):
