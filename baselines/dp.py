@@ -49,6 +49,7 @@ solution's speed).
 
 from __future__ import annotations
 
+import ctypes
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -286,7 +287,7 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
         for ks in order:
             consume(ks, ctx.costs(ks))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_keep_freed_memory) as pool:
             for ks, cost_b in zip(order, pool.map(ctx.costs, order), strict=True):
                 consume(ks, cost_b)
     path = np.empty(m + 1, dtype=np.int64)
@@ -303,6 +304,24 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
         fuel_g=fuel, distance_m=dist, fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
         solve_time_s=time.perf_counter() - t0, band_kmh=band_kmh,
     )
+
+
+def _keep_freed_memory() -> None:
+    """In a DP worker process: keep freed memory in the heap instead of returning it to the OS.
+
+    Every stage batch allocates and frees some forty arrays of a few MB. With glibc's default,
+    adaptive thresholds the heap top is trimmed and grown again between them, and every regrown
+    page faults on first touch: on the NEDC the CVT-TC solve took 5.1 s with 0.88 million page
+    faults where 3.7 s suffice, and which allocation order triggers it changes with unrelated
+    code. Fixed thresholds (mmap above 32 MB, trim above 256 MB; glibc's ``mallopt``) remove
+    that. Only the pool's own processes are touched, which end with the solve; elsewhere (no
+    glibc) this does nothing."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 256 * 2**20)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
 
 
 class DpReplayPolicy:

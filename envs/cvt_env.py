@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from .actions import check_actions
 from .env_config import load_env_config
 from .observation import observation_names
-from .task import TaskCore, draw_setup, make_powertrain, slot_info
+from .task import REWARD_POS, TERMINATED_POS, TRUNCATED_POS, TaskCore, draw_setup, make_powertrain, slot_info
 
 
 class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -113,6 +113,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     - v0: initial release (package 0.1.0, not yet published). Still inside v0, before any release:
       the speed action modes (``engine_speed``, ``ool_residual``) were added and the driver model
       learnt partial lift-off on overrun; agents trained before that must be retrained.
+      Package 0.2.0 (still v0): the import name is ``cvtgym`` (``import cvtgym``,
+      ``gym.make("cvtgym:cvtgym/CVT-TC-v0")``; it was ``envs``); spaces, dynamics and rewards are
+      unchanged, bit for bit, so v0 agents keep their scores.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -149,9 +152,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
         a = check_actions(action, (1, self.core.action_dim))
         obs, res = self.core.step_raw(a)
-        row = res[0]
-        term, trunc = bool(row["terminated"]), bool(row["truncated"])
-        out = slot_info(row.item(), term or trunc, self._cycle_name)
+        values = res.item(0)
+        term, trunc = values[TERMINATED_POS], values[TRUNCATED_POS]
+        out = slot_info(values, term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state
             last = self.core.last
@@ -159,7 +162,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._history.append((float(s.t_s[0]), float(s.v_mps[0]), float(self.core.ref_speed(s.t_s)[0]),
                                   float(self.pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
                                   float(s.engine_speed_radps[0]), float(last.engine_torque_nm[0])))
-        return obs[0], float(row["reward"]), term, trunc, out
+        return obs[0], values[REWARD_POS], term, trunc, out
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array":

@@ -128,6 +128,7 @@ class TaskCore:
         self._last = StepOutputs.zeros(n)
         self._has_last = False
         self.slots = np.zeros(n, dtype=SLOT_DTYPE)
+        self._results = np.zeros(n, dtype=RESULT_DTYPE)  # written by every period (allocating one costs 0.8 us)
         self.slots["ref_len"] = 2
         self.ref = np.zeros((n, 2))
         # fixed per car and config; read every substep by the speed action modes
@@ -230,9 +231,10 @@ class TaskCore:
         return (obs, *results_as_arrays(res))
 
     def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], NDArray[np.void]]:
-        """:meth:`step` without the dict: (obs, one :data:`~cvtgym.envs.period.RESULT_DTYPE`
-        record per slot), for faces that build their own info."""
-        res = np.empty(self.n, dtype=RESULT_DTYPE)
+        """:meth:`step` without the dict: (a fresh obs, one :data:`~cvtgym.envs.period.RESULT_DTYPE`
+        record per slot), for faces that build their own info. The results are the core's buffer,
+        overwritten by the next step: read or copy them before stepping again."""
+        res = self._results
         obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
         args = (self.pt.tab, self.pt.engine.lines, self._task, self.state.data, self.state.ledger.data,
                 self._last.data, self._has_last, self.slots, self.ref,
@@ -255,6 +257,7 @@ class TaskCore:
 _INFO_FLAGS = ("trace_lost", "engine_stalled")
 _END_KEYS = (*METRIC_KEYS, *_INFO_FLAGS)
 _POS = {k: i for i, k in enumerate(RESULT_DTYPE.names or ())}
+REWARD_POS, TERMINATED_POS, TRUNCATED_POS = _POS["reward"], _POS["terminated"], _POS["truncated"]
 _TERM_POS = [(t, _POS[f"reward_{t}"]) for t in REWARD_TERMS]
 
 
@@ -269,7 +272,8 @@ def results_as_arrays(res: NDArray[np.void]) -> tuple[Array, BoolArray, BoolArra
 
 
 def slot_info(values: tuple[Any, ...], done: bool, cycle: str) -> dict[str, Any]:
-    """The single env's ``info`` for one slot from its result record as a tuple (``res[i].item()``):
+    """The single env's ``info`` for one slot from its result record as a tuple (``res.item(i)``;
+    its reward, terminated and truncated at ``REWARD_POS``, ``TERMINATED_POS``, ``TRUNCATED_POS``):
     reward terms and protection every step, the episode metrics and end reasons when ``done``
     (Python scalars)."""
     out: dict[str, Any] = {"reward_terms": {t: values[c] for t, c in _TERM_POS},

@@ -102,7 +102,7 @@ def test_hundred_thousand_random_steps_stay_finite_and_in_bounds():
         pt = Powertrain(load_vehicle(cfg.vehicle), tx)
         n = 500
         core = TaskCore(pt, cfg, "cycle", n)
-        from cvtgym.envs.cvt_env import draw_setup
+        from cvtgym.envs.task import draw_setup
         from cvtgym.envs.physics import load_cycle
 
         loaded = {c: load_cycle(c) for c in cycles}

@@ -154,53 +154,51 @@ def _as_tuple(x):  # type: ignore[no-untyped-def]
     return lambda x: (x,)
 
 
-@njit(**JIT)
-def _store(out: Array, i: int, values: tuple[Any, ...]) -> None:
-    """``out[:, i] = values`` for a tuple of (possibly mixed) scalars."""
-    j = 0
-    for v in literal_unroll(values):
-        out[j, i] = v
-        j += 1
-
-
 # One template loop per number of array arguments; numpy_face gives each kernel its own copy
-# (its own name, so numba caches them apart) with ``kernel`` and ``N_OUT`` bound as globals.
-# Kernels cannot be passed as arguments instead: numba's on-disk cache is unreliable for
-# functions that take other compiled functions as arguments or close over them (the key then
-# refers to a dispatcher of another process), and every process would compile again.
-def _loop1(tab, a):  # type: ignore[no-untyped-def]
-    t, out = tab[0], np.empty((N_OUT, a.size))  # noqa: F821
+# (its own name, so numba caches them apart) with ``kernel`` and ``OUTPUTS`` (the indices of its
+# outputs) bound as globals. Kernels cannot be passed as arguments instead: numba's on-disk cache
+# is unreliable for functions that take other compiled functions as arguments or close over them
+# (the key then refers to a dispatcher of another process), and every process would compile
+# again. Each output is its own array, allocated by the caller: one block for several outputs
+# (a (k, n) array) made the DP's large calls page-fault 2.5 times as often.
+def _loop1(tab, outs, a):  # type: ignore[no-untyped-def]
+    t = tab[0]
     for i in range(a.size):
-        _store(out, i, as_tuple(kernel(t, a[i])))  # noqa: F821
-    return out
+        values = as_tuple(kernel(t, a[i]))  # noqa: F821
+        for j in literal_unroll(OUTPUTS):  # noqa: F821
+            outs[j][i] = values[j]
 
 
-def _loop2(tab, a, b):  # type: ignore[no-untyped-def]
-    t, out = tab[0], np.empty((N_OUT, a.size))  # noqa: F821
+def _loop2(tab, outs, a, b):  # type: ignore[no-untyped-def]
+    t = tab[0]
     for i in range(a.size):
-        _store(out, i, as_tuple(kernel(t, a[i], b[i])))  # noqa: F821
-    return out
+        values = as_tuple(kernel(t, a[i], b[i]))  # noqa: F821
+        for j in literal_unroll(OUTPUTS):  # noqa: F821
+            outs[j][i] = values[j]
 
 
-def _loop3(tab, a, b, c):  # type: ignore[no-untyped-def]
-    t, out = tab[0], np.empty((N_OUT, a.size))  # noqa: F821
+def _loop3(tab, outs, a, b, c):  # type: ignore[no-untyped-def]
+    t = tab[0]
     for i in range(a.size):
-        _store(out, i, as_tuple(kernel(t, a[i], b[i], c[i])))  # noqa: F821
-    return out
+        values = as_tuple(kernel(t, a[i], b[i], c[i]))  # noqa: F821
+        for j in literal_unroll(OUTPUTS):  # noqa: F821
+            outs[j][i] = values[j]
 
 
-def _loop4(tab, a, b, c, d):  # type: ignore[no-untyped-def]
-    t, out = tab[0], np.empty((N_OUT, a.size))  # noqa: F821
+def _loop4(tab, outs, a, b, c, d):  # type: ignore[no-untyped-def]
+    t = tab[0]
     for i in range(a.size):
-        _store(out, i, as_tuple(kernel(t, a[i], b[i], c[i], d[i])))  # noqa: F821
-    return out
+        values = as_tuple(kernel(t, a[i], b[i], c[i], d[i]))  # noqa: F821
+        for j in literal_unroll(OUTPUTS):  # noqa: F821
+            outs[j][i] = values[j]
 
 
-def _loop5(tab, a, b, c, d, e):  # type: ignore[no-untyped-def]
-    t, out = tab[0], np.empty((N_OUT, a.size))  # noqa: F821
+def _loop5(tab, outs, a, b, c, d, e):  # type: ignore[no-untyped-def]
+    t = tab[0]
     for i in range(a.size):
-        _store(out, i, as_tuple(kernel(t, a[i], b[i], c[i], d[i], e[i])))  # noqa: F821
-    return out
+        values = as_tuple(kernel(t, a[i], b[i], c[i], d[i], e[i]))  # noqa: F821
+        for j in literal_unroll(OUTPUTS):  # noqa: F821
+            outs[j][i] = values[j]
 
 
 _LOOPS = {1: _loop1, 2: _loop2, 3: _loop3, 4: _loop4, 5: _loop5}
@@ -216,7 +214,7 @@ class NumpyFace:
     def __init__(self, kernel: Any, in_dtypes: tuple[Any, ...], out_dtypes: tuple[Any, ...], module: str) -> None:
         template = _LOOPS[len(in_dtypes)]
         name = f"face_{module.rsplit('.', 1)[-1]}_{kernel.__name__}"
-        scope = {**template.__globals__, "kernel": kernel, "N_OUT": len(out_dtypes), "__name__": module}
+        scope = {**template.__globals__, "kernel": kernel, "OUTPUTS": tuple(range(len(out_dtypes))), "__name__": module}
         fn = types.FunctionType(template.__code__, scope, name)
         fn.__qualname__ = name
         self.loop = njit(**JIT)(fn)
@@ -224,9 +222,10 @@ class NumpyFace:
 
     def __call__(self, tab: NDArray[np.void], *args: Any) -> Any:
         shape, flat = flat_args(*args, dtypes=self.in_dtypes)
-        out = self.loop(tab, *flat)
-        res = [out[j].astype(d, copy=False).reshape(shape) for j, d in enumerate(self.out_dtypes)]
-        return res[0] if len(res) == 1 else tuple(res)
+        n = flat[0].size
+        outs = tuple(np.empty(n, dtype=d) for d in self.out_dtypes)
+        self.loop(tab, outs, *flat)
+        return outs[0].reshape(shape) if len(outs) == 1 else tuple(o.reshape(shape) for o in outs)
 
 
 def numpy_face(kernel: Any, in_dtypes: tuple[Any, ...], out_dtypes: tuple[Any, ...] = (_F,)) -> NumpyFace:
