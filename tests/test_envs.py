@@ -102,8 +102,8 @@ def test_hundred_thousand_random_steps_stay_finite_and_in_bounds():
         pt = Powertrain(load_vehicle(cfg.vehicle), tx)
         n = 500
         core = TaskCore(pt, cfg, "cycle", n)
-        from cvtgym.envs.task import draw_setup
         from cvtgym.envs.physics import load_cycle
+        from cvtgym.envs.task import draw_setup
 
         loaded = {c: load_cycle(c) for c in cycles}
         setups = [draw_setup(cfg, pt, "cycle", rng, {"cycle": loaded[cycles[i % 3]]}) for i in range(n)]
