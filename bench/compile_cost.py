@@ -26,7 +26,7 @@ for _ in range(3):
 
 
 def run(env_id: str, cache_dir: str | None) -> float:
-    code = SNIPPET.format(imp="import envs" if env_id.startswith("cvtgym/") else "", env_id=env_id)
+    code = SNIPPET.format(imp="import cvtgym" if env_id.startswith("cvtgym/") else "", env_id=env_id)
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir

@@ -1,7 +1,10 @@
 """cvtgym physics core: numpy and numba only (no gymnasium, torch or matplotlib).
 
-Road load, engine, torque converter, variator, power split, automatic, driveline, drive cycles,
-driver model and the thesis' rule-based controllers, all batch-first (arrays of shape (n,)).
+One room per component, each with its equations, parameters, table, kernels and numpy face:
+road.py, engine.py, torque_converter.py, launch_clutch.py, belt_cvt.py, power_split.py,
+automatic.py (behind transmissions.py), driver.py, ratio_control.py, protection.py; the driveline
+step with its records and energy audit in driveline.py. Batch-first: one record per car, every
+field an array of shape (n,).
 """
 
 from .cycles import Cycle, cycle_names, load_cycle, synthetic_cycle
