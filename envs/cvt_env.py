@@ -152,8 +152,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
         a = check_actions(action, (1, self.core.action_dim))
         obs, res = self.core.step_raw(a)
-        values = res.item(0)
-        term, trunc = values[TERMINATED_POS], values[TRUNCATED_POS]
+        values: tuple[Any, ...] = res.item(0)  # type: ignore[assignment]
+        term: bool = values[TERMINATED_POS]
+        trunc: bool = values[TRUNCATED_POS]
         out = slot_info(values, term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state

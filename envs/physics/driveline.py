@@ -249,7 +249,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
 
     # 3. engine speed by backward Euler, Newton from w0 (a locked coupling holds it at w0)
     w_pred = w0
-    w_cap = 1.2 * p.engine.max_speed_radps
+    w_cap = 1.2 * p.engine.max_speed_radps  # a bound on the Newton iterate (numerical, 20 % above the rev limit)
     for _ in range(0 if locked else _NEWTON_ITERS):
         net_a = _engine_net_torque(p, pedal, w_pred, w_in, t_slip)
         net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)

@@ -62,7 +62,7 @@ def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, ac
     w_fb = r_tx * p.vehicle.final_drive_ratio * v / p.vehicle.wheel_radius_m if input_feedback else s.engine_speed_radps
     r_star = clampf(r_tx * w_target / max(w_fb, 1e-3), lo, hi)
     dr = gain * (r_star - r_tx)
-    if has_accel and v > 1.0 and r_star > lo and r_star < hi:
+    if has_accel and v > 1.0 and r_star > lo and r_star < hi:  # (below 1 m/s a / v is ill-conditioned)
         dr = dr - r_tx * accel / max(v, 1.0)
     return dr / max(unit_ratio_derivative(p.unit, var, gear), 1e-6)
 
