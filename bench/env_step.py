@@ -24,6 +24,8 @@ def steps_per_second(env_id: str, seconds: float, **kwargs: object) -> float:
     env.action_space.seed(0)
     env.reset(seed=0)
     actions = [env.action_space.sample() for _ in range(256)]
+    env.step(actions[0])  # compiles here on a cold cache, outside the timed loop
+    env.reset(seed=0)
     n = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
