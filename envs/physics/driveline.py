@@ -54,7 +54,7 @@ from numpy.typing import NDArray
 
 from .automatic import Automatic
 from .belt_cvt import BeltCvt
-from .engine import EngineModel, EngineTab, accessory_torque, brake_torque, engine_operate
+from .engine import EngineModel, EngineTab, accessory_torque, brake_torque, engine_operate, fuel_used
 from .jit import JIT, JIT_NO_NRT, drop_stale_caches
 from .launch_clutch import LaunchClutchTab, launch_clutch_capacity, launch_clutch_table
 from .lookup import clampf
@@ -217,6 +217,69 @@ def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, 
 
 
 @njit(**JIT)
+def _vehicle(eta: float, t_base: float, t_clutch: float, j: float, big_r: float, big_r_dot: float, v: float,
+             r_w: float, f_res: float, m_eff: float, sync: bool, w0: float, net_e: float, j_e: float, r_new: float,
+             lo: float, hi: float, dt: float) -> tuple[float, float, float, bool, bool]:
+    """(acceleration, torque into the ratio unit, input torque, drive, coast) of the driveline
+    equation for the input torque ``t_base + t_clutch``; the power-flow direction is resolved after the fact (drive
+    with ``eta`` if it gives ``T_x >= 0``, coast with ``1 / eta`` if it gives ``T_x <= 0``, else 1).
+
+    ``sync``: the clutch torque is not given but solved, in ``[lo, hi]``, so that at the step's end
+    the engine (``w0``, net torque ``net_e``, inertia ``j_e``) turns as fast as the clutch's output
+    side (``r_new v_end / r_w``); the acceleration is linear in it, ``a = A + B t_clutch``."""
+    a = 0.0
+    t_x = 0.0
+    for mode in range(3):  # drive (eta), coast (1 / eta), neither (1)
+        k_eta = eta if mode == 0 else (1.0 / eta if mode == 1 else 1.0)
+        if sync:
+            den = m_eff + k_eta * j * big_r**2 / r_w**2
+            a_0 = (k_eta * big_r * t_base / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / den
+            a_1 = k_eta * big_r / (r_w * den)
+            t_clutch = clampf((w0 + dt * net_e / j_e - r_new * (v + dt * a_0) / r_w)
+                              / (dt / j_e + r_new * dt * a_1 / r_w), lo, hi)
+        t_in = t_base + t_clutch
+        a = (k_eta * big_r * t_in / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
+            m_eff + k_eta * j * big_r**2 / r_w**2)
+        t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
+        if mode == 0 and t_x >= 0.0:
+            return _hill_hold(a, t_x, t_in, j, big_r_dot, v, r_w, True, False)
+        if mode == 1 and t_x <= 0.0:
+            return _hill_hold(a, t_x, t_in, j, big_r_dot, v, r_w, False, True)
+    return _hill_hold(a, t_x, t_base + t_clutch, j, big_r_dot, v, r_w, False, False)
+
+
+@njit(**JIT)
+def _impeller_torque(t_imp: float, p_turbine: float, w0: float, n0: float, j_e: float, dt: float) -> float:
+    """The converter's impeller torque over a step, raised where needed so that the impeller takes
+    at least the power the turbine gives (``p_turbine``, at the turbine's mid-step speed).
+
+    The characteristic is read at the speeds the step solved for; when the engine speed moves fast
+    inside a step (a lock-up clutch just opened, say) the turbine's power at mid-step speeds can
+    exceed the impeller's, a converter creating energy. Here the impeller torque ``t`` is then the
+    one whose power at the engine's mid-step speed ``w0 + dt (n0 - t) / (2 J_e)`` (``n0``: the
+    engine's net torque without the impeller) equals the turbine's: the converter loses nothing
+    in that step instead of creating energy."""
+    w_mid = w0 + 0.5 * dt * (n0 - t_imp) / j_e
+    if t_imp * w_mid >= p_turbine:
+        return t_imp
+    a2 = 0.5 * dt / j_e
+    b = w0 + 0.5 * dt * n0 / j_e
+    disc = b * b - 4.0 * a2 * p_turbine
+    if disc <= 0.0:  # no torque reaches that power: the most power there is
+        return 0.5 * b / a2
+    return 2.0 * p_turbine / (b + np.sqrt(disc))
+
+
+@njit(**JIT)
+def _hill_hold(a: float, t_x: float, t_in: float, j: float, big_r_dot: float, v: float, r_w: float, drive: bool,
+               coast: bool) -> tuple[float, float, float, bool, bool]:
+    """At rest the brakes (hill holder) keep the car from rolling back."""
+    if v <= 0.0 and a < 0.0:
+        return 0.0, t_in - j * big_r_dot * v / r_w, t_in, drive, coast
+    return a, t_x, t_in, drive, coast
+
+
+@njit(**JIT)
 def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepCommand, road: Road,
               dt: float) -> None:
     """Advance one car's state record ``s`` by ``dt``, book its energy in its ledger record
@@ -273,38 +336,51 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     aero, rolling, grade = road_forces(veh, v, road)
     m_eff = effective_mass(veh, s.mass_kg)
     f_res = aero + rolling + grade + f_b
-    a = 0.0
-    t_x = 0.0
-    drive = False
-    coast = False
-    for mode in range(3):  # drive (eta), coast (1 / eta), neither (1)
-        k_eta = eta if mode == 0 else (1.0 / eta if mode == 1 else 1.0)
-        a = (k_eta * big_r * t_in / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
-            m_eff + k_eta * j * big_r**2 / r_w**2)
-        t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
-        if mode == 0 and t_x >= 0.0:
-            drive = True
-            break
-        if mode == 1 and t_x <= 0.0:
-            coast = True
-            break
-    if v <= 0.0 and a < 0.0:  # brakes / hill holder: no rolling back
-        a = 0.0
-        t_x = t_in - j * big_r_dot * v / r_w
+    a, t_x, t_in, drive, coast = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0, 0.0,
+                                          0.0, 0.0, 0.0, 0.0, dt)
     v_new = max(v + a * dt, 0.0)
-    v_mid = 0.5 * (v + v_new)
     w_in_new = r_tx_new * i_fd * v_new / r_w
 
     # 5. engine speed and coupling state
-    w_slip = max(w0 + dt * (t_e - t_acc - t_imp - t_slip) / j_e, 1.0)
+    net_e = t_e - t_acc - t_imp  # engine torque left for the clutch and the engine's own inertia
+    w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
     closes = (not locked) and cap > 0.0 and (w_slip - w_in_new) * (w0 - w_in) <= 0.0
-    opens = locked and abs(t_e - t_acc - t_imp - j_e * (w_in_new - w_in) / dt) > cap
+    r_new = r_tx_new * i_fd
+    if closes:
+        # The speeds meet inside the step: from then on the clutch carries only what keeps them
+        # together. The clutch torque of the whole step is the one that brings both speeds to
+        # one value at its end (never above the capacity, never against the slip); what rounding
+        # or those bounds leave is merged below like a plastic collision: closing creates no energy.
+        lo, hi = (0.0, cap) if w0 > w_in else (-cap, 0.0)
+        a, t_x, t_in, drive, coast = _vehicle(eta, t_tur, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, True, w0,
+                                              net_e, j_e, r_new, lo, hi, dt)
+        t_slip = t_in - t_tur  # the clutch torque _vehicle solved for
+        v_new = max(v + a * dt, 0.0)
+    v_mid = 0.5 * (v + v_new)
+    w_in_new = r_new * v_new / r_w
+    if p.has_tc and not locked:
+        t_imp = _impeller_torque(t_imp, t_tur * 0.5 * (w_in + w_in_new), w0, t_e - t_acc - t_slip, j_e, dt)
+        net_e = t_e - t_acc - t_imp
+    w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
+    w_in_mid = 0.5 * (w_in + w_in_new)  # (the step's continuous part, before a merge at its end)
+    sync_heat = 0.0
+    if closes:
+        # plastic collision of the engine side with what the clutch drives (angular momentum
+        # kept; the kinetic energy lost, >= 0, is clutch heat)
+        j_out = j + m_eff * r_w**2 / r_new**2
+        w_c = (j_e * w_slip + j_out * w_in_new) / (j_e + j_out)
+        sync_heat = 0.5 * j_e * j_out / (j_e + j_out) * (w_slip - w_in_new) ** 2
+        v_new = w_c * r_w / r_new
+        w_in_new = w_c
+    opens = locked and abs(net_e - j_e * (w_in_new - w_in) / dt) > cap
     new_locked = (not opens) if locked else closes
     w_e_new = w_in_new if (locked or closes) else w_slip
 
     # 6. energy audit at mid-step speeds
     w_e_mid = 0.5 * (w0 + (w_in_new if locked else w_slip))
-    w_in_mid = 0.5 * (w_in + w_in_new)
+    # the fuel map read where the engine's power is booked: the torque at its mid-step speed (read
+    # at the solved end speed, a fast-moving engine would book more work than its fuel gave)
+    fuel = fuel_used(p.engine, pedal, u_eff, w_e, t_e, w_e_mid)
     p_x = t_x * w_in_mid
     if drive:
         p_w = eta * p_x
@@ -325,8 +401,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     led.engine += p_engine * dt
     led.accessories += t_acc * w_e_mid * dt
     led.torque_converter += ((t_imp * w_e_mid - t_tur * w_in_mid) if not locked else 0.0) * dt
-    jump = 0.5 * j_e * (w_slip**2 - w_in_new**2) if closes else 0.0
-    led.clutch += ((t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) + jump / dt) * dt
+    led.clutch += (t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) * dt + sync_heat
     led.transmission += tx_loss * dt
     led.final_drive += fd_loss * dt
     led.brakes += f_b * v_mid * dt

@@ -186,13 +186,21 @@ def brake_torque(e: EngineTab, u_pedal: float, w: float) -> float:
 
 
 @njit(**JIT)
+def fuel_used(e: EngineTab, u_pedal: float, u: float, w: float, t: float, w_map: float) -> float:
+    """Fuel rate of an engine at speed ``w`` giving torque ``t`` at effective throttle ``u`` for the
+    pedal ``u_pedal``, with overrun cut-off (pedal released, no governor, above the cut-off
+    speed); the map is read at ``w_map`` (the speed at which the step books the engine's power,
+    so that fuel and work match)."""
+    cut = (u_pedal <= 0.0) and (u <= 0.0) and (w > e.fuel_cutoff_speed_radps)
+    return 0.0 if (cut or w <= 0.0) else fuel_rate(e, w_map, t)
+
+
+@njit(**JIT)
 def engine_operate(e: EngineTab, u_pedal: float, w: float) -> tuple[float, float, float]:
     """(effective throttle, brake torque, fuel rate with overrun cut-off)."""
     u = effective_throttle(e, u_pedal, w)
     t = engine_torque(e, u, w)
-    cut = (u_pedal <= 0.0) and (u <= 0.0) and (w > e.fuel_cutoff_speed_radps)
-    fuel = 0.0 if (cut or w <= 0.0) else fuel_rate(e, w, t)
-    return u, t, fuel
+    return u, t, fuel_used(e, u_pedal, u, w, t, w)
 
 
 @njit(**JIT)
