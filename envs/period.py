@@ -24,13 +24,13 @@ from .physics.driver import DriverTab, driver_act
 from .physics.engine import LinesTab
 from .physics.jit import JIT, JIT_NO_NRT, drop_stale_caches
 from .physics.lookup import clampf
-from .physics.protection import ProtectionTab, protect
+from .physics.protection import ProtectionTab, lockup_refused, protect
 from .physics.ratio_control import ool_target
 from .physics.road import effective_mass, road_of
 from .physics.tables import Record, record_dtype
 from .physics.units import KMH_TO_MPS, MPS_TO_KMH, litres_per_100km
 from .reference import ref_speed
-from .reward import RewardTab, reward_terms
+from .reward import RewardTab, reward_terms, terminal_penalty
 
 Array = NDArray[np.float64]
 _F, _I, _B = np.float64, np.int64, np.bool_
@@ -51,7 +51,7 @@ METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "wi
 FLAG_KEYS = ("terminated", "truncated", "trace_lost", "engine_stalled")
 RESULT_DTYPE = record_dtype((
     ("reward", _F), ("reward_fuel", _F), ("reward_tracking", _F), ("reward_ratio_rate", _F),
-    ("reward_protection", _F), ("reward_progress", _F), ("protection_frac", _F),
+    ("reward_protection", _F), ("reward_progress", _F), ("reward_terminal", _F), ("protection_frac", _F),
     *((k, _F) for k in METRIC_KEYS), *((k, _B) for k in FLAG_KEYS),
 ))
 WITHIN_BAND_MPS = 2.0 * KMH_TO_MPS  # the metric's fixed band (the reward's is configurable)
@@ -73,6 +73,10 @@ class TaskTab(NamedTuple):
     economy_min_speed_radps: float
     fuel_density_gpl: float
     stall_speed_radps: float
+    control_period_s: float
+    fuel_max_gps: float  # the engine's largest fuel rate (the terminal penalty's bound)
+    error_bound_over_band: float  # the largest tracking error a finishing step can see, in bands
+    progress_max_m: float  # the most distance a control step can gain (launch)
     action: ActionTab
     protection: ProtectionTab
     driver: DriverTab
@@ -117,10 +121,12 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
                 pedal = max(pedal_a, 0.0)
                 brake = max(-pedal_a, 0.0) * brake_max
         rate, overridden = protect(p, tk.protection, s, ratio_command(p, tk.action, s, a0, sl.residual_base_radps))
-        step_slot(p, s, led, o, StepCommand(pedal, brake, rate, -1, sl.lock_cmd and tk.agent_lock), road, tk.dt_s)
+        lock = sl.lock_cmd and tk.agent_lock
+        refused = lockup_refused(p, s, lock)
+        step_slot(p, s, led, o, StepCommand(pedal, brake, rate, -1, lock), road, tk.dt_s)
         hl = True
         rate_sq += (o.ratio_rate_ps / lim) ** 2
-        overrides += overridden
+        overrides += overridden or refused
         if not tk.launch:
             err_sq += ((s.v_mps - ref_speed(tk.launch, ref_row, n_ref, s.t_s)) / tk.tracking_band_mps) ** 2
     sl.steps += 1
@@ -139,12 +145,18 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
     lost = (not tk.launch) and abs(err_now) > tk.max_tracking_error_mps
     stalled = s.engine_speed_radps < tk.stall_speed_radps
     terminated = lost or stalled
-    r.reward = r_fuel + r_track + r_rate + r_prot + r_prog
+    r_end = 0.0
+    if terminated:
+        remaining = max(horizon - s.t_s, 0.0) / tk.control_period_s + 1.0
+        r_end = terminal_penalty(tk.reward, tk.launch, remaining, tk.control_period_s, tk.fuel_max_gps,
+                                 tk.error_bound_over_band, tk.progress_max_m)
+    r.reward = r_fuel + r_track + r_rate + r_prot + r_prog + r_end
     r.reward_fuel = r_fuel
     r.reward_tracking = r_track
     r.reward_ratio_rate = r_rate
     r.reward_protection = r_prot
     r.reward_progress = r_prog
+    r.reward_terminal = r_end
     r.protection_frac = overrides / k_sub
     r.terminated = terminated
     r.truncated = (s.t_s >= horizon - 1e-9) and not terminated

@@ -8,7 +8,10 @@ the env config):
 * ``ratio_rate = -w_ratio_rate * mean (rate / limit)^2``;
 * ``protection = -w_protection * share of substeps the protection layer overrode the agent``;
 * ``progress = +w_progress * metres gained`` (launch ids only; they have no fuel or tracking
-  term).
+  term);
+* ``terminal``: 0, except in the step an episode ends ``terminated`` (trace lost, engine
+  stalled), where it prices the rest of the trace: every remaining control step is charged what
+  no finishing policy can cost in a step (:func:`terminal_penalty`), so quitting never pays.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from numba import njit
 from .physics.jit import JIT, drop_stale_caches
 from .physics.tables import table_from
 
-REWARD_TERMS = ("fuel", "tracking", "ratio_rate", "protection", "progress")
+WEIGHTED_TERMS = ("fuel", "tracking", "ratio_rate", "protection", "progress")
+REWARD_TERMS = (*WEIGHTED_TERMS, "terminal")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,7 +54,7 @@ class RewardTab(NamedTuple):
 @njit(**JIT)
 def reward_terms(w: RewardTab, launch: bool, substeps: int, fuel_g: float, err_sq_sum: float, rate_sq_sum: float,
                  overrides: float, distance_m: float) -> tuple[float, float, float, float, float]:
-    """The terms in :data:`REWARD_TERMS` order from the period's fuel (g), the sums over its
+    """The terms in :data:`WEIGHTED_TERMS` order from the period's fuel (g), the sums over its
     substeps of the squared scaled tracking error and ratio rate, the number of overrides and
     the distance gained (m)."""
     fuel = 0.0 if launch else -w.fuel * fuel_g
@@ -59,6 +63,25 @@ def reward_terms(w: RewardTab, launch: bool, substeps: int, fuel_g: float, err_s
     protection = -w.protection * overrides / substeps
     progress = w.progress * distance_m if launch else 0.0
     return fuel, tracking, ratio_rate, protection, progress
+
+
+@njit(**JIT)
+def terminal_penalty(w: RewardTab, launch: bool, remaining_steps: float, period_s: float, fuel_max_gps: float,
+                     error_bound_over_band: float, progress_max_m: float) -> float:
+    """The ``terminal`` term of a step that ends the episode ``terminated``: ``remaining_steps``
+    (the control steps the trace had left, the ending one included) times a bound on what one
+    step of any finishing episode costs: the engine at its largest fuel rate (``fuel_max_gps``),
+    the tracking error at ``error_bound_over_band`` bands (the trace-lost threshold plus what the
+    car can drift inside a period), full ratio rate and protection acting all the time; for the
+    launch task, the most distance a step can gain (``progress_max_m``) forgone. An episode that
+    quits therefore returns less than finishing the trace with any policy whose steps cost less
+    than that bound, every baseline among them (tested)."""
+    per_step = w.ratio_rate + w.protection
+    if launch:
+        per_step += w.progress * progress_max_m
+    else:
+        per_step += w.fuel * fuel_max_gps * period_s + w.tracking * error_bound_over_band**2
+    return -per_step * remaining_steps
 
 
 drop_stale_caches(globals())

@@ -48,6 +48,30 @@ BoolArray = NDArray[np.bool_]
 
 TASKS = ("cycle", "launch")
 STALL_FRACTION_OF_IDLE = 0.5  # the engine has stalled below this share of idle speed
+# inside a control period the tracking error moves at most at the brakes' deceleration plus this
+# (the car's own acceleration and the reference's; the legislative cycles stay under 4 m/s^2):
+# the terminal penalty's bound on a finishing step's tracking error
+DRIFT_EXTRA_MPS2 = 6.0
+
+
+def _fuel_max_gps(pt: Powertrain) -> float:
+    """The engine's largest fuel rate: full load over its speed range."""
+    w = np.linspace(pt.engine.idle_speed_radps, pt.engine.max_speed_radps, 200)
+    return float(np.max(pt.engine.fuel_rate_gps(w, pt.engine.wot_torque_nm(w))))
+
+
+def _error_bound_over_band(pt: Powertrain, cfg: EnvConfig) -> float:
+    """The largest tracking error a step of an episode that goes on can see, in tracking bands: the
+    trace-lost threshold plus the drift inside one control period."""
+    drift = (pt.params.vehicle.brake_max_decel_mps2 + DRIFT_EXTRA_MPS2) * cfg.control_period_s
+    return (cfg.max_tracking_error_kmh * KMH_TO_MPS + drift) / (cfg.tracking_band_kmh * KMH_TO_MPS)
+
+
+def _top_speed_mps(pt: Powertrain) -> float:
+    """The speed at the rev limit in the highest gear (a kinematic bound on the car's speed)."""
+    lo, _ = pt.unit.overall_ratio_span
+    vp = pt.params.vehicle
+    return pt.engine.max_speed_radps * vp.wheel_radius_m / (lo * vp.final_drive_ratio)
 
 
 def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
@@ -142,6 +166,9 @@ class TaskCore:
             launch_duration_s=float(cfg.launch_duration_s), agent_lock=cfg.lockup == "agent",
             has_pedal=cfg.control == "ratio+throttle", economy_min_speed_radps=float(rc.economy_min_speed_radps),
             fuel_density_gpl=e.fuel_density_gpl, stall_speed_radps=STALL_FRACTION_OF_IDLE * e.idle_speed_radps,
+            control_period_s=float(cfg.control_period_s), fuel_max_gps=_fuel_max_gps(pt),
+            error_bound_over_band=_error_bound_over_band(pt, cfg),
+            progress_max_m=_top_speed_mps(pt) * cfg.control_period_s,
             action=ActionTab(mode=ACTION_MODES.index(cfg.action_mode), speed_span_lo_radps=self._speed_span[0],
                              speed_span_hi_radps=self._speed_span[1], residual_span=RESIDUAL_SPAN,
                              servo_gain_ps=float(rc.gain_ps), ratio_target_gain_ps=float(rc.ratio_target_gain_ps)),

@@ -306,7 +306,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     j_e, j_in = p.engine_side_inertia_kgm2, p.input_side_inertia_kgm2
     lock_cmd = False
     if p.has_tc:
-        lock_cmd = lockup_command(p.tc, v, locked, w_in / max(w0, 1e-6), cmd.lock_cmd)
+        lock_cmd = lockup_command(p.tc, v, locked, w_in / max(w0, 1e-6), cmd.lock_cmd, w_in)
     cap = coupling_capacity(p, pedal, w0, w_in, locked, lock_cmd)
     t_slip = cap * np.sign(w0 - w_in)
 

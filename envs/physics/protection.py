@@ -7,7 +7,10 @@ Two rules, checked every physics substep on the ratio-rate command:
   below the soft limiter) the variator is driven toward overdrive at the full rate;
 * **input-shaft floor**: with the car moving faster than :data:`MIN_CAR_SPEED_MPS` and the
   transmission input shaft below ``input_speed_min_radps`` (900 rpm by default, the env's
-  ``protection_low_speed_radps``) it is driven toward low at the full rate.
+  ``protection_low_speed_radps``) it is driven toward low at the full rate;
+* **lock-up**: an agent's command to close the converter's lock-up clutch below the minimum
+  turbine speed is refused (:func:`lockup_refused`; the converter's own rule, which the schedule
+  obeys too).
 
 The env applies them to the agent's commands (and penalises each override); the DP solves the
 problem they pose (its transitions and feasible intervals follow the same rules).
@@ -24,6 +27,7 @@ from numpy.typing import NDArray
 from .driveline import Powertrain, PowertrainTab, overall_ratio
 from .jit import JIT, drop_stale_caches
 from .tables import Record
+from .torque_converter import lockup_allowed
 
 MIN_CAR_SPEED_MPS = 2.0  # the input-shaft floor acts on a moving car only (not while launching)
 
@@ -51,6 +55,14 @@ def protect(p: PowertrainTab, prot: ProtectionTab, s: Record, rate: float) -> tu
     if v > MIN_CAR_SPEED_MPS and w_in < prot.input_speed_min_radps and rate < lim:
         return lim, True
     return rate, False
+
+
+@njit(**JIT)
+def lockup_refused(p: PowertrainTab, s: Record, agent_cmd: bool) -> bool:
+    """Whether an agent's lock-up command is overridden (the converter's rule,
+    :func:`~cvtgym.envs.physics.torque_converter.lockup_allowed`, at the car's turbine speed)."""
+    w_in = overall_ratio(p, s.variator_ratio, s.gear) * s.v_mps / p.vehicle.wheel_radius_m
+    return agent_cmd and p.has_tc and not lockup_allowed(p.tc, w_in)
 
 
 def input_floor_acts(v_mps: NDArray[np.float64], w_in_radps: NDArray[np.float64],

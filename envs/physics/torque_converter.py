@@ -22,8 +22,10 @@ Choices the data did not settle (documented, tested):
 Lock-up clutch (``lockup``; the thesis never locks it): ``never``; ``schedule`` locks when the
 speed ratio reaches ``lockup_speed_ratio`` with the car above ``lockup_min_speed_mps`` and stays
 locked down to ``lockup_release_speed_frac`` (80 %) of that speed; ``agent`` follows the agent's
-command. A commanded clutch carries up to ``lockup_capacity_nm``; how it engages and slips is the
-driveline step's (driveline.py).
+command. Whatever the mode, the clutch is not closed (and opens) below
+``lockup_min_turbine_speed_radps``, as a transmission controller refuses to lock at rest. A
+commanded clutch carries up to ``lockup_capacity_nm``; how it engages and slips is the driveline
+step's (driveline.py).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from .fields import param
 from .jit import JIT, drop_stale_caches
 from .lookup import interp1, interp_sloped, segment, slopes
 from .tables import as_record, numpy_face, table_from
-from .units import KMH_TO_MPS
+from .units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F = np.float64
@@ -62,6 +64,11 @@ class TorqueConverterParams:
     )
     lockup_release_speed_frac: float = param(
         0.8, 0.1, 1.0, "schedule: a locked clutch stays locked down to this share of lockup_min_speed_mps"
+    )
+    lockup_min_turbine_speed_radps: float = param(
+        900.0 * RPM_TO_RADPS, 0.0, 300.0,
+        "no lock-up below this turbine speed, whatever the schedule or the agent asks (assumption: the "
+        "input-shaft floor the protection layer keeps a moving car above)",
     )
     lockup_capacity_nm: float = param(400.0, 50.0, 2000.0, "lock-up clutch torque capacity")
     stall_drop_speed_ratio: float = param(
@@ -86,6 +93,7 @@ class TcTab(NamedTuple):
     lockup_speed_ratio: float
     lockup_min_speed_mps: float
     lockup_release_speed_frac: float
+    lockup_min_turbine_speed_radps: float
     lockup_capacity_nm: float
 
 
@@ -94,7 +102,8 @@ def inert_tc_table() -> TcTab:
     return TcTab(speed_ratio=np.array([0.0, 1.0]), capacity=np.zeros(2), torque_ratio=np.ones(2),
                  capacity_slopes=np.zeros(1), torque_ratio_slopes=np.zeros(1), coast_speed_ratio=np.array([1.0, 2.0]),
                  coast_capacity=np.zeros(2), coast_torque_ratio=1.0, lockup=LOCK_NEVER, lockup_speed_ratio=0.0,
-                 lockup_min_speed_mps=0.0, lockup_release_speed_frac=1.0, lockup_capacity_nm=0.0)
+                 lockup_min_speed_mps=0.0, lockup_release_speed_frac=1.0,
+                 lockup_min_turbine_speed_radps=0.0, lockup_capacity_nm=0.0)
 
 
 # ---------------------------------------------------------------------- kernels
@@ -131,9 +140,16 @@ def tc_torques(c: TcTab, w_imp: float, w_tur: float) -> tuple[float, float, floa
 
 
 @njit(**JIT)
-def lockup_command(c: TcTab, v: float, locked: bool, sr: float, agent_cmd: bool) -> bool:
+def lockup_allowed(c: TcTab, w_turbine: float) -> bool:
+    """Whether the transmission controller lets the lock-up clutch close (or stay closed) at this
+    turbine speed: never below ``lockup_min_turbine_speed_radps`` (at rest it would stall the engine)."""
+    return w_turbine >= c.lockup_min_turbine_speed_radps
+
+
+@njit(**JIT)
+def lockup_command(c: TcTab, v: float, locked: bool, sr: float, agent_cmd: bool, w_turbine: float) -> bool:
     """Whether the lock-up clutch is commanded closed (module doc)."""
-    if c.lockup == LOCK_NEVER:
+    if c.lockup == LOCK_NEVER or not lockup_allowed(c, w_turbine):
         return False
     if c.lockup == LOCK_AGENT:
         return agent_cmd
