@@ -100,7 +100,7 @@ def ratio_command(p: PowertrainTab, act: ActionTab, s: Record, a: float, w_base:
         dr_di = max(unit_ratio_derivative(u, var, gear), 1e-6)
         return clampf(act.ratio_target_gain_ps * (target - unit_ratio(u, var, gear)) / dr_di, -lim, lim)
     w_star = speed_target(act.mode, a, act.speed_span_lo_radps, act.speed_span_hi_radps, w_base, act.residual_span)
-    rate = rate_for_speed(p, s, w_star, act.servo_gain_ps, 0.0, False, True)
+    rate = rate_for_speed(p, s, w_star, act.servo_gain_ps, 0.0, False, True, 1.0)
     return clampf(rate, -lim, lim)
 
 

@@ -73,6 +73,7 @@ _F, _B = np.float64, np.bool_
 TRANSMISSIONS = ("cvt-tc", "cvpst", "automatic")
 _ENGINE_SPEED_FD_RADPS = 0.5  # finite-difference step of the Newton solve's derivative
 _NEWTON_ITERS = 2
+_BRACKETED_ITERS = 16  # the launch clutch's solve (its capacity has kinks; bisection halves the bracket)
 
 STATE_DTYPE = record_dtype((
     ("t_s", _F), ("v_mps", _F), ("x_m", _F), ("engine_speed_radps", _F),
@@ -209,7 +210,11 @@ def coupling_capacity(p: PowertrainTab, pedal: float, w_e: float, w_in: float, l
 
 
 @njit(**JIT)
-def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, t_slip: float) -> float:
+def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, slip_sign: float, locked: bool,
+                       lock: bool) -> float:
+    """The engine's net torque at speed ``w_e``: brake torque less accessories, the converter's
+    impeller and the clutch's slip torque (its capacity at ``w_e`` in the slip's direction)."""
+    t_slip = coupling_capacity(p, pedal, w_e, w_in, locked, lock) * slip_sign
     net = brake_torque(p.engine, pedal, w_e) - accessory_torque(p.engine, w_e) - t_slip
     if p.has_tc:
         net = net - tc_torques(p.tc, w_e, w_in)[0]
@@ -246,6 +251,46 @@ def _vehicle(eta: float, t_base: float, t_clutch: float, j: float, big_r: float,
         if mode == 1 and t_x <= 0.0:
             return _hill_hold(a, t_x, t_in, j, big_r_dot, v, r_w, False, True)
     return _hill_hold(a, t_x, t_base + t_clutch, j, big_r_dot, v, r_w, False, False)
+
+
+@njit(**JIT)
+def _smooth_engine_speed(e: EngineTab, w: float) -> bool:
+    """Whether the engine's torque is smooth in speed around ``w``: above idle (no governor) and a
+    margin below the rev limiter (one band, 2 % by default)."""
+    band = e.rev_limiter_band_frac * e.max_speed_radps
+    return e.idle_speed_radps < w < e.max_speed_radps - band
+
+
+@njit(**JIT)
+def _locked_engine_speed(p: PowertrainTab, pedal: float, w0: float, v: float, var: float, gear: int, w_in: float,
+                         big_r: float, big_r_dot: float, r_new: float, f_res: float, m_eff: float, j: float,
+                         dt: float) -> float:
+    """The engine speed at which a locked driveline's step reads the engine: the step's mid-point
+    ``(w0 + w_end) / 2``, where the end speed follows from the acceleration that the torque at
+    that very speed gives. Off the engine's steep parts it is the kinematic mid-point; near the
+    soft rev limiter (or below idle, the governor) the torque changes fast with speed and is found
+    by bisection, so a narrow limiter band regulates like a limiter instead of switching the
+    torque on and off between steps."""
+    e, veh = p.engine, p.vehicle
+    r_w = veh.wheel_radius_m
+    w_kin = 0.5 * (w0 + r_new * v / r_w)
+    if _smooth_engine_speed(e, w_kin) and _smooth_engine_speed(e, w0):
+        return w_kin
+    eta_fd = veh.final_drive_eff
+    lo, hi = 1.0, 1.2 * e.max_speed_radps + r_new * v / r_w
+    w = w_kin
+    for _ in range(_BRACKETED_ITERS):
+        t_in = brake_torque(e, pedal, w) - accessory_torque(e, w)
+        eta = unit_efficiency(p.unit, var, gear, w_in, t_in) * eta_fd
+        a = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                     dt)[0]
+        resid = w - 0.5 * (w0 + r_new * max(v + a * dt, 0.0) / r_w)
+        if resid > 0.0:
+            hi = w
+        else:
+            lo = w
+        w = 0.5 * (lo + hi)
+    return w
 
 
 @njit(**JIT)
@@ -307,19 +352,43 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     lock_cmd = False
     if p.has_tc:
         lock_cmd = lockup_command(p.tc, v, locked, w_in / max(w0, 1e-6), cmd.lock_cmd, w_in)
-    cap = coupling_capacity(p, pedal, w0, w_in, locked, lock_cmd)
-    t_slip = cap * np.sign(w0 - w_in)
+    slip_sign = np.sign(w0 - w_in)
 
-    # 3. engine speed by backward Euler, Newton from w0 (a locked coupling holds it at w0)
+    # 3. engine speed by backward Euler, Newton from w0 (a locked coupling holds it at w0); the
+    # clutch's capacity is read at the solved speed too (a launch clutch's rises steeply with it)
     w_pred = w0
     w_cap = 1.2 * p.engine.max_speed_radps  # a bound on the Newton iterate (numerical, 20 % above the rev limit)
-    for _ in range(0 if locked else _NEWTON_ITERS):
-        net_a = _engine_net_torque(p, pedal, w_pred, w_in, t_slip)
-        net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, t_slip)
+    # a slipping launch clutch's capacity has kinks (zero below its engage speed, full above its
+    # full speed), and so has the engine's torque at the rev limiter and the idle governor: there
+    # the Newton steps are kept inside a bracket of the root (the residual rises with w: the net
+    # torque falls), and run longer
+    steep = not p.has_tc or not _smooth_engine_speed(p.engine, w0)
+    iters = 0 if locked else (_BRACKETED_ITERS if steep else _NEWTON_ITERS)
+    lo_w, hi_w = 1.0, w_cap
+    for _ in range(iters):
+        net_a = _engine_net_torque(p, pedal, w_pred, w_in, slip_sign, locked, lock_cmd)
+        net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, slip_sign, locked, lock_cmd)
         dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
         resid = w_pred - w0 - dt * net_a / j_e
-        w_pred = clampf(w_pred - resid / max(1.0 - dt * dfdw, 1.0), 1.0, w_cap)
-    w_e = w0 if locked else max(w_pred, 1.0)
+        step = w_pred - resid / max(1.0 - dt * dfdw, 1.0)
+        if steep:
+            if resid > 0.0:
+                hi_w = w_pred
+            else:
+                lo_w = w_pred
+            if not (lo_w < step < hi_w):
+                step = 0.5 * (lo_w + hi_w)
+        w_pred = clampf(step, 1.0, w_cap)
+    aero, rolling, grade = road_forces(veh, v, road)
+    m_eff = effective_mass(veh, s.mass_kg)
+    f_res = aero + rolling + grade + f_b
+    if locked:
+        w_e = _locked_engine_speed(p, pedal, w0, v, var, gear, w_in, big_r, big_r_dot, r_tx_new * i_fd, f_res,
+                                   m_eff, j_e + j_in, dt)
+    else:
+        w_e = max(w_pred, 1.0)
+    cap = coupling_capacity(p, pedal, w_e, w_in, locked, lock_cmd)
+    t_slip = cap * slip_sign
     u_eff, t_e, fuel = engine_operate(p.engine, pedal, w_e)
     t_acc = accessory_torque(p.engine, w_e)
     if p.has_tc:
@@ -333,9 +402,6 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     # 4. vehicle: driveline equation, power-flow direction resolved after
     eta_tx = unit_efficiency(p.unit, var, gear, w_in, t_in)
     eta = eta_tx * eta_fd
-    aero, rolling, grade = road_forces(veh, v, road)
-    m_eff = effective_mass(veh, s.mass_kg)
-    f_res = aero + rolling + grade + f_b
     a, t_x, t_in, drive, coast = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0, 0.0,
                                           0.0, 0.0, 0.0, 0.0, dt)
     v_new = max(v + a * dt, 0.0)

@@ -20,10 +20,12 @@ Model and data policy (each choice the data did not settle is listed):
   the engine turns faster than ``fuel_cutoff_speed``.
 * **Idle governor**: proportional throttle below idle speed,
   ``u_gov = clip(k_gov * (w_idle - w), 0, 1)``; effective throttle ``max(u_pedal, u_gov)``.
-* **Rev limiter** at the map's top speed: throttle fades linearly to zero over the last
-  ``rev_limiter_band_frac`` of the speed range (soft limiter). The controllers and the
-  protection layer ask for at most :attr:`EngineModel.protected_max_speed_radps`, one band
-  width below the band.
+* **Rev limiter** at the map's top speed: the full-load curve holds up to it (both engines give
+  their maximum power there), and throttle fades linearly to zero over ``rev_limiter_band_frac``
+  of that speed above it (soft limiter; the curves are held constant past the map). The
+  protection layer steps in half-way into the band (:attr:`EngineModel.protected_max_speed_radps`),
+  so that a controller aiming at the maximum-power speed is never overridden, and no power is
+  given away to a margin below the limit.
 * **Accessories**: ``T_acc = a0 + a1 * w`` (SPEC 1.2).
 
 The operating lines (economy and performance OOL) are computed here from the same functions,
@@ -69,7 +71,7 @@ class EngineParams:
         None, 0.01, 1.0, "crank inertia; None takes the map file's value (ADVISOR 0.1)"
     )
     rev_limiter_band_frac: float = param(
-        0.02, 0.001, 0.2, "throttle fades linearly to 0 over this fraction below the rev limit"
+        0.02, 0.001, 0.2, "throttle fades linearly to 0 over this fraction of the rev limit above it"
     )
     idle_governor_gain_per_radps: float = param(
         0.2, 0.001, 5.0, "idle governor throttle per rad/s below idle (proportional)"
@@ -146,7 +148,7 @@ def effective_throttle(e: EngineTab, u_pedal: float, w: float) -> float:
     u_gov = clampf(e.idle_governor_gain_per_radps * (e.idle_speed_radps - w), 0.0, 1.0)
     u = max(clampf(u_pedal, 0.0, 1.0), u_gov)
     band = e.rev_limiter_band_frac * e.max_speed_radps
-    return u * clampf((e.max_speed_radps - w) / band, 0.0, 1.0)
+    return u * clampf((e.max_speed_radps + band - w) / band, 0.0, 1.0)
 
 
 @njit(**JIT)
@@ -275,11 +277,11 @@ class EngineModel:
 
     @property
     def protected_max_speed_radps(self) -> float:
-        """The highest engine speed a controller may ask for: one limiter band width below
-        where the soft limiter starts (a ratio servo's overshoot must not reach the limiter).
-        The performance OOL searches below it, the protection layer shifts up above it, and the
-        DP treats faster intervals as infeasible."""
-        return self.max_speed_radps * (1.0 - 2.0 * self.params.rev_limiter_band_frac)
+        """The engine speed above which the protection layer shifts up: half-way into the soft
+        limiter's band, above the rev limit, so a controller holding the maximum-power speed (the
+        rev limit itself on both maps) is never overridden while an overshoot is caught. The DP
+        treats faster intervals as infeasible."""
+        return self.max_speed_radps * (1.0 + 0.5 * self.params.rev_limiter_band_frac)
 
     @property
     def idle_speed_radps(self) -> float:
@@ -420,8 +422,9 @@ class EngineModel:
 
     @cached_property
     def _max_power_table(self) -> tuple[Array, Array]:
-        """Speed of maximum power per throttle, searched up to :attr:`protected_max_speed_radps`."""
-        w = np.linspace(self._fine_speed_radps[0], self.protected_max_speed_radps, 400)
+        """Speed of maximum power per throttle, searched up to the rev limit (the full-load curve
+        holds there; no margin below it)."""
+        w = np.linspace(self._fine_speed_radps[0], self.max_speed_radps, 400)
         us = np.linspace(0.0, 1.0, 21)
         best = np.array([w[np.argmax(w * self.torque_nm(np.full_like(w, ui), w))] for ui in us])
         return us, best

@@ -54,9 +54,6 @@ def launch_clutch_capacity(c: LaunchClutchTab, pedal: float, w_e: float, w_in: f
     w_engage, w_wot = c.clutch_engage_speed_radps, c.clutch_full_speed_wot_radps
     w_full = c.clutch_full_speed_idle_radps + u * (w_wot - c.clutch_full_speed_idle_radps)
     x = clampf((w_e - w_engage) / (w_full - w_engage), 0.0, 1.0)
-    w_close = w_engage + u**2 * (w_wot - w_engage)
-    x_in = clampf(w_in / w_close, 0.0, 1.0) if pedal > 0.0 else 0.0
-    x = max(x, x_in)
     hold = locked and w_in > c.clutch_release_speed_radps
     return c.clutch_capacity_factor * c.engine_peak_torque_nm * (1.0 if hold else x**2)
 

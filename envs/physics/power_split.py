@@ -56,17 +56,19 @@ class CvpstParams:
     stepup_min_dwell_s: float = param(1.0, 0.0, 10.0, "time hysteresis between step-up switches")
     primary_inertia_kgm2: float = param(0.02, 0.0, 0.5, "CVPST input (primary + sun) inertia")
     clutch_engage_speed_radps: float = param(
-        1000.0 * RPM_TO_RADPS, 60.0, 400.0, "launch clutch starts to carry torque"
+        800.0 * RPM_TO_RADPS, 60.0, 400.0, "launch clutch starts to carry torque (just above idle)"
     )
     clutch_release_speed_radps: float = param(
         900.0 * RPM_TO_RADPS, 60.0, 400.0,
         "an engaged clutch stays fully closed while the input shaft turns faster than this",
     )
     clutch_full_speed_idle_radps: float = param(
-        1500.0 * RPM_TO_RADPS, 80.0, 700.0, "full capacity reached here at zero pedal"
+        1000.0 * RPM_TO_RADPS, 80.0, 700.0, "full capacity reached here at zero pedal (SPEC 1.5: by about 1000 rpm)"
     )
     clutch_full_speed_wot_radps: float = param(
-        4000.0 * RPM_TO_RADPS, 80.0, 700.0, "full capacity reached here at full pedal"
+        1000.0 * RPM_TO_RADPS, 80.0, 700.0,
+        "full capacity reached here at full pedal: equal to the zero-pedal speed by default (a torque-limited "
+        "launch, SPEC 1.5); a higher value is the documented flaring-launch option",
     )
     clutch_capacity_factor: float = param(
         1.5, 1.0, 5.0, "full capacity / peak WOT torque of the engine"

@@ -12,7 +12,11 @@ observation; the simulator and the env's speed action modes call them directly.
   ``(dR_ff + gain (R* - R_tx)) / (dR_tx / di)`` where the feedforward ``dR_ff = -R_tx a / v`` is
   the ratio change that keeps the input shaft speed constant while the car accelerates at
   ``a`` (measured), applied only while ``R*`` lies inside the span (at launch the converter
-  slips and ``R*`` saturates at the low limit). The step clips the rate to the hydraulic limit.
+  slips and ``R*`` saturates at the low limit) and only when it moves the ratio toward ``R*``
+  and, when it raises the engine speed, never past ``R*`` within the step ``dt``: an engine held
+  above its target by a rate-limited variator is cut by its limiter, the car slows, and a
+  feedforward on that deceleration would push the engine back into the limiter (a limit cycle at
+  a narrow limiter band). The step clips the rate to the hydraulic limit.
 * **Economy OOL** (thesis, single track): the engine speed of least fuel for the power asked
   (engine.py's economy line), the wheel power divided by the driver's nominal efficiency,
   floored at ``economy_min_speed_radps`` (drivability; below it a non-locked converter slips
@@ -53,7 +57,7 @@ class RatioControlParams:
 # ---------------------------------------------------------------------- kernels
 @njit(**JIT)
 def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, accel: float, has_accel: bool,
-                   input_feedback: bool) -> float:
+                   input_feedback: bool, dt: float) -> float:
     """Variator rate moving the engine (or the input shaft) of the car in state record ``s``
     toward ``w_target`` (the ratio servo, module doc)."""
     var, gear, v = s.variator_ratio, s.gear, s.v_mps
@@ -63,7 +67,11 @@ def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, ac
     r_star = clampf(r_tx * w_target / max(w_fb, 1e-3), lo, hi)
     dr = gain * (r_star - r_tx)
     if has_accel and v > 1.0 and r_star > lo and r_star < hi:  # (below 1 m/s a / v is ill-conditioned)
-        dr = dr - r_tx * accel / max(v, 1.0)
+        ff = -r_tx * accel / max(v, 1.0)
+        if ff * (r_star - r_tx) >= 0.0:  # the feedforward only helps toward the target, never away,
+            dr = dr + ff
+            if ff > 0.0:  # and raises the engine speed no further than the target within the step
+                dr = min(dr, (r_star - r_tx) / dt)
     return dr / max(unit_ratio_derivative(p.unit, var, gear), 1e-6)
 
 
@@ -84,11 +92,11 @@ def ool_target(p: PowertrainTab, lines: LinesTab, v: float, road: Road, v_ref: f
 
 @njit(**JIT)
 def _rate_batch(tab: NDArray[np.void], state: NDArray[np.void], w_target: Array, gain: float, accel: Array,
-                has_accel: bool, input_feedback: bool) -> Array:
+                has_accel: bool, input_feedback: bool, dt: float) -> Array:
     p = tab[0]
     out = np.empty(w_target.size)
     for i in range(w_target.size):
-        out[i] = rate_for_speed(p, state[i], w_target[i], gain, accel[i], has_accel, input_feedback)
+        out[i] = rate_for_speed(p, state[i], w_target[i], gain, accel[i], has_accel, input_feedback, dt)
     return out
 
 
@@ -110,16 +118,16 @@ _ool_speed = numpy_face(ool_speed, (_F, _F, _F))
 # ---------------------------------------------------------------------- numpy faces
 def ratio_rate_for_engine_speed(pt: Powertrain, state: DrivelineState, w_target: Array,
                                 gain_ps: float, accel_mps2: Array | None = None,
-                                feedback: str = "engine") -> Array:
+                                feedback: str = "engine", dt: float = 1.0) -> Array:
     """Variator rate that moves the engine (``feedback="engine"``) or the input shaft
     (``"input"``) toward ``w_target`` (the ratio servo, module doc); ``accel_mps2`` the measured
-    acceleration for the feedforward (none without it)."""
+    acceleration for the feedforward (none without it), applied over steps of ``dt``."""
     if feedback not in ("engine", "input"):
         raise ValueError(f"feedback = {feedback!r}; valid: engine, input")
     n = state.n
     acc = np.zeros(n) if accel_mps2 is None else as_f64(accel_mps2, n)
     return _rate_batch(pt.tab, state.data, as_f64(w_target, n), float(gain_ps), acc, accel_mps2 is not None,
-                       feedback == "input")
+                       feedback == "input", float(dt))
 
 
 def ool_economy_speed_radps(pt: Powertrain, demand_power_w: Array, params: RatioControlParams,
@@ -130,10 +138,10 @@ def ool_economy_speed_radps(pt: Powertrain, demand_power_w: Array, params: Ratio
 
 
 def ool_economy_rate(pt: Powertrain, state: DrivelineState, demand_power_w: Array, params: RatioControlParams,
-                     nominal_eff: float, accel_mps2: Array | None = None) -> Array:
+                     nominal_eff: float, accel_mps2: Array | None = None, dt: float = 1.0) -> Array:
     """Economy OOL (thesis, single track): the servo rate toward :func:`ool_economy_speed_radps`."""
     w_star = ool_economy_speed_radps(pt, demand_power_w, params, nominal_eff)
-    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2, feedback="input")
+    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2, feedback="input", dt=dt)
 
 
 def ool_economy_target_radps(pt: Powertrain, state: DrivelineState, v_ref: Array, a_ref: Array,
@@ -147,11 +155,11 @@ def ool_economy_target_radps(pt: Powertrain, state: DrivelineState, v_ref: Array
 
 
 def ool_performance_rate(pt: Powertrain, state: DrivelineState, pedal: Array, params: RatioControlParams,
-                         accel_mps2: Array | None = None) -> Array:
+                         accel_mps2: Array | None = None, dt: float = 1.0) -> Array:
     """Performance OOL (thesis acceleration control): the servo rate toward the speed of maximum
     power for the pedal (engine feedback)."""
     w_star = pt.engine.max_power_speed_radps(clamp(pedal, 0.0, 1.0))
-    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2)
+    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2, dt=dt)
 
 
 drop_stale_caches(globals())

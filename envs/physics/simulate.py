@@ -27,7 +27,7 @@ CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
 DEFAULT_DT_S = 0.05
 
 RatioController = Callable[
-    [Powertrain, DrivelineState, Array, Array, "StepOutputs | None"], tuple[Array, NDArray[np.int64] | None]
+    [Powertrain, DrivelineState, Array, Array, "StepOutputs | None", float], tuple[Array, NDArray[np.int64] | None]
 ]
 
 
@@ -42,20 +42,20 @@ def check_controller(name: str, transmission: str) -> str:
 
 def controller_fn(name: str, params: RatioControlParams | None = None,
                   driver: DriverParams | None = None) -> RatioController:
-    """Ratio/gear command from (state, pedal, demanded wheel power, last outputs); the economy
-    OOL reads the driver's nominal efficiency."""
+    """Ratio/gear command from (state, pedal, demanded wheel power, last outputs, step); the
+    economy OOL reads the driver's nominal efficiency."""
     rc = params or RatioControlParams()
     nominal_eff = (driver or DriverParams()).nominal_eff
 
-    def economy(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
+    def economy(pt, s, pedal, p_dem, last, dt):  # type: ignore[no-untyped-def]
         acc = None if last is None else last.accel_mps2
-        return ool_economy_rate(pt, s, p_dem, rc, nominal_eff, acc), None
+        return ool_economy_rate(pt, s, p_dem, rc, nominal_eff, acc, dt), None
 
-    def performance(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
+    def performance(pt, s, pedal, p_dem, last, dt):  # type: ignore[no-untyped-def]
         acc = None if last is None else last.accel_mps2
-        return ool_performance_rate(pt, s, pedal, rc, acc), None
+        return ool_performance_rate(pt, s, pedal, rc, acc, dt), None
 
-    def shift(pt, s, pedal, p_dem, last):  # type: ignore[no-untyped-def]
+    def shift(pt, s, pedal, p_dem, last, dt):  # type: ignore[no-untyped-def]
         return np.zeros(s.n), shift_map_gear(pt, s, last)
 
     return {"ool-economy": economy, "ool-performance": performance, "shift-map": shift}[name]
@@ -111,7 +111,7 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
         v_ref = cycle.speed_at(np.array([t]))
         v_ahead = cycle.speed_at(np.array([t + drv.params.preview_s]))
         pedal, brake, f_dem = drv.act(s, v_ref, v_ahead, dt, last)
-        rate, gear_cmd = ctrl(pt, s, pedal, f_dem * np.maximum(v_ref, s.v_mps), last)
+        rate, gear_cmd = ctrl(pt, s, pedal, f_dem * np.maximum(v_ref, s.v_mps), last, dt)
         s, last = pt.step(s, StepInputs(pedal, brake, rate, gear_cmd), dt)
         _record(hist, s, last, pt, float(cycle.speed_at(np.array([t + dt]))[0]))
     return RunResult(hist, start, s, cycle_metrics(pt, cycle, hist, start, s))
@@ -158,7 +158,7 @@ def acceleration_test(pt: Powertrain, *, dt: float = DEFAULT_DT_S, t_end_s: floa
     n_steps = int(round(t_end_s / dt))
     lag = int(round(10.0 / dt))
     for k in range(n_steps):
-        rate, gear_cmd = ctrl(pt, s, one, zero, last)
+        rate, gear_cmd = ctrl(pt, s, one, zero, last, dt)
         s, last = pt.step(s, StepInputs(one, zero, rate, gear_cmd), dt)
         _record(hist, s, last, pt, 0.0)
         if (k + 1) * dt >= t_min_s and k >= lag:
