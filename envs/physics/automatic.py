@@ -1,12 +1,24 @@
 """4-speed automatic with torque converter, the thesis' comparison vehicle (SPEC 1.6).
 
 Gear ratios 2.77 / 1.54 / 1.00 / 0.69 with a constant gearbox efficiency of 0.96 (thesis, Ford
-AX4S). Shifts are instantaneous (thesis assumption): a requested gear is engaged at once, one
-change at a time, no sooner than ``shift_min_dwell_s`` after the last (anti-hunting).
+AX4S). A requested gear is selected one change at a time, no sooner than ``shift_min_dwell_s``
+after the last (anti-hunting).
 
-Shift schedule (:func:`shift_map_gear`): ADVISOR's PTC_CONVAT up and down lines, engine speed
-against load fraction ``T_e / T_wot(w_e)`` (``envs/data``): up N -> N+1 when the engine speed is
-above the up line at the current load fraction, down N -> N-1 when below the down line.
+A shift takes time (driveline.py does the physics): the off-going clutch releases (the torque
+phase is taken as instantaneous), the turbine leaves the old gear's speed and the oncoming clutch,
+slipping, drives the car and brings the turbine to the new gear's speed within ``shift_time_s``
+(0.4 s; the inertia phase), its capacity the turbine torque plus what that takes; at
+synchronisation it locks with angular momentum kept. The lock-up clutch is open during a shift.
+Every joule is booked: the converter's and the clutch's losses, the turbine's kinetic energy.
+``shift_time_s = 0`` is the thesis' instantaneous shift, the turbine joining the new gear as a
+plastic collision (its lost kinetic energy booked as clutch heat).
+
+Shift schedule (:func:`shift_map_gear`): ADVISOR's PTC_CONVAT up and down lines (``envs/data``),
+engine speed against load fraction, read as turbine speed (the gear's ratio times the output
+speed) against the pedal: up N -> N+1 when the turbine turns above the up line, down N -> N-1
+when below the down line. On engine speed, behind a slipping converter that never drops below
+idle, the down lines (555-775 rpm at part load) would never be reached; on turbine speed the
+automatic downshifts as the car slows and is in first gear at rest.
 """
 
 from __future__ import annotations
@@ -27,7 +39,7 @@ from .tables import numpy_face, table_from
 from .unit_face import UnitFace
 
 if TYPE_CHECKING:
-    from .driveline import DrivelineState, Powertrain, StepOutputs
+    from .driveline import DrivelineState, Powertrain
 
 Array = NDArray[np.float64]
 _F, _I = np.float64, np.int64
@@ -43,6 +55,11 @@ class AutomaticParams:
     shift_min_dwell_s: float = param(
         1.0, 0.0, 10.0, "minimum time in a gear before the next shift (anti-hunting)"
     )
+    shift_time_s: float = param(
+        0.4, 0.0, 2.0,
+        "a shift's inertia phase: the oncoming clutch brings the turbine to the new gear's speed in this time "
+        "(assumption: 0.3-0.5 s is typical); 0 is the thesis' instantaneous shift, momentum kept",
+    )
 
 
 class SteppedTab(NamedTuple):
@@ -51,11 +68,12 @@ class SteppedTab(NamedTuple):
     gear_ratios: Array
     gearbox_eff: float
     shift_min_dwell_s: float
+    shift_time_s: float
 
 
 def inert_stepped_table() -> SteppedTab:
     """The table of a driveline without a stepped gearbox (never read by its step)."""
-    return SteppedTab(gear_ratios=np.ones(1), gearbox_eff=1.0, shift_min_dwell_s=0.0)
+    return SteppedTab(gear_ratios=np.ones(1), gearbox_eff=1.0, shift_min_dwell_s=0.0, shift_time_s=0.0)
 
 
 # ---------------------------------------------------------------------- kernels
@@ -126,28 +144,27 @@ class Automatic(UnitFace):
         return float(self.gear_ratios[-1]), float(self.gear_ratios[0])
 
 
-def shift_map_gear(pt: Powertrain, state: DrivelineState, last: StepOutputs | None) -> NDArray[np.int64]:
+def shift_map_gear(pt: Powertrain, state: DrivelineState, pedal: Array) -> NDArray[np.int64]:
     """The gear the shift schedule asks for (module doc): one gear at a time from the engaged
-    one; the step enforces the minimum dwell."""
+    one, on the turbine speed of the engaged gear and the pedal; a shift under way holds. The
+    step enforces the minimum dwell."""
     sched = shift_schedule_data(pt.params.automatic.shift_schedule, pt.params.engine.map)
-    w_e = state.engine_speed_radps
-    load = np.zeros_like(w_e) if last is None else clamp(
-        last.engine_torque_nm / pt.engine.wot_torque_nm(w_e), 0.0, 1.0)
+    vp = pt.params.vehicle
     gear = state.gear.copy()
+    w_t = pt.unit.overall_ratio(state.variator_ratio, gear) * vp.final_drive_ratio * state.v_mps / vp.wheel_radius_m
+    load = clamp(np.broadcast_to(np.asarray(pedal, dtype=np.float64), gear.shape), 0.0, 1.0)
     new = gear.copy()
     for g0 in range(pt.n_gears):
-        here = gear == g0
+        here = (gear == g0) & ~state.shifting
         if not here.any():
             continue
         g1 = g0 + 1  # schedule gears are 1-based
         if g1 in sched["up"]:
             lf, ws = sched["up"][g1]
-            up = here & (w_e > np.interp(load, lf, ws))
-            new = np.where(up, g0 + 1, new)
+            new = np.where(here & (w_t > np.interp(load, lf, ws)), g0 + 1, new)
         if g1 in sched["down"]:
             lf, ws = sched["down"][g1]
-            down = here & (w_e < np.interp(load, lf, ws))
-            new = np.where(down, g0 - 1, new)
+            new = np.where(here & (w_t < np.interp(load, lf, ws)), g0 - 1, new)
     return new
 
 

@@ -63,7 +63,7 @@ from .power_split import PowerSplitCvt
 from .road import Road, VehicleTab, effective_mass, effective_mass_kg, road_forces, road_of, vehicle_tab
 from .tables import Record, Records, Tabled, as_f64, numpy_face, record_dtype
 from .torque_converter import TcTab, TorqueConverterModel, inert_tc_table, lockup_capacity, lockup_command, tc_torques
-from .transmissions import UnitTab, advance_ratio, unit_efficiency, unit_ratio, unit_table
+from .transmissions import STEPPED, UnitTab, advance_ratio, unit_efficiency, unit_ratio, unit_table
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -82,7 +82,9 @@ STATE_DTYPE = record_dtype((
     ("dwell_s", _F),  # time since the last gear / step-up change
     ("fuel_g", _F),
     ("mass_kg", _F), ("grade_pct", _F), ("wind_mps", _F), ("drag_coeff", _F),  # the car and its road
+    ("input_shaft_speed_radps", _F),  # turbine / input shaft: the ratio times the wheels' speed, except in a shift
     ("locked", _B),  # coupling locked (lock-up clutch or launch clutch engaged)
+    ("shifting", _B),  # automatic: inside a shift's inertia phase (the oncoming clutch slipping)
 ))
 STATE_FIELDS = STATE_DTYPE.names
 OUTPUT_DTYPE = record_dtype((
@@ -316,6 +318,43 @@ def _impeller_torque(t_imp: float, p_turbine: float, w0: float, n0: float, j_e: 
 
 
 @njit(**JIT)
+def _merge(j_a: float, w_a: float, j_b: float, w_b: float, v_per_w: float) -> tuple[float, float, float]:
+    """Two rotating bodies joined at once (a plastic collision, angular momentum kept): (the car's
+    speed, the common speed, the kinetic energy lost, >= 0). Body b is what drives the wheels;
+    ``v_per_w`` turns its speed into the car's."""
+    w_c = (j_a * w_a + j_b * w_b) / (j_a + j_b)
+    return w_c * v_per_w, w_c, 0.5 * j_a * j_b / (j_a + j_b) * (w_a - w_b) ** 2
+
+
+@njit(**JIT)
+def _shift_phase(eta: float, t_tur: float, w_t: float, v: float, big_r: float, r_w: float, f_res: float,
+                 m_eff: float, j_t: float, cap: float, dt: float
+                 ) -> tuple[float, float, float, bool, bool, float, float, float, float, float, bool]:
+    """One step of a shift's inertia phase: the turbine (speed ``w_t``, inertia ``j_t``, converter
+    torque ``t_tur``) drives the car through the oncoming clutch of capacity ``cap`` slipping
+    against the new gear (ratio ``big_r``). Returns (acceleration, torque into the gearbox, clutch
+    torque, drive, coast, car speed and turbine speed at the end, the same after the end merge,
+    merge heat, done). When the turbine meets the new gear inside the step, the clutch torque is
+    the one that brings them together at its end (at most ``cap``, never against the slip) and
+    they merge (heat >= 0); the shift is done."""
+    slip = w_t - big_r * v / r_w
+    t_c = cap * np.sign(slip)
+    a, t_x, t_c, drive, coast = _vehicle(eta, t_c, 0.0, 0.0, big_r, 0.0, v, r_w, f_res, m_eff, False, 0.0, 0.0, 0.0,
+                                         0.0, 0.0, 0.0, dt)
+    v_new = max(v + a * dt, 0.0)
+    w_t_new = w_t + dt * (t_tur - t_c) / j_t
+    if (w_t_new - big_r * v_new / r_w) * slip > 0.0:
+        return a, t_x, t_c, drive, coast, v_new, w_t_new, v_new, w_t_new, 0.0, False
+    lo, hi = (0.0, cap) if slip > 0.0 else (-cap, 0.0)
+    a, t_x, t_c, drive, coast = _vehicle(eta, 0.0, 0.0, 0.0, big_r, 0.0, v, r_w, f_res, m_eff, True, w_t, t_tur, j_t,
+                                         big_r, lo, hi, dt)
+    v_new = max(v + a * dt, 0.0)
+    w_t_new = w_t + dt * (t_tur - t_c) / j_t
+    v_end, w_end, heat = _merge(j_t, w_t_new, m_eff * r_w**2 / big_r**2, big_r * v_new / r_w, r_w / big_r)
+    return a, t_x, t_c, drive, coast, v_new, w_t_new, v_end, w_end, heat, True
+
+
+@njit(**JIT)
 def _hill_hold(a: float, t_x: float, t_in: float, j: float, big_r_dot: float, v: float, r_w: float, drive: bool,
                coast: bool) -> tuple[float, float, float, bool, bool]:
     """At rest the brakes (hill holder) keep the car from rolling back."""
@@ -335,22 +374,33 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     pedal = clampf(cmd.pedal_frac, 0.0, 1.0)
     f_b = max(cmd.brake_force_n, 0.0)
 
-    # 1. ratio state
+    # 1. ratio state (an automatic's gear change starts a shift)
     var, var_new, gear, dwell, rate = advance_ratio(p.unit, s.variator_ratio, s.gear, s.dwell_s, cmd.ratio_rate_ps,
                                                     cmd.gear_cmd, dt)
     r_tx = unit_ratio(p.unit, var, gear)
     r_tx_new = unit_ratio(p.unit, var_new, gear)
     big_r = r_tx * i_fd
     big_r_dot = (r_tx_new - r_tx) * i_fd / dt
-
-    # 2. coupling at the start of the step
     v = s.v_mps
-    w0 = s.engine_speed_radps
-    locked = s.locked
-    w_in = big_r * v / r_w
     j_e, j_in = p.engine_side_inertia_kgm2, p.input_side_inertia_kgm2
+    aero, rolling, grade = road_forces(veh, v, road)
+    m_eff = effective_mass(veh, s.mass_kg)
+    f_res = aero + rolling + grade + f_b
+    shifting = s.shifting or (p.unit.kind == STEPPED and gear != s.gear)
+    shift_heat = 0.0
+    w_t = s.input_shaft_speed_radps
+    if shifting and p.unit.stepped.shift_time_s <= 0.0:
+        # the thesis' instantaneous shift: the turbine meets the new gear at once, as a plastic
+        # collision with the car (angular momentum kept, the kinetic energy lost is clutch heat)
+        v, w_t, shift_heat = _merge(j_in, w_t, m_eff * r_w**2 / big_r**2, big_r * v / r_w, r_w / big_r)
+        shifting = False
+
+    # 2. coupling at the start of the step (in a shift the turbine turns at its own speed)
+    w0 = s.engine_speed_radps
+    locked = s.locked and not shifting  # the lock-up clutch opens for a shift
+    w_in = w_t if shifting else big_r * v / r_w
     lock_cmd = False
-    if p.has_tc:
+    if p.has_tc and not shifting:
         lock_cmd = lockup_command(p.tc, v, locked, w_in / max(w0, 1e-6), cmd.lock_cmd, w_in)
     slip_sign = np.sign(w0 - w_in)
 
@@ -379,9 +429,6 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
             if not (lo_w < step < hi_w):
                 step = 0.5 * (lo_w + hi_w)
         w_pred = clampf(step, 1.0, w_cap)
-    aero, rolling, grade = road_forces(veh, v, road)
-    m_eff = effective_mass(veh, s.mass_kg)
-    f_res = aero + rolling + grade + f_b
     if locked:
         w_e = _locked_engine_speed(p, pedal, w0, v, var, gear, w_in, big_r, big_r_dot, r_tx_new * i_fd, f_res,
                                    m_eff, j_e + j_in, dt)
@@ -402,10 +449,25 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     # 4. vehicle: driveline equation, power-flow direction resolved after
     eta_tx = unit_efficiency(p.unit, var, gear, w_in, t_in)
     eta = eta_tx * eta_fd
-    a, t_x, t_in, drive, coast = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0, 0.0,
-                                          0.0, 0.0, 0.0, 0.0, dt)
-    v_new = max(v + a * dt, 0.0)
-    w_in_new = r_tx_new * i_fd * v_new / r_w
+    w_t_new = 0.0
+    v_shift_end = w_shift_end = 0.0
+    t_shift = 0.0
+    w_x_mid = 0.0
+    if shifting:
+        # inertia phase: the oncoming clutch drives the car and brings the turbine to the new gear's
+        # speed within what remains of the shift time (its capacity: the turbine torque plus that)
+        remaining = max(p.unit.stepped.shift_time_s - dwell, dt)
+        c_sh = abs(t_tur) + j_in * abs(w_t - big_r * v / r_w) / remaining
+        a, t_x, t_shift, drive, coast, v_new, w_t_new, v_shift_end, w_shift_end, heat, done = _shift_phase(
+            eta, t_tur, w_t, v, big_r, r_w, f_res, m_eff, j_in, c_sh, dt)
+        shift_heat += heat
+        w_x_mid = 0.5 * (big_r * v / r_w + big_r * v_new / r_w)  # the gearbox input, before the merge
+    else:
+        a, t_x, t_in, drive, coast = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0,
+                                              0.0, 0.0, 0.0, 0.0, 0.0, dt)
+        v_new = max(v + a * dt, 0.0)
+        done = False
+    w_in_new = w_t_new if shifting else r_tx_new * i_fd * v_new / r_w
 
     # 5. engine speed and coupling state
     net_e = t_e - t_acc - t_imp  # engine torque left for the clutch and the engine's own inertia
@@ -423,21 +485,22 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
         t_slip = t_in - t_tur  # the clutch torque _vehicle solved for
         v_new = max(v + a * dt, 0.0)
     v_mid = 0.5 * (v + v_new)
-    w_in_new = r_new * v_new / r_w
+    w_in_new = w_t_new if shifting else r_new * v_new / r_w
     if p.has_tc and not locked:
         t_imp = _impeller_torque(t_imp, t_tur * 0.5 * (w_in + w_in_new), w0, t_e - t_acc - t_slip, j_e, dt)
         net_e = t_e - t_acc - t_imp
     w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
     w_in_mid = 0.5 * (w_in + w_in_new)  # (the step's continuous part, before a merge at its end)
+    if not shifting:
+        w_x_mid = w_in_mid
     sync_heat = 0.0
     if closes:
         # plastic collision of the engine side with what the clutch drives (angular momentum
         # kept; the kinetic energy lost, >= 0, is clutch heat)
-        j_out = j + m_eff * r_w**2 / r_new**2
-        w_c = (j_e * w_slip + j_out * w_in_new) / (j_e + j_out)
-        sync_heat = 0.5 * j_e * j_out / (j_e + j_out) * (w_slip - w_in_new) ** 2
-        v_new = w_c * r_w / r_new
-        w_in_new = w_c
+        v_new, w_in_new, sync_heat = _merge(j_e, w_slip, j + m_eff * r_w**2 / r_new**2, w_in_new, r_w / r_new)
+    if done:  # the shift ends: the turbine turns with the new gear from here
+        v_new, w_in_new = v_shift_end, w_shift_end
+        shifting = False
     opens = locked and abs(net_e - j_e * (w_in_new - w_in) / dt) > cap
     new_locked = (not opens) if locked else closes
     w_e_new = w_in_new if (locked or closes) else w_slip
@@ -447,7 +510,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     # the fuel map read where the engine's power is booked: the torque at its mid-step speed (read
     # at the solved end speed, a fast-moving engine would book more work than its fuel gave)
     fuel = fuel_used(p.engine, pedal, u_eff, w_e, t_e, w_e_mid)
-    p_x = t_x * w_in_mid
+    p_x = t_x * w_x_mid
     if drive:
         p_w = eta * p_x
         tx_loss = (1.0 - eta_tx) * p_x
@@ -467,7 +530,8 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     led.engine += p_engine * dt
     led.accessories += t_acc * w_e_mid * dt
     led.torque_converter += ((t_imp * w_e_mid - t_tur * w_in_mid) if not locked else 0.0) * dt
-    led.clutch += (t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) * dt + sync_heat
+    led.clutch += ((t_slip * (w_e_mid - w_in_mid) if not locked else 0.0) + t_shift * (w_in_mid - w_x_mid)) * dt
+    led.clutch += sync_heat + shift_heat
     led.transmission += tx_loss * dt
     led.final_drive += fd_loss * dt
     led.brakes += f_b * v_mid * dt
@@ -484,6 +548,8 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     s.variator_ratio = var_new
     s.gear = gear
     s.locked = new_locked
+    s.shifting = shifting
+    s.input_shaft_speed_radps = w_in_new
     s.dwell_s = dwell
     s.fuel_g = s.fuel_g + fuel * dt
     o.engine_torque_nm = t_e
@@ -608,6 +674,7 @@ class Powertrain(Tabled):
         data["drag_coeff"] = vp.drag_coeff if drag_coeff is None else drag_coeff
         state = DrivelineState(data)
         w_in = self.overall_ratio(state) * state.v_mps / vp.wheel_radius_m
+        state.input_shaft_speed_radps = w_in
         state.engine_speed_radps = np.maximum(state.engine_speed_radps, w_in)
         return state
 
@@ -645,9 +712,8 @@ class Powertrain(Tabled):
     def kinetic_energy_j(self, s: DrivelineState) -> Array:
         """Vehicle (with M_eff), input-shaft and engine-side rotational kinetic energy."""
         vp = self.params.vehicle
-        w_in = self.overall_ratio(s) * s.v_mps / vp.wheel_radius_m
         return (0.5 * effective_mass_kg(vp, s.mass_kg) * s.v_mps**2
-                + 0.5 * self.input_side_inertia_kgm2 * w_in**2
+                + 0.5 * self.input_side_inertia_kgm2 * s.input_shaft_speed_radps**2
                 + 0.5 * self.engine_side_inertia_kgm2 * s.engine_speed_radps**2)
 
 

@@ -56,7 +56,7 @@ def controller_fn(name: str, params: RatioControlParams | None = None,
         return ool_performance_rate(pt, s, pedal, rc, acc, dt), None
 
     def shift(pt, s, pedal, p_dem, last, dt):  # type: ignore[no-untyped-def]
-        return np.zeros(s.n), shift_map_gear(pt, s, last)
+        return np.zeros(s.n), shift_map_gear(pt, s, pedal)
 
     return {"ool-economy": economy, "ool-performance": performance, "shift-map": shift}[name]
 
