@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cvtgym.envs.physics.driveline import TRANSMISSIONS
+from cvtgym.envs.physics.simulate import DEFAULT_DT_S
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
@@ -159,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the 3.0 L V6, the thesis' acceleration engine.", epilog=EPILOG)
     p.add_argument("--transmission", required=True, choices=TRANSMISSIONS, help="driveline")
     p.add_argument("--vehicle", default="thesis_v6", help="vehicle config name or .yaml path (default thesis_v6)")
-    p.add_argument("--dt", type=float, default=0.05, help="integration step in s (default 0.05)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT_S, help=f"integration step in s (default {DEFAULT_DT_S:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_accel)
 
@@ -171,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None,
                    help="ool-economy | ool-performance (CVTs), shift-map (automatic); default per driveline")
     p.add_argument("--vehicle", default="thesis", help="vehicle config name or .yaml path (default thesis)")
-    p.add_argument("--dt", type=float, default=0.05, help="integration step in s (default 0.05)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT_S, help=f"integration step in s (default {DEFAULT_DT_S:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", default=None, metavar="FILE", help="write speed/ratio/engine-speed figure (PNG)")
     p.set_defaults(func=cmd_simulate)
@@ -189,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", required=True,
                    help="baseline:NAME (ool-economy, ool-performance, speed-envelope, off-the-beaten-track, "
                    "dp-optimal) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")
-    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v0 or cvtgym/CVPST-v0")
+    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
     p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
     p.add_argument("--no-dp", action="store_true", help="skip the DP floor (no gap_to_dp_frac)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -210,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "checkpoint and every new best, validation-cycle evaluation and TensorBoard logs. "
                        "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
     p.add_argument("--algo", choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--env", help="cvtgym/CVT-TC-v0 or cvtgym/CVPST-v0")
+    p.add_argument("--env", help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
     p.add_argument("--config", default=None,
                    help="hyperparameter YAML keyed by env id (default configs/agents/ALGO.yaml)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")

@@ -27,7 +27,7 @@ BASELINES = (*RULE_BASED, "dp-optimal")
 # env settings that change what an observation or an action means (a saved agent must match them)
 ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
                "protection_low_speed_radps")
-TRANSMISSION_OF = {"cvtgym/CVT-TC-v0": "cvt-tc", "cvtgym/CVPST-v0": "cvpst"}
+TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst"}
 
 
 def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:

@@ -2,21 +2,21 @@
 
 Importing this package registers the Gymnasium ids (and nothing else):
 
-* ``cvtgym/CVT-TC-v0``, ``cvtgym/CVPST-v0``: follow a drive cycle, least fuel while tracking;
-* ``cvtgym/CVT-TC-Launch-v0``, ``cvtgym/CVPST-Launch-v0``: wide-open-throttle launch, most
+* ``cvtgym/CVT-TC-v1``, ``cvtgym/CVPST-v1``: follow a drive cycle, least fuel while tracking;
+* ``cvtgym/CVT-TC-Launch-v1``, ``cvtgym/CVPST-Launch-v1``: wide-open-throttle launch, most
   distance in 20 s.
 
-Tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v0")``.
+Tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v1")``.
 ``cvtgym.envs.physics`` is the powertrain core (numpy records, numba kernels).
 """
 
 from gymnasium.envs.registration import register, registry
 
 ENV_IDS = {
-    "cvtgym/CVT-TC-v0": {"transmission": "cvt-tc", "task": "cycle"},
-    "cvtgym/CVPST-v0": {"transmission": "cvpst", "task": "cycle"},
-    "cvtgym/CVT-TC-Launch-v0": {"transmission": "cvt-tc", "task": "launch"},
-    "cvtgym/CVPST-Launch-v0": {"transmission": "cvpst", "task": "launch"},
+    "cvtgym/CVT-TC-v1": {"transmission": "cvt-tc", "task": "cycle"},
+    "cvtgym/CVPST-v1": {"transmission": "cvpst", "task": "cycle"},
+    "cvtgym/CVT-TC-Launch-v1": {"transmission": "cvt-tc", "task": "launch"},
+    "cvtgym/CVPST-Launch-v1": {"transmission": "cvpst", "task": "launch"},
 }
 
 for _id, _kwargs in ENV_IDS.items():

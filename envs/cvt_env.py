@@ -20,11 +20,11 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Description
     A 1300 kg sedan (METU thesis vehicle, Saturn 1.9 L engine map) with a continuously variable
-    transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v0``) or a power-split
-    CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v0``). A driver
+    transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v1``) or a power-split
+    CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v1``). A driver
     model (feedforward + PI) works the pedals to follow a drive cycle; the agent sets how fast
     the ratio changes. The aim is the least fuel while the car stays on the trace. The launch
-    ids (``cvtgym/CVT-TC-Launch-v0``, ``cvtgym/CVPST-Launch-v0``) hold wide-open throttle from rest
+    ids (``cvtgym/CVT-TC-Launch-v1``, ``cvtgym/CVPST-Launch-v1``) hold wide-open throttle from rest
     and reward distance gained: the agent learns the ratio schedule of a fastest launch.
 
     ## Action space
@@ -73,7 +73,12 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ((v - v_ref) / band)^2`` with band = 2 km/h; ``ratio_rate = -w_ratio_rate * mean (rate /
     limit)^2``; ``protection = -w_protection * share of substeps the protection layer overrode
     the agent``. Launch ids: ``progress = +w_progress * metres gained``, plus the ratio-rate and
-    protection terms; no fuel or tracking term.
+    protection terms; no fuel or tracking term. ``terminal`` is 0 except in the step an episode
+    ends ``terminated``: it prices every control step the trace had left at a bound no step of a
+    finishing episode reaches (the engine's full-load fuel rate, the tracking error at the
+    trace-lost threshold plus a period's drift, full ratio rate and protection; launch ids: the
+    most distance a step can gain), so an episode that quits returns less than finishing with any
+    baseline (``cvtgym.envs.reward.terminal_penalty``).
 
     ## Starting state
     At rest, engine idling (750 rpm), ratio at its low limit, step-up stage 1, coupling open.
@@ -92,9 +97,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Protection layer
     Like a transmission controller it overrides the agent's rate (full rate toward overdrive)
-    when the engine nears the rev limiter, and (full rate toward low) when the moving car's
-    input shaft drops below 900 rpm. Overrides are penalised (``protection`` term) and
-    reported as ``info["protection_frac"]``.
+    when the engine runs into the rev limiter, and (full rate toward low) when the moving car's
+    input shaft drops below 900 rpm, and refuses the agent's lock-up command below the
+    converter's minimum lock-up turbine speed (900 rpm; so the lock-up cannot stall the engine).
+    Overrides are penalised (``protection`` term) and reported as ``info["protection_frac"]``.
 
     ## Arguments
     ``gymnasium.make(id, render_mode=None, config="default", **overrides)``: ``config`` names a
@@ -113,9 +119,16 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     - v0: initial release (package 0.1.0, not yet published). Still inside v0, before any release:
       the speed action modes (``engine_speed``, ``ool_residual``) were added and the driver model
       learnt partial lift-off on overrun; agents trained before that must be retrained.
-      Package 0.2.0 (still v0): the import name is ``cvtgym`` (``import cvtgym``,
-      ``gym.make("cvtgym:cvtgym/CVT-TC-v0")``; it was ``envs``); spaces, dynamics and rewards are
-      unchanged, bit for bit, so v0 agents keep their scores.
+      Package 0.2.0 (still v0): the import name is ``cvtgym`` (``import cvtgym``); spaces,
+      dynamics and rewards unchanged, bit for bit.
+    - v1 (package 0.3.0): leak-proof physics and reward. Closing a clutch (lock-up or launch) or
+      finishing a shift conserves energy (the clutch carries only the torque that synchronises,
+      the rest merges with angular momentum kept; every loss term >= 0 in every step), the
+      converter never gives more power than it takes, the fuel map is read where the engine's
+      power is booked; the ``terminal`` reward term; lock-up refused at low turbine speed; the
+      CVPST's launch clutch fully closed by 1000 rpm (a torque-limited launch); the rev limiter
+      fades above the map's top speed. v0 ids are gone (``gym.make`` names v1); agents trained on
+      v0 must be retrained.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -5,7 +5,7 @@ Keys (all SI):
 ==============================  ==========================================================
 ``vehicle``                     vehicle parameter set name or YAML path
 ``control_period_s``            agent decision period, 0.1 ... 10 s (default 1)
-``physics_dt_s``                integrator substep (default 0.05 s); the period must be a
+``physics_dt_s``                integrator substep (default 0.025 s, by measurement: README); the period must be a
                                 whole number of substeps
 ``preview_s``                   reference preview horizon H in whole seconds (default 5)
 ``action_mode``                 ``ratio_rate`` (default), ``ratio_target``, ``engine_speed``
@@ -54,7 +54,7 @@ class Randomization:
 class EnvConfig:
     vehicle: str = "thesis"
     control_period_s: float = 1.0
-    physics_dt_s: float = 0.05
+    physics_dt_s: float = 0.025
     preview_s: int = 5
     action_mode: str = "ratio_rate"
     lockup: str = "never"

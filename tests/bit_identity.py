@@ -71,7 +71,7 @@ def _episode(env_id: str, cycle: str | None, seed: int, policy: str = "random", 
 
 def env_scenarios() -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for env_id in ("cvtgym/CVT-TC-v0", "cvtgym/CVPST-v0"):
+    for env_id in ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"):
         for c in ALL_CYCLES:
             out[f"{env_id} random {c}"] = _episode(env_id, c, 7)
         for mode in ("ratio_rate", "ratio_target", "engine_speed", "ool_residual"):
@@ -86,14 +86,14 @@ def env_scenarios() -> dict[str, Any]:
         out[f"{env_id} preview 0 period 0.5"] = _episode(env_id, "ECE", 5, preview_s=0, control_period_s=0.5)
         out[f"{env_id} dt 0.02"] = _episode(env_id, "EUDC", 5, physics_dt_s=0.02)
         out[f"{env_id} default reset"] = _episode(env_id, None, 21, max_steps=300)
-    tc = "cvtgym/CVT-TC-v0"
+    tc = "cvtgym/CVT-TC-v1"
     for lock in ("schedule", "agent"):
         for c in ("ECE", "EUDC"):
             out[f"{tc} lockup {lock} random {c}"] = _episode(tc, c, 4, lockup=lock)
     out[f"{tc} lockup agent ratio+throttle"] = _episode(tc, "EUDC", 9, lockup="agent", control="ratio+throttle")
     for c in ("ECE", "EUDC"):
         out[f"{tc} lockup schedule ool-economy {c}"] = _episode(tc, c, 0, "ool-economy", lockup="schedule")
-    for env_id in ("cvtgym/CVT-TC-Launch-v0", "cvtgym/CVPST-Launch-v0"):
+    for env_id in ("cvtgym/CVT-TC-Launch-v1", "cvtgym/CVPST-Launch-v1"):
         for mode in ("ratio_rate", "ratio_target", "engine_speed"):
             out[f"{env_id} {mode}"] = _episode(env_id, None, 2, action_mode=mode)
     return out
@@ -106,7 +106,7 @@ def vector_scenarios() -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     for mode in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
-        vec = gym.make_vec("cvtgym/CVPST-Launch-v0", num_envs=6, vectorization_mode="vector_entry_point",
+        vec = gym.make_vec("cvtgym/CVPST-Launch-v1", num_envs=6, vectorization_mode="vector_entry_point",
                            autoreset_mode=mode)
         vec.action_space.seed(1)
         obs, _ = vec.reset(seed=30)
@@ -116,7 +116,7 @@ def vector_scenarios() -> dict[str, Any]:
             stream.append(obs)
             rewards.append(r)
         out[f"vector launch {mode.name}"] = {"obs": _digest(np.array(stream)), "rewards": _digest(np.array(rewards))}
-    vec = gym.make_vec("cvtgym/CVT-TC-v0", num_envs=600, vectorization_mode="vector_entry_point", randomize=True)
+    vec = gym.make_vec("cvtgym/CVT-TC-v1", num_envs=600, vectorization_mode="vector_entry_point", randomize=True)
     rng = np.random.default_rng(3)
     obs, _ = vec.reset(seed=0)
     stream, rewards = [obs], []
@@ -125,7 +125,7 @@ def vector_scenarios() -> dict[str, Any]:
         stream.append(obs)
         rewards.append(r)
     out["vector 600 parallel"] = {"obs": _digest(np.array(stream)), "rewards": _digest(np.array(rewards))}
-    venv = CvtSb3VecEnv(4, "cvtgym/CVPST-v0", action_mode="ool_residual", train_cycles=["ECE"])
+    venv = CvtSb3VecEnv(4, "cvtgym/CVPST-v1", action_mode="ool_residual", train_cycles=["ECE"])
     venv.seed(8)
     obs = venv.reset()
     stream, rewards = [obs], []

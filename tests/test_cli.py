@@ -102,7 +102,7 @@ EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "with
 
 
 def test_evaluate_baseline_json_with_gap_to_dp(capsys):
-    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v0",
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
                        "--cycles", "ECE", "--json")
     assert code == 0
     data = json.loads(out)
@@ -121,7 +121,7 @@ def test_evaluate_baseline_json_with_gap_to_dp(capsys):
     ],
 )
 def test_evaluate_bad_input_one_line(capsys, argv, msg):
-    full = ["evaluate", "--env", "cvtgym/CVT-TC-v0", "--no-dp", *argv]
+    full = ["evaluate", "--env", "cvtgym/CVT-TC-v1", "--no-dp", *argv]
     code, _, err = run(capsys, *full)
     assert code == 2 and msg in err and len(err.strip().splitlines()) == 1
 
@@ -129,13 +129,13 @@ def test_evaluate_bad_input_one_line(capsys, argv, msg):
 def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v0", "--no-dp")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-dp")
     assert code == 2 and "is not an SB3 .zip archive" in err and len(err.strip().splitlines()) == 1
     import zipfile
 
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("data", "{}")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v0", "--no-dp")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-dp")
     assert code == 2 and "could not be loaded" in err and len(err.strip().splitlines()) == 1
 
 
@@ -168,14 +168,14 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
 
 def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_the_banded_floor(capsys):
     """US06 asks for more than the 1.9 L car can give: the floor there is the banded DP."""
-    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v0",
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
                        "--cycles", "US06", "--json")
     assert code == 0
     data = json.loads(out)["US06"]
     assert data["within_2kmh_frac"] < 0.99  # the car cannot follow every second
     assert data["dp_fuel_g"] < data["fuel_g"] and data["gap_to_dp_frac"] == pytest.approx(
         data["fuel_g"] / data["dp_fuel_g"] - 1.0)
-    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v0",
+    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v1",
                        "--cycles", "US06")
     assert code == 2 and "dp-optimal has no exact-following path on US06 to replay" in err
 

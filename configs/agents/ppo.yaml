@@ -24,5 +24,5 @@ default:
   validation_cycles: [NEDC, WLTC]
   # residual on the economy OOL's speed target (envs/cvt_env.py, action_mode); domain randomisation on
   env: {randomize: true, action_mode: ool_residual}
-cvtgym/CVT-TC-v0: {}
-cvtgym/CVPST-v0: {}
+cvtgym/CVT-TC-v1: {}
+cvtgym/CVPST-v1: {}

@@ -17,5 +17,5 @@ default:
   eval_every: 50000
   validation_cycles: [NEDC, WLTC]
   env: {randomize: true}
-cvtgym/CVT-TC-v0: {}
-cvtgym/CVPST-v0: {}
+cvtgym/CVT-TC-v1: {}
+cvtgym/CVPST-v1: {}

@@ -12,8 +12,8 @@ observation; the simulator and the env's speed action modes call them directly.
   ``(dR_ff + gain (R* - R_tx)) / (dR_tx / di)`` where the feedforward ``dR_ff = -R_tx a / v`` is
   the ratio change that keeps the input shaft speed constant while the car accelerates at
   ``a`` (measured), applied only while ``R*`` lies inside the span (at launch the converter
-  slips and ``R*`` saturates at the low limit) and only when it moves the ratio toward ``R*``
-  and, when it raises the engine speed, never past ``R*`` within the step ``dt``: an engine held
+  slips and ``R*`` saturates at the low limit). While the car slows (the feedforward raises the
+  ratio) it only acts toward ``R*`` and never past it within the step ``dt``: an engine held
   above its target by a rate-limited variator is cut by its limiter, the car slows, and a
   feedforward on that deceleration would push the engine back into the limiter (a limit cycle at
   a narrow limiter band). The step clips the rate to the hydraulic limit.
@@ -68,10 +68,10 @@ def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, ac
     dr = gain * (r_star - r_tx)
     if has_accel and v > 1.0 and r_star > lo and r_star < hi:  # (below 1 m/s a / v is ill-conditioned)
         ff = -r_tx * accel / max(v, 1.0)
-        if ff * (r_star - r_tx) >= 0.0:  # the feedforward only helps toward the target, never away,
+        if ff <= 0.0:  # the car gains speed: hold the engine's
             dr = dr + ff
-            if ff > 0.0:  # and raises the engine speed no further than the target within the step
-                dr = min(dr, (r_star - r_tx) / dt)
+        elif r_star > r_tx:  # it loses speed: help toward the target only, and not past it in a step
+            dr = min(dr + ff, (r_star - r_tx) / dt)
     return dr / max(unit_ratio_derivative(p.unit, var, gear), 1e-6)
 
 

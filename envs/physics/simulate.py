@@ -24,7 +24,7 @@ from .units import MPS_TO_KMH, litres_per_100km
 
 Array = NDArray[np.float64]
 CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
-DEFAULT_DT_S = 0.05
+DEFAULT_DT_S = 0.025  # the largest step whose fuel figures stay within 0.3 % of dt = 0.01 s (README)
 
 RatioController = Callable[
     [Powertrain, DrivelineState, Array, Array, "StepOutputs | None", float], tuple[Array, NDArray[np.int64] | None]
