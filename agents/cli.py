@@ -52,6 +52,10 @@ def cmd_accel(args: argparse.Namespace) -> int:
 
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     res = acceleration_test(pt, dt=args.dt)
+    if args.trace:
+        from .io import write_trace
+
+        write_trace(res.history, Path(args.trace))
     _emit(res.metrics, args.json)
     return 0
 
@@ -68,7 +72,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     cycle = load_cycle(args.cycle)
     res = simulate_cycle(pt, cycle, controller, dt=args.dt)
-    metrics = {k: v for k, v in res.metrics.items() if k != "energy_residual_frac"}
+    metrics = res.metrics
+    if args.trace:
+        from .io import write_trace
+
+        write_trace(res.history, Path(args.trace))
     if args.plot:
         from .plots import plot_cycle
 
@@ -162,6 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", default="thesis_v6", help="vehicle config name or .yaml path (default thesis_v6)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT_S, help=f"integration step in s (default {DEFAULT_DT_S:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--trace", default=None, metavar="FILE.csv", help="write the run sample by sample (CSV, SI units)")
     p.set_defaults(func=cmd_accel)
 
     p = sub.add_parser("simulate", help="follow a drive cycle with a rule-based controller",
@@ -175,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=DEFAULT_DT_S, help=f"integration step in s (default {DEFAULT_DT_S:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", default=None, metavar="FILE", help="write speed/ratio/engine-speed figure (PNG)")
+    p.add_argument("--trace", default=None, metavar="FILE.csv", help="write the run sample by sample (CSV, SI units)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("thesis", help="reproduce the thesis comparison (report + figures)",

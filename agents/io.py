@@ -47,3 +47,24 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_save_figure(fig: Any, path: str | Path, dpi: int = 110) -> None:
     with atomic_target(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
+
+
+TRACE_COLUMNS = ("t_s", "v_mps", "v_ref_mps", "accel_mps2", "engine_speed_radps", "engine_torque_nm", "gear",
+                 "shifting", "ratio", "variator_ratio", "speed_ratio", "locked", "throttle", "fuel_rate_gps")
+
+
+def write_trace(hist: Any, path: str | Path) -> None:
+    """A run's history as CSV, one row per integration step (atomically): time, vehicle and
+    reference speed, acceleration, engine speed and torque, gear or step-up stage (0-based) and the
+    shifting flag, overall and variator ratio, coupling speed ratio and lock state, throttle, fuel
+    rate, then the running energy terms ``energy_<term>_j`` of the audit."""
+    import csv
+    import io
+
+    cols = [c for c in TRACE_COLUMNS if c in hist.fields] + sorted(k for k in hist.fields if k.startswith("energy_"))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for row in zip(*(hist.fields[c] for c in cols), strict=True):
+        w.writerow([f"{x:.9g}" for x in row])
+    atomic_write_text(path, buf.getvalue())

@@ -34,6 +34,7 @@ from .observation import observation_bounds, observation_columns, observation_la
 from .period import METRIC_KEYS, PARALLEL_MIN_SLOTS, RESULT_DTYPE, SLOT_DTYPE, TaskTab, episode_metrics, period
 from .period import period_parallel as _period_parallel
 from .physics import Cycle, DrivelineState, Powertrain, StepOutputs, load_cycle, synthetic_cycle
+from .physics.data import check_fuel_map
 from .physics.driver import DriverParams
 from .physics.jit import bind
 from .physics.protection import protection_table
@@ -141,6 +142,8 @@ class TaskCore:
             raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
         if pt.transmission == "automatic":
             raise ValueError("the ratio-control task needs a CVT: transmission 'cvt-tc' or 'cvpst'")
+        if task == "cycle":
+            check_fuel_map(pt.params.engine.map)
         self.pt, self.cfg, self.task, self.n = pt, cfg, task, n
         self.driver_params = driver or DriverParams()
         self.ratio_control = ratio_control or RatioControlParams()

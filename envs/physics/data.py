@@ -15,6 +15,20 @@ TC_FILES = {"advisor_auto4": "torque_converter_advisor_auto4.json"}
 CVT_EFF_FILES = {"subaru_justy_ecvt": "cvt_efficiency_subaru_justy_ecvt.csv"}
 SHIFT_FILES = {"advisor_convat": "transmission_auto4_shift_schedule_advisor.csv"}
 ENGINE_SHIFT_NAMES = {"fc_si95": "FC_SI95", "fc_si102_v6": "FC_SI102_emis"}
+# engine maps whose fuel figures mean nothing, and why: the 3.0 L V6 stands in for the thesis'
+# acceleration engine; its map comes from transient tests with no points near zero load, so the
+# Willans extension below them gives almost no fuel at zero load (0.004 g/s at 4000 rpm)
+ACCELERATION_ONLY_ENGINES = {
+    "fc_si102_v6": "its map has no points near zero load, so its fuel there has no physical basis (0.004 g/s at "
+                   "4000 rpm); it stands in for the thesis' acceleration engine only",
+}
+
+
+def check_fuel_map(name: str) -> None:
+    """Refuse, in one line, a fuel study on an engine map kept for acceleration runs only."""
+    if name in ACCELERATION_ONLY_ENGINES:
+        raise ValueError(f"engine map {name!r} is for acceleration runs only: {ACCELERATION_ONLY_ENGINES[name]}; "
+                         "use vehicle 'thesis' (fc_si95) for fuel")
 
 
 def data_file(name: str) -> Any:

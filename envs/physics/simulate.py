@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 
 from .automatic import shift_map_gear
 from .cycles import Cycle
-from .driveline import LOSS_TERMS, DrivelineState, Powertrain, StepInputs, StepOutputs, energy_balance
+from .data import check_fuel_map
+from .driveline import ENERGY_TERMS, LOSS_TERMS, DrivelineState, Powertrain, StepInputs, StepOutputs, energy_balance
 from .driver import DriverModel, DriverParams
 from .ratio_control import RatioControlParams, ool_economy_rate, ool_performance_rate
 from .units import MPS_TO_KMH, litres_per_100km
@@ -82,8 +83,18 @@ def _record(hist: History, s: DrivelineState, out: StepOutputs, pt: Powertrain, 
         fuel_rate_gps=out.fuel_rate_gps[0], accel_mps2=out.accel_mps2[0],
         ratio=float(pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
         variator_ratio=s.variator_ratio[0], gear=float(s.gear[0]), speed_ratio=out.speed_ratio[0],
-        throttle=out.effective_throttle_frac[0], locked=float(s.locked[0]),
+        throttle=out.effective_throttle_frac[0], locked=float(s.locked[0]), shifting=float(s.shifting[0]),
+        **{f"energy_{k}_j": float(s.ledger.data[k][0]) for k in ENERGY_TERMS},
     )
+
+
+def event_metrics(hist: History) -> dict[str, float]:
+    """Gear (automatic) or step-up (CVPST) changes, the downshifts among them, and the peak
+    acceleration, from a run's history."""
+    g = hist.array("gear")
+    d = np.diff(g)
+    return {"shift_count": int(np.count_nonzero(d)), "downshift_count": int(np.count_nonzero(d < 0)),
+            "peak_accel_mps2": float(np.max(hist.array("accel_mps2")))}
 
 
 @dataclass
@@ -99,6 +110,7 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
                    ratio_params: RatioControlParams | None = None) -> RunResult:
     """Follow ``cycle`` with the driver model and the named controller (one car)."""
     check_controller(controller, pt.transmission)
+    check_fuel_map(pt.params.engine.map)
     drv = DriverModel(pt, 1, driver)
     ctrl = controller_fn(controller, ratio_params, drv.params)
     s = pt.initial_state(1)
@@ -137,8 +149,15 @@ def cycle_metrics(pt: Powertrain, cycle: Cycle, hist: History, start: DrivelineS
         "within_2kmh_frac": float(np.mean(np.abs(err_kmh) <= 2.0)),
         "transmission_efficiency": e["wheel_drive"] / eng if eng > 0 else 0.0,
         "losses_j": {k: e[k] for k in LOSS_TERMS},
-        "energy_residual_frac": float(energy_balance(pt, start, end)["residual_j"][0]) / max(e["engine"], 1.0),
+        "energy_residual_frac": energy_residual_frac(pt, start, end),
+        **event_metrics(hist),
     }
+
+
+def energy_residual_frac(pt: Powertrain, start: DrivelineState, end: DrivelineState) -> float:
+    """The audit's residual over a run, as a share of the engine's brake work (slot 0)."""
+    return float(energy_balance(pt, start, end)["residual_j"][0]) / max(float(end.energy_j["engine"][0]
+                                                                             - start.energy_j["engine"][0]), 1.0)
 
 
 def acceleration_test(pt: Powertrain, *, dt: float = DEFAULT_DT_S, t_end_s: float = 400.0,
@@ -165,7 +184,9 @@ def acceleration_test(pt: Powertrain, *, dt: float = DEFAULT_DT_S, t_end_s: floa
             v_hist = hist.fields["v_mps"]
             if abs(v_hist[-1] - v_hist[-1 - lag]) * MPS_TO_KMH < settle_kmh_per_10s:
                 break
-    return RunResult(hist, start, s, acceleration_metrics(hist))
+    metrics = {**acceleration_metrics(hist), "energy_residual_frac": energy_residual_frac(pt, start, s),
+               **event_metrics(hist)}
+    return RunResult(hist, start, s, metrics)
 
 
 def _first_time(t: Array, cond: NDArray[np.bool_]) -> float:
