@@ -224,18 +224,54 @@ def _engine_net_torque(p: PowertrainTab, pedal: float, w_e: float, w_in: float, 
 
 
 @njit(**JIT)
+def _energy_accel(k: float, t_in: float, j: float, big_r: float, r_end: float, v: float, r_w: float, f_res: float,
+                  m_eff: float, dt: float) -> float:
+    """The step's acceleration that keeps its energy exactly: the work of ``t_in`` on the input
+    shaft at its mid-step speed equals the input shaft's kinetic energy change plus the work at
+    the wheels (``k``: the power flow's efficiency or its inverse), with the ratio moving from
+    ``big_r`` to ``r_end`` within the step. A quadratic in ``a``; its root next to the force
+    balance's (which it is for a constant ratio or no input inertia). The force balance read at
+    the step's start would leave a residual of the order of ``J dR/dt a dt^2`` per step."""
+    r_dot = (r_end - big_r) / dt
+    a_force = ((k * big_r * t_in / r_w - k * j * big_r * r_dot * v / r_w**2 - f_res)
+               / (m_eff + k * j * big_r**2 / r_w**2))
+    c = r_end / r_w
+    w_0 = big_r * v / r_w
+    alpha, beta = 0.5 * (w_0 + c * v), 0.5 * c * dt  # mid-step input speed = alpha + beta a
+    gamma, delta = c * v - w_0, c * dt  # its change over the step = gamma + delta a
+    a2 = j * beta * delta + 0.5 * dt * dt * m_eff / k
+    a1 = j * (alpha * delta + beta * gamma) + (dt / k) * (m_eff * v + 0.5 * dt * f_res) - t_in * beta * dt
+    a0 = j * alpha * gamma + (dt / k) * f_res * v - t_in * alpha * dt
+    disc = a1 * a1 - 4.0 * a2 * a0
+    if disc < 0.0:
+        return a_force
+    sq = np.sqrt(disc)
+    r_1, r_2 = (-a1 + sq) / (2.0 * a2), (-a1 - sq) / (2.0 * a2)
+    return r_1 if abs(r_1 - a_force) <= abs(r_2 - a_force) else r_2
+
+
+@njit(**JIT)
 def _vehicle(eta: float, t_base: float, t_clutch: float, j: float, big_r: float, big_r_dot: float, v: float,
-             r_w: float, f_res: float, m_eff: float, sync: bool, w0: float, net_e: float, j_e: float, r_new: float,
-             lo: float, hi: float, dt: float) -> tuple[float, float, float, bool, bool]:
-    """(acceleration, torque into the ratio unit, input torque, drive, coast) of the driveline
-    equation for the input torque ``t_base + t_clutch``; the power-flow direction is resolved after the fact (drive
-    with ``eta`` if it gives ``T_x >= 0``, coast with ``1 / eta`` if it gives ``T_x <= 0``, else 1).
+             r_w: float, f_road: float, f_brake: float, m_eff: float, sync: bool, w0: float, net_e: float, j_e: float,
+             r_new: float, lo: float, hi: float, dt: float) -> tuple[float, float, float, bool, bool, float, float]:
+    """(acceleration, torque into the ratio unit, input torque, drive, coast, brake force, wheel
+    force) of the driveline equation (module doc) for the input torque ``t_base + t_clutch``,
+    solved so that the step keeps energy exactly (:func:`_energy_accel`). The power-flow direction
+    is resolved after the fact: drive with ``eta`` if the wheels are driven, coast with ``1 / eta``
+    if they drive, else 1. The brakes give no more than stops the car at the step's end (a car
+    braked to rest inside a step would otherwise be booked more brake work than its kinetic
+    energy). The torque into the ratio unit is the one whose power at the mid-step input speed is
+    what enters the unit.
 
     ``sync``: the clutch torque is not given but solved, in ``[lo, hi]``, so that at the step's end
     the engine (``w0``, net torque ``net_e``, inertia ``j_e``) turns as fast as the clutch's output
-    side (``r_new v_end / r_w``); the acceleration is linear in it, ``a = A + B t_clutch``."""
+    side (``r_new v_end / r_w``), from the force balance (``a = A + B t_clutch``); what is left over
+    is merged by the caller."""
     a = 0.0
-    t_x = 0.0
+    k_eta = 1.0
+    f_res = f_road + f_brake
+    r_end = big_r + big_r_dot * dt
+    drive = coast = False
     for mode in range(3):  # drive (eta), coast (1 / eta), neither (1)
         k_eta = eta if mode == 0 else (1.0 / eta if mode == 1 else 1.0)
         if sync:
@@ -244,15 +280,33 @@ def _vehicle(eta: float, t_base: float, t_clutch: float, j: float, big_r: float,
             a_1 = k_eta * big_r / (r_w * den)
             t_clutch = clampf((w0 + dt * net_e / j_e - r_new * (v + dt * a_0) / r_w)
                               / (dt / j_e + r_new * dt * a_1 / r_w), lo, hi)
-        t_in = t_base + t_clutch
-        a = (k_eta * big_r * t_in / r_w - k_eta * j * big_r * big_r_dot * v / r_w**2 - f_res) / (
-            m_eff + k_eta * j * big_r**2 / r_w**2)
-        t_x = t_in - j * (big_r * a + big_r_dot * v) / r_w
-        if mode == 0 and t_x >= 0.0:
-            return _hill_hold(a, t_x, t_in, j, big_r_dot, v, r_w, True, False)
-        if mode == 1 and t_x <= 0.0:
-            return _hill_hold(a, t_x, t_in, j, big_r_dot, v, r_w, False, True)
-    return _hill_hold(a, t_x, t_base + t_clutch, j, big_r_dot, v, r_w, False, False)
+        a = _energy_accel(k_eta, t_base + t_clutch, j, big_r, r_end, v, r_w, f_res, m_eff, dt)
+        f_w = m_eff * a + f_res
+        if mode == 0 and f_w >= 0.0:
+            drive = True
+            break
+        if mode == 1 and f_w <= 0.0:
+            coast = True
+            break
+    t_in = t_base + t_clutch
+    w_0 = big_r * v / r_w
+    if v > 0.0 and v + a * dt < 0.0 and f_brake > 0.0:  # the brakes stop the car inside the step
+        w_bar = 0.5 * w_0
+        f_need = k_eta * (t_in * w_bar * dt + j * w_bar * w_0) / (0.5 * v * dt) + m_eff * v / dt  # ends at rest
+        f_used = clampf(f_need - f_road, 0.0, f_brake)
+        f_brake = f_used
+        if f_used < f_need - f_road:
+            a = _energy_accel(k_eta, t_in, j, big_r, r_end, v, r_w, f_road + f_used, m_eff, dt)
+        else:
+            a = -v / dt
+    if v <= 0.0 and a < 0.0:  # at rest the brakes (hill holder) keep the car from rolling back
+        t_x = t_in - j * big_r_dot * v / r_w
+        return 0.0, t_x, t_in, drive, coast, f_brake, k_eta * big_r * t_x / r_w
+    f_w = m_eff * a + f_road + f_brake
+    v_mid = v + 0.5 * a * dt
+    w_bar = 0.5 * (w_0 + r_end * (v + a * dt) / r_w)
+    t_x = f_w * v_mid / (k_eta * w_bar) if w_bar > 1e-9 else t_in - j * (big_r * a + big_r_dot * v) / r_w
+    return a, t_x, t_in, drive, coast, f_brake, f_w
 
 
 @njit(**JIT)
@@ -265,8 +319,8 @@ def _smooth_engine_speed(e: EngineTab, w: float) -> bool:
 
 @njit(**JIT)
 def _locked_engine_speed(p: PowertrainTab, pedal: float, w0: float, v: float, var: float, gear: int, w_in: float,
-                         big_r: float, big_r_dot: float, r_new: float, f_res: float, m_eff: float, j: float,
-                         dt: float) -> float:
+                         big_r: float, big_r_dot: float, r_new: float, f_road: float, f_brake: float, m_eff: float,
+                         j: float, dt: float) -> float:
     """The engine speed at which a locked driveline's step reads the engine: the step's mid-point
     ``(w0 + w_end) / 2``, where the end speed follows from the acceleration that the torque at
     that very speed gives. Off the engine's steep parts it is the kinematic mid-point; near the
@@ -284,8 +338,8 @@ def _locked_engine_speed(p: PowertrainTab, pedal: float, w0: float, v: float, va
     for _ in range(_BRACKETED_ITERS):
         t_in = brake_torque(e, pedal, w) - accessory_torque(e, w)
         eta = unit_efficiency(p.unit, var, gear, w_in, t_in) * eta_fd
-        a = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                     dt)[0]
+        a = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_road, f_brake, m_eff, False, 0.0, 0.0, 0.0, 0.0,
+                     0.0, 0.0, dt)[0]
         resid = w - 0.5 * (w0 + r_new * max(v + a * dt, 0.0) / r_w)
         if resid > 0.0:
             hi = w
@@ -327,40 +381,31 @@ def _merge(j_a: float, w_a: float, j_b: float, w_b: float, v_per_w: float) -> tu
 
 
 @njit(**JIT)
-def _shift_phase(eta: float, t_tur: float, w_t: float, v: float, big_r: float, r_w: float, f_res: float,
-                 m_eff: float, j_t: float, cap: float, dt: float
-                 ) -> tuple[float, float, float, bool, bool, float, float, float, float, float, bool]:
+def _shift_phase(eta: float, t_tur: float, w_t: float, v: float, big_r: float, r_w: float, f_road: float,
+                 f_brake: float, m_eff: float, j_t: float, cap: float, dt: float
+                 ) -> tuple[float, float, float, bool, bool, float, float, float, float, float, bool, float]:
     """One step of a shift's inertia phase: the turbine (speed ``w_t``, inertia ``j_t``, converter
     torque ``t_tur``) drives the car through the oncoming clutch of capacity ``cap`` slipping
     against the new gear (ratio ``big_r``). Returns (acceleration, torque into the gearbox, clutch
     torque, drive, coast, car speed and turbine speed at the end, the same after the end merge,
-    merge heat, done). When the turbine meets the new gear inside the step, the clutch torque is
+    merge heat, done, brake force). When the turbine meets the new gear inside the step, the clutch torque is
     the one that brings them together at its end (at most ``cap``, never against the slip) and
     they merge (heat >= 0); the shift is done."""
     slip = w_t - big_r * v / r_w
     t_c = cap * np.sign(slip)
-    a, t_x, t_c, drive, coast = _vehicle(eta, t_c, 0.0, 0.0, big_r, 0.0, v, r_w, f_res, m_eff, False, 0.0, 0.0, 0.0,
-                                         0.0, 0.0, 0.0, dt)
+    a, t_x, t_c, drive, coast, f_b, _ = _vehicle(eta, t_c, 0.0, 0.0, big_r, 0.0, v, r_w, f_road, f_brake, m_eff,
+                                                 False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dt)
     v_new = max(v + a * dt, 0.0)
     w_t_new = w_t + dt * (t_tur - t_c) / j_t
     if (w_t_new - big_r * v_new / r_w) * slip > 0.0:
-        return a, t_x, t_c, drive, coast, v_new, w_t_new, v_new, w_t_new, 0.0, False
+        return a, t_x, t_c, drive, coast, v_new, w_t_new, v_new, w_t_new, 0.0, False, f_b
     lo, hi = (0.0, cap) if slip > 0.0 else (-cap, 0.0)
-    a, t_x, t_c, drive, coast = _vehicle(eta, 0.0, 0.0, 0.0, big_r, 0.0, v, r_w, f_res, m_eff, True, w_t, t_tur, j_t,
-                                         big_r, lo, hi, dt)
+    a, t_x, t_c, drive, coast, f_b, _ = _vehicle(eta, 0.0, 0.0, 0.0, big_r, 0.0, v, r_w, f_road, f_brake, m_eff,
+                                                 True, w_t, t_tur, j_t, big_r, lo, hi, dt)
     v_new = max(v + a * dt, 0.0)
     w_t_new = w_t + dt * (t_tur - t_c) / j_t
     v_end, w_end, heat = _merge(j_t, w_t_new, m_eff * r_w**2 / big_r**2, big_r * v_new / r_w, r_w / big_r)
-    return a, t_x, t_c, drive, coast, v_new, w_t_new, v_end, w_end, heat, True
-
-
-@njit(**JIT)
-def _hill_hold(a: float, t_x: float, t_in: float, j: float, big_r_dot: float, v: float, r_w: float, drive: bool,
-               coast: bool) -> tuple[float, float, float, bool, bool]:
-    """At rest the brakes (hill holder) keep the car from rolling back."""
-    if v <= 0.0 and a < 0.0:
-        return 0.0, t_in - j * big_r_dot * v / r_w, t_in, drive, coast
-    return a, t_x, t_in, drive, coast
+    return a, t_x, t_c, drive, coast, v_new, w_t_new, v_end, w_end, heat, True, f_b
 
 
 @njit(**JIT)
@@ -385,7 +430,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     j_e, j_in = p.engine_side_inertia_kgm2, p.input_side_inertia_kgm2
     aero, rolling, grade = road_forces(veh, v, road)
     m_eff = effective_mass(veh, s.mass_kg)
-    f_res = aero + rolling + grade + f_b
+    f_road = aero + rolling + grade
     shifting = s.shifting or (p.unit.kind == STEPPED and gear != s.gear)
     shift_heat = 0.0
     w_t = s.input_shaft_speed_radps
@@ -430,7 +475,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
                 step = 0.5 * (lo_w + hi_w)
         w_pred = clampf(step, 1.0, w_cap)
     if locked:
-        w_e = _locked_engine_speed(p, pedal, w0, v, var, gear, w_in, big_r, big_r_dot, r_tx_new * i_fd, f_res,
+        w_e = _locked_engine_speed(p, pedal, w0, v, var, gear, w_in, big_r, big_r_dot, r_tx_new * i_fd, f_road, f_b,
                                    m_eff, j_e + j_in, dt)
     else:
         w_e = max(w_pred, 1.0)
@@ -458,38 +503,53 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
         # speed within what remains of the shift time (its capacity: the turbine torque plus that)
         remaining = max(p.unit.stepped.shift_time_s - dwell, dt)
         c_sh = abs(t_tur) + j_in * abs(w_t - big_r * v / r_w) / remaining
-        a, t_x, t_shift, drive, coast, v_new, w_t_new, v_shift_end, w_shift_end, heat, done = _shift_phase(
-            eta, t_tur, w_t, v, big_r, r_w, f_res, m_eff, j_in, c_sh, dt)
+        a, t_x, t_shift, drive, coast, v_new, w_t_new, v_shift_end, w_shift_end, heat, done, f_b_used = _shift_phase(
+            eta, t_tur, w_t, v, big_r, r_w, f_road, f_b, m_eff, j_in, c_sh, dt)
         shift_heat += heat
         w_x_mid = 0.5 * (big_r * v / r_w + big_r * v_new / r_w)  # the gearbox input, before the merge
+        f_wheel = m_eff * a + f_road + f_b_used
     else:
-        a, t_x, t_in, drive, coast = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, False, 0.0,
-                                              0.0, 0.0, 0.0, 0.0, 0.0, dt)
+        a, t_x, t_in, drive, coast, f_b_used, f_wheel = _vehicle(eta, t_in, 0.0, j, big_r, big_r_dot, v, r_w, f_road,
+                                                                 f_b, m_eff, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dt)
         v_new = max(v + a * dt, 0.0)
         done = False
     w_in_new = w_t_new if shifting else r_tx_new * i_fd * v_new / r_w
 
     # 5. engine speed and coupling state
     net_e = t_e - t_acc - t_imp  # engine torque left for the clutch and the engine's own inertia
-    w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
-    closes = (not locked) and cap > 0.0 and (w_slip - w_in_new) * (w0 - w_in) <= 0.0
     r_new = r_tx_new * i_fd
-    if closes:
-        # The speeds meet inside the step: from then on the clutch carries only what keeps them
-        # together. The clutch torque of the whole step is the one that brings both speeds to
-        # one value at its end (never above the capacity, never against the slip); what rounding
-        # or those bounds leave is merged below like a plastic collision: closing creates no energy.
-        lo, hi = (0.0, cap) if w0 > w_in else (-cap, 0.0)
-        a, t_x, t_in, drive, coast = _vehicle(eta, t_tur, 0.0, j, big_r, big_r_dot, v, r_w, f_res, m_eff, True, w0,
-                                              net_e, j_e, r_new, lo, hi, dt)
-        t_slip = t_in - t_tur  # the clutch torque _vehicle solved for
-        v_new = max(v + a * dt, 0.0)
+    lo = hi = 0.0
+    s0 = w0 - w_in
+    s_dir = s0  # the slip's direction (at equal speeds: where the free engine would run off to)
+    closes = False
+    for _ in range(3):
+        if closes:
+            # The speeds meet inside the step: from then on the clutch carries only what keeps them
+            # together. The clutch torque of the whole step is the one that brings both speeds to
+            # one value at its end (never above the capacity, never against the slip); what
+            # rounding or those bounds leave is merged below like a plastic collision.
+            a, t_x, t_in, drive, coast, f_b_used, f_wheel = _vehicle(eta, t_tur, 0.0, j, big_r, big_r_dot, v, r_w,
+                                                                     f_road, f_b, m_eff, True, w0, net_e, j_e, r_new,
+                                                                     lo, hi, dt)
+            t_slip = t_in - t_tur  # the clutch torque _vehicle solved for
+            v_new = max(v + a * dt, 0.0)
+        w_in_new = w_t_new if shifting else r_new * v_new / r_w
+        if p.has_tc and not locked:
+            t_imp = _impeller_torque(t_imp, t_tur * 0.5 * (w_in + w_in_new), w0, t_e - t_acc - t_slip, j_e, dt)
+            net_e = t_e - t_acc - t_imp
+        w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
+        if not closes:
+            if locked or cap <= 0.0 or (w_slip - w_in_new) * s0 > 0.0:
+                break
+            closes = True  # the speeds cross inside the step: solve for the synchronising torque
+            if s0 == 0.0:
+                s_dir = w_slip - w_in_new
+            lo, hi = (0.0, cap) if s_dir > 0.0 else ((-cap, 0.0) if s_dir < 0.0 else (0.0, 0.0))
+        elif s_dir * (s0 + (w_slip - w_in_new)) >= 0.0:
+            break
+        else:
+            lo = hi = 0.0  # the slip would change sign by mid-step: the clutch carries nothing, all is merged
     v_mid = 0.5 * (v + v_new)
-    w_in_new = w_t_new if shifting else r_new * v_new / r_w
-    if p.has_tc and not locked:
-        t_imp = _impeller_torque(t_imp, t_tur * 0.5 * (w_in + w_in_new), w0, t_e - t_acc - t_slip, j_e, dt)
-        net_e = t_e - t_acc - t_imp
-    w_slip = max(w0 + dt * (net_e - t_slip) / j_e, 1.0)
     w_in_mid = 0.5 * (w_in + w_in_new)  # (the step's continuous part, before a merge at its end)
     if not shifting:
         w_x_mid = w_in_mid
@@ -515,17 +575,14 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
         p_w = eta * p_x
         tx_loss = (1.0 - eta_tx) * p_x
         fd_loss = eta_tx * (1.0 - eta_fd) * p_x
-        k_w = eta
     elif coast:
         p_w = p_x / eta
         tx_loss = -p_w * eta_fd * (1.0 - eta_tx)
         fd_loss = -p_w * (1.0 - eta_fd)
-        k_w = 1.0 / eta
     else:
         p_w = p_x
         tx_loss = 0.0
         fd_loss = 0.0
-        k_w = 1.0
     p_engine = t_e * w_e_mid
     led.engine += p_engine * dt
     led.accessories += t_acc * w_e_mid * dt
@@ -534,7 +591,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     led.clutch += sync_heat + shift_heat
     led.transmission += tx_loss * dt
     led.final_drive += fd_loss * dt
-    led.brakes += f_b * v_mid * dt
+    led.brakes += f_b_used * v_mid * dt
     led.aero += aero * v_mid * dt
     led.rolling += rolling * v_mid * dt
     led.grade += grade * v_mid * dt
@@ -559,7 +616,7 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
     o.speed_ratio = 1.0 if locked else sr
     o.input_speed_radps = w_in
     o.wheel_power_w = p_w
-    o.wheel_force_n = k_w * big_r * t_x / r_w
+    o.wheel_force_n = f_wheel
     o.transmission_input_power_w = p_x
     o.ratio_rate_ps = rate
 
