@@ -93,7 +93,8 @@ def test_ool_residual_zero_action_is_the_economy_ool(env_id):
     zero = run_episode(res_env, Constant(0.0), "ECE")
     speed_env = gym.make(env_id, action_mode="engine_speed")
     ool = run_episode(speed_env, make_baseline("ool-economy", speed_env), "ECE")
-    assert zero["fuel_g"] == pytest.approx(ool["fuel_g"], rel=1e-6)
+    # the same target, but the baseline's reaches the env through a float32 action (7 digits)
+    assert zero["fuel_g"] == pytest.approx(ool["fuel_g"], rel=1e-5)
     obs, _ = res_env.reset(seed=0, options={"cycle": "ECE"})
     pol = make_baseline("ool-economy", res_env)
     for _ in range(60):

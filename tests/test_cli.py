@@ -10,10 +10,11 @@ from cvtgym.agents.benchmark import find_agents
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import TRANSMISSION_OF
 
+EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_accel_mps2"}
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
-              "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"}
+              "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"} | EVENT_KEYS
 SIM_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "trace_max_abs_error_kmh",
-            "within_2kmh_frac", "transmission_efficiency", "losses_j"}
+            "within_2kmh_frac", "transmission_efficiency", "losses_j"} | EVENT_KEYS
 
 
 def run(capsys, *argv):
@@ -41,6 +42,32 @@ def test_accel_json_has_exactly_the_contract_keys(capsys):
     assert set(data) == ACCEL_KEYS
     assert 9.0 < data["t_0_100_s"] < 14.0
     assert 170.0 < data["v_max_kmh"] < 220.0
+
+
+def test_the_automatic_downshifts_on_nedc_and_the_trace_has_every_step(capsys, tmp_path):
+    trace = tmp_path / "nedc.csv"
+    code, out, _ = run(capsys, "simulate", "--transmission", "automatic", "--cycle", "NEDC", "--json",
+                       "--trace", str(trace))
+    assert code == 0
+    data = json.loads(out)
+    assert data["downshift_count"] >= 8 and data["shift_count"] > data["downshift_count"]
+    assert abs(data["energy_residual_frac"]) < 1e-3 and data["peak_accel_mps2"] < 5.0
+    rows = trace.read_text().splitlines()
+    header = rows[0].split(",")
+    assert {"t_s", "v_mps", "v_ref_mps", "gear", "locked", "fuel_rate_gps", "energy_clutch_j"} <= set(header)
+    t = [float(r.split(",")[0]) for r in rows[1:]]
+    assert max(b - a for a, b in zip(t, t[1:], strict=False)) <= 0.1 + 1e-9 and t[-1] > 1170.0
+    gears = [float(r.split(",")[header.index("gear")]) for r in rows[1:]]
+    assert gears[-1] == 0.0  # it stops in first
+
+
+def test_accel_trace_and_a_v6_fuel_run_is_refused_in_one_line(capsys, tmp_path):
+    trace = tmp_path / "wot.csv"
+    code, _, _ = run(capsys, "accel", "--transmission", "cvpst", "--trace", str(trace))
+    assert code == 0 and len(trace.read_text().splitlines()) > 1000
+    code, out, err = run(capsys, "simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--vehicle", "thesis_v6")
+    assert code != 0 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "acceleration runs only" in err
 
 
 @pytest.mark.parametrize(

@@ -34,9 +34,16 @@ def test_halving_the_step_moves_fuel_and_0_100_by_under_half_percent(thesis, the
     f2 = simulate_cycle(pt, cyc, ctrl, dt=dt / 2).metrics["fuel_g"]
     assert abs(f1 - f2) / f2 < 0.005
     pa = Powertrain(thesis_v6, transmission)
-    t1 = acceleration_test(pa, dt=dt, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"]
-    t2 = acceleration_test(pa, dt=dt / 2, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"]
-    assert abs(t1 - t2) / t2 < 0.005
+    t1, t2, t4 = (acceleration_test(pa, dt=dt / k, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"] for k in (1, 2, 4))
+    if transmission == "cvt-tc":
+        # The performance OOL holds the engine at its maximum-power speed, which is the rev
+        # limiter's onset: an engine a few rpm above it loses torque (2 % band), so the servo's
+        # first-order error shows. It converges at first order (each halving halves the change)
+        # and the default step is within 1 % of the limit (Richardson).
+        assert 1.5 < (t1 - t2) / (t2 - t4) < 3.0
+        assert abs(t1 - t2) / t2 < 0.01
+    else:
+        assert abs(t1 - t2) / t2 < 0.005
 
 
 def test_backward_evaluator_matches_forward_run(powertrain, cycle_run):

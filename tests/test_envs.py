@@ -192,14 +192,21 @@ def test_trace_lost_is_terminated():
 
 
 def test_protection_layer_overrides_and_is_penalised():
+    """Always toward overdrive: the input-shaft floor takes over once the car moves (EUDC, 1 s
+    periods); at 100 km/h (step 300) full rate toward low: the rev limit takes over. (Full rate
+    toward low from rest is no override: the limiter holds the engine below the protection
+    speed, the converter slips and the trace is lost.)"""
     env = gym.make("cvtgym/CVT-TC-v1")
     env.reset(seed=0, options={"cycle": "EUDC"})
-    protect = []
-    for _ in range(400):
-        _, _, _, _, info = env.step(np.ones(1, dtype=np.float32))  # always toward low ratio
-        protect.append(info["protection_frac"])
+    core = env.unwrapped.core
+    floor, rev = [], []
+    for k in range(310):
+        _, _, _, _, info = env.step(np.full(1, -1.0 if k < 300 else 1.0, dtype=np.float32))
         assert info["reward_terms"]["protection"] == pytest.approx(-0.5 * info["protection_frac"])
-    assert max(protect) > 0.0
+        (floor if k < 300 else rev).append(info["protection_frac"])
+        if k >= 301:
+            assert core.state.engine_speed_radps[0] < 1.02 * core.pt.engine.protected_max_speed_radps
+    assert max(floor) > 0.0 and min(rev[1:]) > 0.0
 
 
 def test_lockup_agent_and_ratio_target_modes():

@@ -73,6 +73,7 @@ _F, _B = np.float64, np.bool_
 TRANSMISSIONS = ("cvt-tc", "cvpst", "automatic")
 _ENGINE_SPEED_FD_RADPS = 0.5  # finite-difference step of the Newton solve's derivative
 _NEWTON_ITERS = 2
+_SOLVE_TOL_RADPS = 1e-9  # the engine-speed solve stops once its residual is below this
 _BRACKETED_ITERS = 16  # the launch clutch's solve (its capacity has kinks; bisection halves the bracket)
 
 STATE_DTYPE = record_dtype((
@@ -465,13 +466,15 @@ def step_slot(p: PowertrainTab, s: Record, led: Record, o: Record, cmd: StepComm
         net_b = _engine_net_torque(p, pedal, w_pred + _ENGINE_SPEED_FD_RADPS, w_in, slip_sign, locked, lock_cmd)
         dfdw = (net_b - net_a) / (_ENGINE_SPEED_FD_RADPS * j_e)
         resid = w_pred - w0 - dt * net_a / j_e
+        if abs(resid) <= _SOLVE_TOL_RADPS:
+            break  # converged (a Newton step from the root lands on the bracket's end, not inside it)
         step = w_pred - resid / max(1.0 - dt * dfdw, 1.0)
         if steep:
             if resid > 0.0:
                 hi_w = w_pred
             else:
                 lo_w = w_pred
-            if not (lo_w < step < hi_w):
+            if not (lo_w <= step <= hi_w):
                 step = 0.5 * (lo_w + hi_w)
         w_pred = clampf(step, 1.0, w_cap)
     if locked:

@@ -72,6 +72,13 @@ def rate_for_speed(p: PowertrainTab, s: Record, w_target: float, gain: float, ac
             dr = dr + ff
         elif r_star > r_tx:  # it loses speed: help toward the target only, and not past it in a step
             dr = min(dr + ff, (r_star - r_tx) / dt)
+    elif has_accel and v > 1.0 and accel > 0.0 and r_star >= hi:
+        # the engine reaches its target inside this step (the ratio still at its low limit): the
+        # feedforward holds it for the part of the step after the crossing, so the engine does
+        # not overshoot by up to a step's worth of speed (onto the rev limiter, at a launch)
+        w_end = w_fb * (1.0 + accel * dt / v)
+        if w_end > w_target:
+            dr = dr - r_tx * accel / v * (w_end - w_target) / (w_end - w_fb)
     return dr / max(unit_ratio_derivative(p.unit, var, gear), 1e-6)
 
 
