@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cvtgym.envs.physics.driveline import TRANSMISSIONS
-from cvtgym.envs.physics.simulate import DEFAULT_DT_S
+from cvtgym.envs.physics.driveline import MAX_DT_S, TRANSMISSIONS
+from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the 3.0 L V6, the thesis' acceleration engine.", epilog=EPILOG)
     p.add_argument("--transmission", required=True, choices=TRANSMISSIONS, help="driveline")
     p.add_argument("--vehicle", default="thesis_v6", help="vehicle config name or .yaml path (default thesis_v6)")
-    p.add_argument("--dt", type=float, default=DEFAULT_DT_S, help=f"integration step in s (default {DEFAULT_DT_S:g})")
+    p.add_argument("--dt", type=float, default=ACCEL_DT_S, help=f"integration step in s (default {ACCEL_DT_S:g})")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--trace", default=None, metavar="FILE.csv", help="write the run sample by sample (CSV, SI units)")
     p.set_defaults(func=cmd_accel)
@@ -252,8 +252,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     dt = getattr(args, "dt", None)
-    if dt is not None and not (0.0 < dt <= 0.1):
-        parser.error(f"--dt = {dt}: must be in (0, 0.1] s")
+    if dt is not None and not (0.0 < dt <= MAX_DT_S):
+        parser.error(f"--dt = {dt}: must be in (0, {MAX_DT_S}] s")
     try:
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly

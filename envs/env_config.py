@@ -5,8 +5,9 @@ Keys (all SI):
 ==============================  ==========================================================
 ``vehicle``                     vehicle parameter set name or YAML path
 ``control_period_s``            agent decision period, 0.1 ... 10 s (default 1)
-``physics_dt_s``                integrator substep (default 0.025 s, by measurement: README); the period must be a
-                                whole number of substeps
+``physics_dt_s``                integrator substep; ``null`` (default): the task's step by measurement (README,
+                                "Step size"): 0.05 s for cycles, 0.0125 s for launches; at most 0.05 s; the period
+                                must be a whole number of substeps
 ``preview_s``                   reference preview horizon H in whole seconds (default 5)
 ``action_mode``                 ``ratio_rate`` (default), ``ratio_target``, ``engine_speed``
                                 or ``ool_residual``
@@ -38,6 +39,8 @@ from typing import Any
 from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, _key
+from .physics.driveline import MAX_DT_S
+from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 from .physics.units import RPM_TO_RADPS
 from .reward import RewardWeights
 
@@ -54,7 +57,7 @@ class Randomization:
 class EnvConfig:
     vehicle: str = "thesis"
     control_period_s: float = 1.0
-    physics_dt_s: float = 0.025
+    physics_dt_s: float | None = None  # None: the task's measured step (:meth:`dt_for`)
     preview_s: int = 5
     action_mode: str = "ratio_rate"
     lockup: str = "never"
@@ -70,9 +73,16 @@ class EnvConfig:
     launch_duration_s: float = 20.0
     protection_low_speed_radps: float = 900.0 * RPM_TO_RADPS
 
-    @property
-    def substeps(self) -> int:
-        return int(round(self.control_period_s / self.physics_dt_s))
+    def dt_for(self, task: str) -> float:
+        """The integration step of ``task`` (``"cycle"`` or ``"launch"``): ``physics_dt_s`` if
+        set, else the largest step whose figures stay within 0.3 % of dt = 0.01 s (fuel on
+        cycles, the 0-100 km/h time on launches; README, "Step size")."""
+        if self.physics_dt_s is not None:
+            return self.physics_dt_s
+        return ACCEL_DT_S if task == "launch" else DEFAULT_DT_S
+
+    def substeps_for(self, task: str) -> int:
+        return int(round(self.control_period_s / self.dt_for(task)))
 
     def digest(self) -> str:
         """Short hash of the resolved configuration (recorded with trained agents)."""
@@ -99,7 +109,7 @@ def _number(where: str, value: Any, lo: float, hi: float) -> float:
 
 
 _RANGES = {
-    "control_period_s": (0.1, 10.0), "physics_dt_s": (0.005, 0.1), "preview_s": (0, 30),
+    "control_period_s": (0.1, 10.0), "physics_dt_s": (0.005, MAX_DT_S), "preview_s": (0, 30),
     "tracking_band_kmh": (0.1, 20.0), "max_tracking_error_kmh": (1.0, 200.0),
     "synthetic_duration_s": (60.0, 7200.0), "launch_duration_s": (1.0, 600.0),
     "protection_low_speed_radps": (50.0, 300.0),
@@ -150,6 +160,8 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
                 raise ConfigError(f"{where} = {value!r}: expected a vehicle name or path")
             kw[key] = value
         else:
+            if key == "physics_dt_s" and value is None:
+                continue  # the task's measured step
             lo, hi = _RANGES[key]
             num = _number(where, value, lo, hi)
             if key == "preview_s":
@@ -159,10 +171,13 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
             else:
                 kw[key] = num
     cfg = EnvConfig(**kw)
-    ratio = cfg.control_period_s / cfg.physics_dt_s
-    if abs(ratio - round(ratio)) > 1e-6:
-        raise ConfigError(f"{origin}: control_period_s = {cfg.control_period_s} must be a whole number of "
-                          f"physics_dt_s = {cfg.physics_dt_s}")
+    for task in ("cycle", "launch"):
+        dt = cfg.dt_for(task)
+        ratio = cfg.control_period_s / dt
+        if abs(ratio - round(ratio)) > 1e-6:
+            given = f"physics_dt_s = {dt}" if cfg.physics_dt_s is not None else f"the {task} step {dt} s"
+            raise ConfigError(f"{origin}: control_period_s = {cfg.control_period_s} must be a whole number of "
+                              f"{given}")
     return cfg
 
 

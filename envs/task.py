@@ -163,7 +163,7 @@ class TaskCore:
                             float(pt.engine.max_power_speed_radps(np.ones(1))[0]))
         e, rc = pt.engine, self.ratio_control
         self.tk = TaskTab(
-            launch=task == "launch", substeps=cfg.substeps, dt_s=float(cfg.physics_dt_s),
+            launch=task == "launch", substeps=cfg.substeps_for(task), dt_s=float(cfg.dt_for(task)),
             tracking_band_mps=cfg.tracking_band_kmh * KMH_TO_MPS,
             max_tracking_error_mps=cfg.max_tracking_error_kmh * KMH_TO_MPS,
             launch_duration_s=float(cfg.launch_duration_s), agent_lock=cfg.lockup == "agent",

@@ -2,7 +2,7 @@
 # every key; unknown keys are refused). SI units.
 vehicle: thesis                    # configs/vehicles/NAME.yaml
 control_period_s: 1.0              # agent decision period (0.1 ... 10 s)
-physics_dt_s: 0.025                # integrator substep inside a control period (README: step size by measurement)
+physics_dt_s: null                 # integrator substep; null: the task's measured step (0.05 s cycles, 0.0125 s launches)
 preview_s: 5                       # reference preview horizon H (s), 1 Hz samples
 action_mode: ratio_rate            # ratio_rate | ratio_target | engine_speed | ool_residual
 lockup: never                      # never | schedule | agent (torque converter lock-up)

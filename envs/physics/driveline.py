@@ -73,6 +73,10 @@ _F, _B = np.float64, np.bool_
 TRANSMISSIONS = ("cvt-tc", "cvpst", "automatic")
 _ENGINE_SPEED_FD_RADPS = 0.5  # finite-difference step of the Newton solve's derivative
 _NEWTON_ITERS = 2
+# The largest step the events stay exact at: the converter's and the clutches' corrections inside
+# a step are explicit in the engine's speed, and at 0.1 s an engine that loses 60 rad/s in one step
+# (a lock-up closing while coasting at a crawl) books a negative converter loss (-250 J measured).
+MAX_DT_S = 0.05
 _SOLVE_TOL_RADPS = 1e-9  # the engine-speed solve stops once its residual is below this
 _BRACKETED_ITERS = 16  # the launch clutch's solve (its capacity has kinks; bisection halves the bracket)
 
@@ -756,8 +760,10 @@ class Powertrain(Tabled):
         Args:
             s: state, fields of shape (n,).
             inp: inputs, fields of shape (n,).
-            dt: step in seconds (the simulators use 0.01 to 0.05 s substeps).
+            dt: step in seconds, in (0, :data:`MAX_DT_S`] (the simulators use 0.0125 to 0.05 s).
         """
+        if not (0.0 < dt <= MAX_DT_S):
+            raise ValueError(f"dt = {dt!r} s: allowed (0, {MAX_DT_S}] s (the events are exact up to it)")
         n = s.n
         new = s.copy()
         out = StepOutputs.zeros(n)

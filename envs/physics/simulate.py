@@ -25,7 +25,9 @@ from .units import MPS_TO_KMH, litres_per_100km
 
 Array = NDArray[np.float64]
 CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
-DEFAULT_DT_S = 0.025  # the largest step whose fuel figures stay within 0.3 % of dt = 0.01 s (README)
+# the largest steps whose figures stay within 0.3 % of dt = 0.01 s on every driveline (README, "Step size"):
+DEFAULT_DT_S = 0.05  # cycles: ECE/EUDC fuel (0.1 s passes too, but exceeds driveline.MAX_DT_S)
+ACCEL_DT_S = 0.0125  # acceleration runs: the 0-100 km/h time (the CVT-TC's at 0.02 s: +0.36 %)
 
 RatioController = Callable[
     [Powertrain, DrivelineState, Array, Array, "StepOutputs | None", float], tuple[Array, NDArray[np.int64] | None]
@@ -160,7 +162,7 @@ def energy_residual_frac(pt: Powertrain, start: DrivelineState, end: DrivelineSt
                                                                              - start.energy_j["engine"][0]), 1.0)
 
 
-def acceleration_test(pt: Powertrain, *, dt: float = DEFAULT_DT_S, t_end_s: float = 400.0,
+def acceleration_test(pt: Powertrain, *, dt: float = ACCEL_DT_S, t_end_s: float = 400.0,
                       t_min_s: float = 130.0, settle_kmh_per_10s: float = 0.05,
                       ratio_params: RatioControlParams | None = None) -> RunResult:
     """Wide-open throttle from rest, no brake (thesis test). CVTs on the performance OOL,
