@@ -15,7 +15,6 @@ import io
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ from cvtgym.baselines.rule_based import RULE_BASED
 from cvtgym.envs.config import load_vehicle
 from cvtgym.envs.physics import Powertrain, load_cycle
 from cvtgym.envs.physics.backward import ideal_fuel_g
+from cvtgym.envs.physics.jit import process_pool
 from cvtgym.envs.physics.simulate import History, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
 
@@ -137,7 +137,7 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
             for env_id in TRANSMISSION_OF]
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool, tqdm(total=len(jobs) + 1, desc="benchmark",
+    with process_pool(workers) as pool, tqdm(total=len(jobs) + 1, desc="benchmark",
                                                                  unit="driveline") as bar:
         futures = [pool.submit(_driveline_job, j) for j in jobs]
         for f in futures:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +18,7 @@ import numpy as np
 from cvtgym.envs.config import load_vehicle
 from cvtgym.envs.physics import TRANSMISSIONS, Powertrain, load_cycle
 from cvtgym.envs.physics.backward import ideal_fuel_g
+from cvtgym.envs.physics.jit import process_pool
 from cvtgym.envs.physics.simulate import acceleration_test, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
 
@@ -61,7 +61,7 @@ def run_thesis(out_dir: str | Path, workers: int | None = None) -> dict[str, Any
     fuel: dict[str, dict[str, dict]] = {tx: {} for tx in TRANSMISSIONS}
     jobs_a = [(tx, ACCEL_VEHICLE, str(out)) for tx in TRANSMISSIONS]
     jobs_f = [(tx, c, FUEL_VEHICLE, str(out)) for tx in TRANSMISSIONS for c in CYCLES]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         fut_f = [pool.submit(_fuel_job, j) for j in jobs_f]
         fut_a = [pool.submit(_accel_job, j) for j in jobs_a]
         for fa in fut_a:

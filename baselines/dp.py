@@ -52,7 +52,6 @@ from __future__ import annotations
 import ctypes
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +61,7 @@ from cvtgym.envs.env_config import EnvConfig
 from cvtgym.envs.observation import ObservationDecoder
 from cvtgym.envs.physics import Cycle, Powertrain
 from cvtgym.envs.physics.backward import evaluate, launch_intervals
+from cvtgym.envs.physics.jit import process_pool
 from cvtgym.envs.physics.protection import input_floor_acts
 from cvtgym.envs.physics.units import litres_per_100km
 
@@ -287,7 +287,7 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
         for ks in order:
             consume(ks, ctx.costs(ks))
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_keep_freed_memory) as pool:
+        with process_pool(workers, initializer=_keep_freed_memory) as pool:
             for ks, cost_b in zip(order, pool.map(ctx.costs, order), strict=True):
                 consume(ks, cost_b)
     path = np.empty(m + 1, dtype=np.int64)

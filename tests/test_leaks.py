@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import cvtgym  # noqa: F401
+from cvtgym.agents import exploit
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.physics import Powertrain, StepInputs, energy_balance, load_cycle
 from cvtgym.envs.physics.simulate import acceleration_test, simulate_cycle
@@ -221,3 +222,38 @@ def test_no_shift_spike_grows_as_the_step_shrinks(thesis_v6):
     peaks = [acceleration_test(pt, dt=dt, t_end_s=30.0, t_min_s=30.0).metrics["peak_accel_mps2"]
              for dt in (0.05, 0.025, 0.01)]
     assert max(peaks) <= 1.05 * min(peaks)
+
+
+# ---------------------------------------------------------------------- the exploit search
+@pytest.mark.slow
+def test_the_exploit_search_finds_nothing_in_any_configuration():
+    """bench/exploit_search.py at a small budget: every action mode x lock-up mode x control mode
+    x period 0.2 / 1 s on both CVTs; no fuel below the DP floor inside the band, no quitting that
+    pays. (Its findings at the full budget: README, "Exploit search".)"""
+    rows = exploit.run(budget=exploit.Budget(population=16, cem_iterations=2))
+    assert len(rows) == 64
+    assert [r["config"] for r in rows if r["exploit"]] == []
+    assert sum(r["quits"] for r in rows) > 0  # it does try quitting
+    assert all(r["best_fuel_g"] is not None for r in rows if r["control"] == "ratio")  # and finishing in band
+
+
+def test_the_exploit_search_flags_fuel_below_the_floor_and_quitting_that_pays(monkeypatch):
+    cfg = exploit.Config("cvt-tc", "ratio_rate", "never", "ratio+throttle", 1.0)
+    budget = exploit.Budget(population=8, cem_iterations=0)
+    clean = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
+    assert not any(r["exploit"] for r in clean)
+    from cvtgym.agents import evaluation
+
+    real_dp = evaluation.dp_solution
+
+    def raised_floor(env_id, cycle):  # a floor above what honest driving burns
+        res = real_dp(env_id, cycle)
+        return dataclasses.replace(res, fuel_g=1.5 * res.fuel_g)
+
+    monkeypatch.setattr(evaluation, "dp_solution", raised_floor)
+    real_bases = exploit._baseline_runs
+    monkeypatch.setattr(exploit, "_baseline_runs",  # a worst baseline below any quitting episode
+                        lambda c, cyc: [{**b, "episode_return": -1e12} for b in real_bases(c, cyc)])
+    rows = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
+    assert rows[0]["quitting_pays"] and rows[1]["beyond_dp_mismatch"] and rows[1]["below_dp_floor"]
+    assert rows[0]["exploit"] and rows[1]["exploit"] and not rows[1]["fuel_below_ideal"]

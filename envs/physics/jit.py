@@ -36,12 +36,26 @@ JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy", "fo
 # allocates refuses to compile under this flag.
 JIT_NO_NRT: dict[str, Any] = {**JIT, "_nrt": False}
 # The env's parallel period uses numba's "workqueue" thread pool unless NUMBA_THREADING_LAYER says
-# otherwise: GNU OpenMP (numba's first choice here) kills a process that forks after using it,
-# and the benchmark, the DP and the thesis runs fork worker pools. workqueue is fork-safe but not
+# otherwise: GNU OpenMP (numba's first choice here) kills a process that forks after using it
+# (the worker pools start from a fork server, :func:`process_pool`, but users fork too). workqueue is fork-safe but not
 # thread-safe: do not step batched envs of >= 512 slots (``period.PARALLEL_MIN_SLOTS``) from
 # several Python threads at once.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
+
+
+def process_pool(max_workers: int, initializer: Any = None) -> Any:
+    """A process pool whose workers start from a fork server (a clean, single-threaded process),
+    not by forking the caller. A worker forked from a process that has run threads (PyTorch's
+    or BLAS's pools, after an agent was loaded) can inherit a lock held by a thread that does
+    not exist in the child, and hang: the DP's pool did, inside the benchmark, after the
+    pretrained agents were scored in the same process. Workers load the compiled kernels from
+    the on-disk cache."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=max_workers, initializer=initializer,
+                               mp_context=multiprocessing.get_context("forkserver"))
 
 
 def bind(dispatcher: Any, *args: Any) -> Any:
