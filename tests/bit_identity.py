@@ -2,8 +2,9 @@
 
 :func:`fingerprint` runs each scenario and returns a JSON-able dict: floats as ``float.hex()``
 strings and long streams (observations, rewards, ratio trajectories) as SHA-256 digests of
-their bytes. ``tests/data/bit_identity.json`` holds the values recorded before the
-restructure; ``tests/test_bit_identity.py`` compares. To re-record after a deliberate change
+their bytes. ``tests/data/bit_identity.json`` holds the values of env v1 (recorded when the v1
+physics was final, issue 14; the restructure of issue 13 was checked against the v0 values);
+``tests/test_layout.py`` compares. To re-record after a deliberate change
 of the dynamics (a new env version), run ``python tests/bit_identity.py --write``.
 """
 
