@@ -127,8 +127,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       converter never gives more power than it takes, the fuel map is read where the engine's
       power is booked; the ``terminal`` reward term; lock-up refused at low turbine speed; the
       CVPST's launch clutch fully closed by 1000 rpm (a torque-limited launch); the rev limiter
-      fades above the map's top speed. v0 ids are gone (``gym.make`` names v1); agents trained on
-      v0 must be retrained.
+      fades above the map's top speed; the automatic shifts on turbine speed with a 0.4 s inertia
+      phase; the car's acceleration keeps each step's energy exactly; the physics step is 0.05 s
+      on cycles and 0.0125 s on launches (``physics_dt_s: null``, by measurement), at most 0.05 s.
+      v0 ids are gone (``gym.make`` names v1); agents trained on v0 must be retrained.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -135,7 +135,9 @@ class DrivelineState(Records):
     grade_pct: Array
     wind_mps: Array
     drag_coeff: Array
+    input_shaft_speed_radps: Array
     locked: BoolArray
+    shifting: BoolArray
 
     def __init__(self, data: NDArray[np.void], ledger: EnergyLedger | None = None) -> None:
         super().__init__(data)
