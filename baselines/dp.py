@@ -225,6 +225,9 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     ``band_kmh`` > 0: the speed is a state too, on ``speed_levels`` (odd) levels spread over
     +-``band_kmh`` around the reachable trace (:func:`reachable_trace`; the car stands where
     the trace stands), for cycles the powertrain cannot follow exactly (module doc).
+    ``workers`` > 1 solves the stages in a process pool that starts from a fork server
+    (:func:`cvtgym.envs.physics.jit.process_pool`): a script that calls this at import level
+    must guard it with ``if __name__ == "__main__":``, as for any ``multiprocessing`` spawn.
     """
     if pt.transmission == "automatic":
         raise ValueError("dp-optimal needs a CVT (cvt-tc or cvpst)")

@@ -225,6 +225,18 @@ class TaskCore:
         self.slots["ref_len"][mask] = ref_len
         self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
 
+    def gather(self, idx: NDArray[np.int64]) -> None:
+        """Make slot ``i`` a copy of slot ``idx[i]``: state, ledger, last outputs, bookkeeping and
+        reference (a search over the env's own dynamics branches from chosen slots this way)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.shape != (self.n,) or (self.n and (idx.min() < 0 or idx.max() >= self.n)):
+            raise ValueError(f"gather: need {self.n} slot indices in [0, {self.n}), got shape {idx.shape}")
+        self.state.data[:] = self.state.data[idx]
+        self.state.ledger.data[:] = self.state.ledger.data[idx]
+        self._last.data[:] = self._last.data[idx]
+        self.slots[:] = self.slots[idx]
+        self.ref[:] = self.ref[idx]
+
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
         """Per-slot reference speed at per-slot times (reference.py)."""

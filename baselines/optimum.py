@@ -1,0 +1,173 @@
+"""The optimum on the env's own dynamics: dynamic programming whose every stage runs the env.
+
+The backward DP (:mod:`baselines.dp`) prices each ratio path with the backward evaluator at exact
+trace following, so its fuel is not what the env books for the same path (the forward driver
+lags the trace, the converter slips, the engine's inertia is integrated, not differenced):
+-1.2 % to +1.4 % apart. A floor a policy can go below is not a floor. This solver computes the
+stage costs with the env's compiled control period itself (:class:`cvtgym.envs.task.TaskCore`,
+the code every face steps), so what it reports is what the env books for its action sequence,
+to the last digit.
+
+Method: forward dynamic programming with state aggregation. A *node* is one forward env state
+(the whole record: speeds, converter, driver integrator, ledger, metrics). Stage ``k`` holds at
+most one node per *cell*: the overall transmission ratio on ``n_bins`` uniform bins over the
+unit's span, times the lock-up clutch's state when lock-up is a control. Every node is branched
+on ``n_actions`` constant actions for one control period (all branches of a stage in one
+batched call of the compiled period), each child falls in the cell of its new ratio (and lock
+state), and each cell keeps the child of least cost-to-come:
+
+    cost = fuel so far (g) + ``band_penalty_g`` x (1 Hz samples outside 2 km/h so far),
+
+with children whose episode ended (trace lost, engine stalled) dropped. The cell's node
+carries the full forward state of the best path into it, so its cost is exact, not
+interpolated; what aggregation gives up is the other state variables' influence on the future
+(two paths into one cell differ a little in converter slip, driver integrator and speed error,
+and only the cheaper survives). Its result is therefore a feasible action sequence whose fuel in
+the env is known exactly: an upper bound on the true optimum, which grid refinement and a local
+search seeded from it bound from the other side (tests, README "The optimum").
+
+Actions: ``action_mode`` ``"ratio_rate"`` (the design card's action): ``n_actions`` constant
+variator rates over ``[-1, 1]`` of the rate limit, held for the period. ``n_actions - 1`` a power
+of two makes every level exact in float32, so an SB3-style float32 replay books the same fuel.
+With ``lockup="agent"`` every rate is tried with the clutch commanded open and closed.
+
+``band_penalty_g``: a sample outside 2 km/h costs this much fuel in the recursion (default
+5 g, a few seconds of full-load fuel), so the optimum stays on the trace wherever any
+policy can; the reported fuel is the plain fuel of the chosen path.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from cvtgym.envs.physics import load_cycle
+from cvtgym.envs.physics.units import litres_per_100km
+from cvtgym.envs.task import TaskCore, draw_setup
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class OptimumResult:
+    env_id: str
+    cycle: str
+    env_kwargs: dict[str, Any]  # the env settings the actions are for (gym.make(env_id, **env_kwargs))
+    actions: Array  # (steps, action_dim): the action of every control step
+    fuel_g: float
+    distance_m: float
+    fuel_l_per_100km: float
+    within_2kmh_frac: float
+    trace_rmse_kmh: float
+    n_bins: int
+    n_actions: int
+    solve_time_s: float
+    ratio: Array = field(default_factory=lambda: np.zeros(0))  # overall ratio after each step
+
+    @property
+    def steps(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def action_levels(n_actions: int, lock: bool) -> Array:
+    """The candidate actions of one node: (n_actions [x 2 with lock-up], action_dim)."""
+    rates = np.linspace(-1.0, 1.0, n_actions)
+    if not lock:
+        return rates[:, None]
+    return np.array([(a, c) for c in (-1.0, 1.0) for a in rates])
+
+
+def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, band_penalty_g: float = 5.0,
+                  **env_kwargs: Any) -> OptimumResult:
+    """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
+    ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``."""
+    if n_bins < 10:
+        raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
+    if n_actions < 3 or n_actions % 2 == 0:
+        raise ValueError(f"n_actions = {n_actions}: need an odd number >= 3 (0, hold, is a level)")
+    if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
+        raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
+    t0 = time.perf_counter()
+    kwargs = {**env_kwargs, "action_mode": "ratio_rate"}
+    env = gym.make(env_id, **kwargs)
+    base: Any = env.unwrapped
+    pt, cfg = base.pt, base.cfg
+    if base.task != "cycle":
+        raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
+    lock = cfg.lockup == "agent"
+    levels = action_levels(n_actions, lock)
+    n_act = levels.shape[0]
+    n_cells = n_bins * (2 if lock else 1)
+    n = n_cells * n_act
+    core = TaskCore(pt, cfg, "cycle", n)
+    setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
+    core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
+    lo, hi = pt.unit.overall_ratio_span
+    steps = int(core.slots["ref_len"][0]) - 1
+    steps = int(np.ceil(steps / cfg.control_period_s))
+    actions = np.tile(levels, (n_cells, 1))
+    node_action = np.empty((steps, n_cells), dtype=np.int64)  # the action index into each kept cell ...
+    node_parent = np.empty((steps, n_cells), dtype=np.int64)  # ... and its parent cell at the stage before
+    alive = np.zeros(n_cells, dtype=bool)
+    alive[0] = True  # stage 0: one node, the reset state (every slot holds it)
+    cell_cost = np.full(n_cells, np.inf)
+    ratio_after = np.zeros((steps, n_cells))
+    done_at = steps
+    for k in range(steps):
+        _, res = core.step_raw(actions)
+        sl = core.slots
+        cost = sl["fuel_g"] + band_penalty_g * (sl["samples"] - sl["within_band_samples"])
+        parent = np.arange(n) // n_act
+        cost[~alive[parent] | res["terminated"]] = np.inf
+        r = pt.unit.overall_ratio(core.state.variator_ratio, core.state.gear)
+        cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
+        if lock:
+            cell += n_bins * core.state.locked.astype(np.int64)
+        order = np.lexsort((cost, cell))
+        first = np.ones(n, dtype=bool)
+        first[1:] = cell[order[1:]] != cell[order[:-1]]
+        best = order[first]
+        best = best[np.isfinite(cost[best])]
+        if best.size == 0:
+            raise RuntimeError(f"optimum on {cycle}: every branch ended at step {k + 1} (the trace is lost "
+                               "whatever the ratio does)")
+        alive[:] = False
+        alive[cell[best]] = True
+        cell_cost[:] = np.inf
+        cell_cost[cell[best]] = cost[best]
+        node_action[k, cell[best]] = best % n_act
+        node_parent[k, cell[best]] = parent[best]
+        ratio_after[k, cell[best]] = r[best]
+        if bool(res["truncated"][best].any()):
+            done_at = k + 1
+            break
+        # every cell's node branches again: slot c * n_act + j copies the node of cell c (dead
+        # cells copy any live node; their children are dropped)
+        src = np.full(n_cells, best[0])
+        src[cell[best]] = best
+        core.gather(np.repeat(src, n_act))
+    # the least-cost cell that finished, traced back
+    k_end = done_at - 1
+    c = int(np.argmin(cell_cost))
+    idx = np.empty(done_at, dtype=np.int64)
+    cells = np.empty(done_at, dtype=np.int64)
+    for k in range(k_end, -1, -1):
+        cells[k] = c
+        idx[k] = node_action[k, c]
+        c = int(node_parent[k, c])
+    seq = levels[idx]
+    win = int(node_parent[k_end, cells[k_end]]) * n_act + int(idx[k_end])  # its slot, still in the core
+    fuel = float(core.slots["fuel_g"][win])
+    dist = float(core.slots["distance_m"][win])
+    m = core.metrics()
+    return OptimumResult(
+        env_id=env_id, cycle=load_cycle(cycle).name, env_kwargs=kwargs, actions=seq, fuel_g=fuel, distance_m=dist,
+        fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
+        within_2kmh_frac=float(m["within_2kmh_frac"][win]), trace_rmse_kmh=float(m["trace_rmse_kmh"][win]),
+        n_bins=n_bins, n_actions=n_actions, solve_time_s=time.perf_counter() - t0,
+        ratio=ratio_after[np.arange(done_at), cells])
