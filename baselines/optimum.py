@@ -171,3 +171,59 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         within_2kmh_frac=float(m["within_2kmh_frac"][win]), trace_rmse_kmh=float(m["trace_rmse_kmh"][win]),
         n_bins=n_bins, n_actions=n_actions, solve_time_s=time.perf_counter() - t0,
         ratio=ratio_after[np.arange(done_at), cells])
+
+
+class OptimumReplayPolicy:
+    """Replays an optimum's action sequence (open loop, the env's own deterministic dynamics:
+    the replay books the optimum's fuel exactly). ``predict``'s ``state`` carries the step index
+    (SB3 convention); ``episode_start`` resets it. The env must be ``gym.make(result.env_id,
+    **result.env_kwargs)``."""
+
+    def __init__(self, result: OptimumResult) -> None:
+        self.result = result
+        self.actions = result.actions.astype(np.float32)
+
+    def predict(self, observation: object, state: object = None, episode_start: object = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], object]:
+        obs = np.asarray(observation, dtype=np.float32)
+        n = 1 if obs.ndim == 1 else obs.shape[0]
+        k = np.zeros(n, dtype=np.int64) if state is None else np.asarray(state, dtype=np.int64).copy()
+        if episode_start is not None:
+            k = np.where(np.asarray(episode_start, dtype=bool), 0, k)
+        a = self.actions[np.minimum(k, self.actions.shape[0] - 1)]
+        return (a[0] if obs.ndim == 1 else a), k + 1
+
+
+def local_search(result: OptimumResult, population: int = 64, iterations: int = 6, sigma: float = 0.15,
+                 seed: int = 0) -> tuple[float, Array]:
+    """Try to beat ``result`` near its own action sequence: a cross-entropy search whose first
+    mean is the optimum's sequence; half of every batch perturbs each step independently, half
+    perturbs 5 s segments together. A candidate counts only if it finishes with at least the
+    optimum's share of the cycle within 2 km/h. Returns (the least fuel found in g, its
+    actions); the optimum itself is in the first batch, so the fuel is at most the optimum's."""
+    from cvtgym.envs.batch import SequenceRunner
+
+    base: Any = gym.make(result.env_id, **result.env_kwargs).unwrapped
+    runner = SequenceRunner(population, base.transmission, result.cycle, **result.env_kwargs)
+    rng = np.random.default_rng(seed)
+    steps, dim = result.actions.shape
+    mean = result.actions.copy()
+    best_fuel, best_actions = np.inf, result.actions.copy()
+    n_elite = max(2, population // 8)
+    for _ in range(iterations + 1):
+        noise = rng.standard_normal((population, steps, dim)) * sigma
+        half = population // 2
+        seg = rng.standard_normal((population - half, (steps + 4) // 5, dim)) * sigma
+        noise[half:] = np.repeat(seg, 5, axis=1)[:, :steps]
+        cand = np.clip(mean[None] + noise, -1.0, 1.0)
+        cand[0] = result.actions if best_fuel == np.inf else best_actions
+        r = runner.run(cand)
+        ok = ~r["terminated"] & (r["within_2kmh_frac"] >= result.within_2kmh_frac - 1e-9)
+        cost = np.where(ok, r["fuel_g"], np.inf)
+        i = int(np.argmin(cost))
+        if cost[i] < best_fuel:
+            best_fuel, best_actions = float(cost[i]), cand[i].copy()
+        elite = cand[np.argsort(cost)[:n_elite]]
+        mean = 0.5 * mean + 0.5 * elite.mean(axis=0)
+        sigma *= 0.7
+    return best_fuel, best_actions

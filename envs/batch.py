@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from .actions import check_actions
 from .env_config import load_env_config
+from .physics import load_cycle
 from .task import TaskCore, draw_setup, make_powertrain, results_as_arrays
 
 
@@ -77,3 +78,40 @@ class SlotRunner:
         obs, res = self.step_raw(actions)
         return (obs, *results_as_arrays(res))
 
+
+
+class SequenceRunner:
+    """``n`` cars of one env configuration on one cycle, running open-loop action sequences (the
+    exploit search's and the optimum's local search's rollouts; the env's own core)."""
+
+    def __init__(self, n: int, transmission: str, cycle: str, config: str = "default", **overrides: Any) -> None:
+        self.runner = SlotRunner(n, transmission, "cycle", config, None, **overrides)
+        self.cycle = cycle
+        self.n = n
+        self.dim = self.runner.core.action_dim
+        self.steps = int(np.ceil(load_cycle(cycle).duration_s / self.runner.cfg.control_period_s)) + 1
+
+    def run(self, actions: NDArray[np.float64]) -> dict[str, Any]:
+        """Episodes of ``actions`` (n, steps, dim) in [-1, 1] (a sequence shorter than the
+        episode holds its last action): fuel (L/100 km and g), share of the cycle within 2 km/h,
+        return, terminated."""
+        n = self.n
+        self.runner.reset(np.ones(n, dtype=bool), {"cycle": self.cycle})
+        ret = np.zeros(n)
+        done = np.zeros(n, dtype=bool)
+        out = {k: np.zeros(n) for k in ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac")}
+        term = np.zeros(n, dtype=bool)
+        for k in range(self.steps):
+            _, res = self.runner.step_raw(actions[:, min(k, actions.shape[1] - 1)])
+            live = ~done
+            ret[live] += res["reward"][live]
+            ended = live & (res["terminated"] | res["truncated"])
+            for key in out:
+                out[key][ended] = res[key][ended]
+            term[ended] = res["terminated"][ended]
+            done |= ended
+            if done.all():
+                break
+        if not done.all():
+            raise RuntimeError(f"{self.cycle}: {int((~done).sum())} episodes did not end in {self.steps} steps")
+        return {**out, "episode_return": ret, "terminated": term}
