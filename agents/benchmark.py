@@ -1,11 +1,12 @@
 """The scoreboard: every baseline and every shipped agent, on both CVT drivelines (and the
-automatic on its shift map), against the DP floor on each cycle.
+automatic on its shift map), against the optimum on each cycle.
 
 Harness: the CVT policies run in the Gymnasium envs (1 s control, the driver model on the
-pedals); the DP floor is the optimal fuel of :mod:`baselines.dp` on the same driveline and
-cycle; ``gap_to_dp_frac = fuel / fuel_DP - 1``. The automatic (no ratio control, so no env)
-runs in the forward simulator with its shift map; its gap is taken against the CVT-TC DP floor
-(same converter, engine and vehicle). The ideal car (thesis) is listed as a reference figure.
+pedals); the ``optimum`` row is :mod:`baselines.optimum` solved on that env's own dynamics and
+replayed in it (the row shows the replay; ``optimum_fuel_g`` the solver's own figure, equal to
+it); ``gap_to_optimum_frac = fuel / fuel_optimum - 1``. The automatic (no ratio control, so no
+env) runs in the forward simulator with its shift map; its gap is taken against the CVT-TC
+optimum (same converter, engine and vehicle). The ideal car (thesis) is a reference figure.
 """
 
 from __future__ import annotations
@@ -31,13 +32,11 @@ from cvtgym.envs.physics.simulate import History, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
 
 from .evaluation import (
-    FLOOR_BAND_KMH,
     TRANSMISSION_OF,
     cycle_specific,
-    dp_solution,
-    floor_tracking,
     make_policy,
     make_policy_env,
+    optimum_solution,
     run_episode,
     unwrap_cvt_env,
 )
@@ -70,41 +69,36 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     pt = unwrap_cvt_env(env).pt
     rows = []
     policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:ool-economy", SERVO_LABEL)]
-    policies += [("baseline:dp-optimal", "dp-optimal")] + [(path, name) for name, path in agents]
+    policies += [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
     servo_env = gym.make(env_id, action_mode="engine_speed")
     built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)
     for cycle in cycles:
-        dp = dp_solution(env_id, cycle)
-        floor = dp.fuel_g if np.isfinite(dp.fuel_g) else None  # None: not even a banded floor exists
+        opt = optimum_solution(env_id, cycle)
         for spec, label in policies:
-            if label == "dp-optimal" and not dp.replayable:
-                continue  # no exact-following path to replay
             rec: list[tuple[float, float]] = []
             penv = (make_policy_env(env_id, spec) if label.startswith("agent:")
                     else servo_env if label == SERVO_LABEL else env)
             if label not in built or cycle_specific(spec):
                 built[label] = make_policy(spec, penv, env_id, cycle)
             m = run_episode(penv, built[label], cycle, record=rec)
-            if label in ("ool-economy", "dp-optimal") or label.startswith("agent:"):
+            if label in ("ool-economy", "optimum") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",
                                       Path(out_dir) / f"ops_{pt.transmission}_{label.replace(':', '_')}_{cycle}.png",
                                       stride=1)
-            rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": label, "cycle": cycle, **m,
-                         "dp_fuel_g": floor, "gap_to_dp_frac": None if floor is None else m["fuel_g"] / floor - 1.0})
-        rows.append({"driveline": pt.transmission, "env_id": env_id, "policy": "dp-floor", "cycle": cycle,
-                     "fuel_l_per_100km": dp.fuel_l_per_100km if floor is not None else None, "fuel_g": floor,
-                     "distance_m": dp.distance_m, **floor_tracking(dp), "band_kmh": dp.band_kmh,
-                     "dp_fuel_g": floor, "gap_to_dp_frac": 0.0 if floor is not None else None,
-                     "solve_time_s": dp.solve_time_s})
+            row = {"driveline": pt.transmission, "env_id": env_id, "policy": label, "cycle": cycle, **m,
+                   "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
+            if label == "optimum":
+                row["solve_time_s"] = opt.solve_time_s
+            rows.append(row)
     return rows
 
 
-def _gap(fuel: float, floor: float | None) -> float | None:
-    return None if floor is None else fuel / floor - 1.0
+def _gap(fuel: float, floor: float) -> float:
+    return fuel / floor - 1.0
 
 
-def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float | None]) -> list[dict[str, Any]]:
+def _reference_rows(cycles: tuple[str, ...], floor: dict[str, float]) -> list[dict[str, Any]]:
     params = load_vehicle("thesis")
     pt = Powertrain(params, "automatic")
     rows = []
@@ -114,16 +108,16 @@ def _reference_rows(cycles: tuple[str, ...], dp_floor: dict[str, float | None]) 
         rows.append({"driveline": "automatic", "env_id": "(simulator)", "policy": "shift-map", "cycle": cycle,
                      **{k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh",
                                           "within_2kmh_frac")},
-                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": _gap(m["fuel_g"], dp_floor[cycle])})
+                     "optimum_fuel_g": floor[cycle], "gap_to_optimum_frac": _gap(m["fuel_g"], floor[cycle])})
         g = ideal_fuel_g(pt, c.time_s, c.speed_mps)
         rows.append({"driveline": "ideal car", "env_id": "(reference)", "policy": "ideal", "cycle": cycle,
                      "fuel_l_per_100km": litres_per_100km(g, c.distance_m, pt.engine.fuel_density_gpl), "fuel_g": g,
                      "distance_m": c.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
-                     "dp_fuel_g": dp_floor[cycle], "gap_to_dp_frac": _gap(g, dp_floor[cycle])})
+                     "optimum_fuel_g": floor[cycle], "gap_to_optimum_frac": _gap(g, floor[cycle])})
     return rows
 
 
-COLUMNS = ("driveline", "policy", "cycle", "fuel_l_per_100km", "fuel_g", "gap_to_dp_frac", "within_2kmh_frac",
+COLUMNS = ("driveline", "policy", "cycle", "fuel_l_per_100km", "fuel_g", "gap_to_optimum_frac", "within_2kmh_frac",
            "trace_rmse_kmh", "distance_m")
 
 
@@ -143,7 +137,8 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
         for f in futures:
             rows += f.result()
             bar.update(1)
-        floor_tc = {r["cycle"]: r["fuel_g"] for r in rows if r["policy"] == "dp-floor" and r["driveline"] == "cvt-tc"}
+        floor_tc = {r["cycle"]: r["optimum_fuel_g"] for r in rows
+                    if r["policy"] == "optimum" and r["env_id"] == "cvtgym/CVT-TC-v1"}
         rows += _reference_rows(cycles, floor_tc)
         bar.update(1)
     result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
@@ -168,37 +163,32 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 def _markdown(result: dict[str, Any]) -> str:
     rows, cycles = result["rows"], result["cycles"]
-    beyond = [r["cycle"] for r in rows if r["policy"] == "dp-floor" and r.get("band_kmh")]
-    banded = "" if not beyond else (
-        f"; where the trace asks for more than the powertrain can give ({', '.join(dict.fromkeys(beyond))} here) "
-        f"it is the least fuel within +-{FLOOR_BAND_KMH:g} km/h of the highest trace the car can reach, with the "
-        f"speed chosen too (marked *banded*; such a floor rides the band's edges, so gaps to it are larger)")
     lines = ["# cvtgym scoreboard", "",
-             f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the DP floor of the same driveline "
-             f"in brackets (the automatic against the CVT-TC floor). Tracking: share of 1 Hz samples within "
-             f"2 km/h. The DP floor follows the trace exactly{banded}. Agents are scored in the env they were "
-             f"trained in; `{SERVO_LABEL}` is the economy OOL through the same per-substep speed servo as "
-             f"theirs. Agents found: "
+             f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the optimum of the same env in "
+             f"brackets (the automatic against the CVT-TC optimum). The optimum is solved on the env's own "
+             f"dynamics (dynamic programming whose stages run the env; its row is its replay). Tracking: share "
+             f"of 1 Hz samples within 2 km/h. Agents are scored in the env they were trained in; `{SERVO_LABEL}` "
+             f"is the economy OOL through the same per-substep speed servo as theirs. Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
              "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
              "|---|---|" + "---|" * (len(cycles) + 1)]
-    keys: list[tuple[str, str]] = []
+    keys: list[tuple[str, str, str]] = []
     for r in rows:
-        k = (r["driveline"], r["policy"])
+        k = (r["driveline"], r.get("env_id", ""), r["policy"])
         if k not in keys:
             keys.append(k)
-    for drv, pol in keys:
+    for drv, env_id, pol in keys:
         cells, within = [], []
         for c in cycles:
-            match = [r for r in rows if r["driveline"] == drv and r["policy"] == pol and r["cycle"] == c]
+            match = [r for r in rows if (r["driveline"], r.get("env_id", ""), r["policy"]) == (drv, env_id, pol)
+                     and r["cycle"] == c]
             if not match:
                 cells.append("")
                 continue
             r = match[0]
-            gap = r["gap_to_dp_frac"]
-            if pol == "dp-floor":
-                cells.append("n/a (trace beyond the powertrain)" if r["fuel_g"] is None
-                             else f"**{r['fuel_l_per_100km']:.2f}**" + (" *banded*" if r.get("band_kmh") else ""))
+            gap = r["gap_to_optimum_frac"]
+            if pol == "optimum":
+                cells.append(f"**{r['fuel_l_per_100km']:.2f}**")
             else:
                 cells.append(f"{r['fuel_l_per_100km']:.2f}" + ("" if gap is None else f" ({100 * gap:+.1f} %)"))
             within.append(r["within_2kmh_frac"])

@@ -99,7 +99,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
     if not cycles:
         raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
-    res = evaluate(args.policy, args.env, cycles, with_dp_gap=not args.no_dp)
+    res = evaluate(args.policy, args.env, cycles, with_optimum=not args.no_optimum)
     if args.json:
         print(json.dumps(_jsonable(res), indent=2))
     else:
@@ -196,19 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="score a policy (baseline or saved agent) on cycles",
                        description="Run a policy deterministically in a cvtgym env on each cycle and print the "
-                       "fuel and tracking metrics plus gap_to_dp_frac (fuel / DP floor - 1).", epilog=EPILOG)
+                       "fuel and tracking metrics plus gap_to_optimum_frac (fuel / the optimum on the env's own dynamics - 1).", epilog=EPILOG)
     p.add_argument("--policy", required=True,
                    help="baseline:NAME (ool-economy, ool-performance, speed-envelope, off-the-beaten-track, "
-                   "dp-optimal) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")
+                   "optimum) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")
     p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
     p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
-    p.add_argument("--no-dp", action="store_true", help="skip the DP floor (no gap_to_dp_frac)")
+    p.add_argument("--no-optimum", action="store_true", help="skip the optimum (no gap_to_optimum_frac)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("benchmark", help="the scoreboard: every baseline and agent against the DP floor",
+    p = sub.add_parser("benchmark", help="the scoreboard: every baseline and agent against the optimum",
                        description="Score every baseline and every agent in agents/pretrained on both CVT "
-                       "drivelines (and the automatic with its shift map) against the DP floor; writes "
+                       "drivelines (and the automatic with its shift map) against the optimum; writes "
                        "DIR/scoreboard.md, .csv, results.json and figures.", epilog=EPILOG)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="ECE and EUDC only (default: ECE, EUDC, NEDC, WLTC, "

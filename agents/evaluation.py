@@ -1,8 +1,9 @@
-"""Score any policy (rule-based, DP, or a saved SB3 model) on cycles in the cvtgym envs.
+"""Score any policy (rule-based, the optimum, or a saved SB3 model) on cycles in the cvtgym envs.
 
 Every policy is driven through the same env loop with SB3's ``predict`` signature, so
-baselines and trained agents are scored alike. ``gap_to_dp_frac = fuel / fuel_DP - 1`` on the
-same cycle and driveline (the DP floor of :mod:`baselines.dp`).
+baselines and trained agents are scored alike. ``gap_to_optimum_frac = fuel / fuel_optimum - 1``
+on the same cycle and env (the optimum of :mod:`baselines.optimum`, solved on the env's own
+dynamics; ``baseline:optimum`` replays it).
 """
 
 from __future__ import annotations
@@ -18,16 +19,16 @@ import gymnasium as gym
 import numpy as np
 
 import cvtgym  # noqa: F401  (registers the ids)
-from cvtgym.baselines.dp import DpReplayPolicy, DpResult, solve_dp
+from cvtgym.baselines.optimum import OptimumReplayPolicy, OptimumResult, solve_optimum
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv
 from cvtgym.envs.physics import load_cycle
 
-BASELINES = (*RULE_BASED, "dp-optimal")
+BASELINES = (*RULE_BASED, "optimum")
 # env settings that change what an observation or an action means (a saved agent must match them)
 ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
                "protection_low_speed_radps")
-TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst"}
+TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst", "cvtgym/CVT-TC-LockUp-v1": "cvt-tc"}
 
 
 def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
@@ -44,27 +45,24 @@ def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
     return env_id
 
 
-# where the trace is beyond the powertrain, the floor is banded (baselines.dp): +-2 km/h, the band
-# the scoreboard's tracking column counts
-FLOOR_BAND_KMH = 2.0
+# the env settings the optimum is solved for: everything that changes the physics or the task
+_OPTIMUM_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "lockup", "protection_low_speed_radps",
+                 "tracking_band_kmh", "max_tracking_error_kmh")
 
 
 @lru_cache(maxsize=64)
-def dp_solution(env_id: str, cycle: str, n_grid: int = 200) -> DpResult:
-    """The DP floor of ``cycle``: exact trace following, or, where the powertrain cannot follow
-    the trace (``fuel_g`` infinite), the banded floor within ``FLOOR_BAND_KMH``."""
-    pt = unwrap_cvt_env(gym.make(check_env_id(env_id))).pt
-    res = solve_dp(pt, load_cycle(cycle), n_grid=n_grid)
-    if not np.isfinite(res.fuel_g):
-        res = solve_dp(pt, load_cycle(cycle), n_grid=n_grid, band_kmh=FLOOR_BAND_KMH)
-    return res
+def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...]) -> OptimumResult:
+    return solve_optimum(env_id, cycle, **dict(settings))
 
 
-def floor_tracking(dp: DpResult) -> dict[str, float]:
-    """``trace_rmse_kmh`` and ``within_2kmh_frac`` of the speed the DP floor drives (1 Hz)."""
-    err_kmh = (dp.speed_mps - load_cycle(dp.cycle).speed_at(dp.time_s)) * 3.6
-    return {"trace_rmse_kmh": float(np.sqrt(np.mean(err_kmh**2))),
-            "within_2kmh_frac": float(np.mean(np.abs(err_kmh) <= 2.0 + 1e-9))}
+def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None) -> OptimumResult:
+    """The optimum of ``cycle`` on the env ``env`` (default: the registered ``env_id``), solved
+    once per process for each (id, cycle, physics settings): :func:`baselines.optimum.solve_optimum`."""
+    check_env_id(env_id)
+    cfg = unwrap_cvt_env(env if env is not None else gym.make(env_id)).cfg
+    default = unwrap_cvt_env(gym.make(env_id)).cfg
+    settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
+    return _optimum_cached(env_id, load_cycle(cycle).name, settings)
 
 
 def agent_env_kwargs(spec: str) -> dict[str, Any]:
@@ -166,23 +164,24 @@ class SavedAgent:
 
 
 def cycle_specific(spec: str) -> bool:
-    """Whether :func:`make_policy` builds a different policy per cycle (the DP replay does; a
-    rule-based controller or a saved model is built once and reused)."""
-    return spec == "baseline:dp-optimal"
+    """Whether :func:`make_policy` builds a different policy per cycle (the optimum's replay
+    does; a rule-based controller or a saved model is built once and reused)."""
+    return spec == "baseline:optimum"
 
 
 def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
     """``baseline:NAME`` or a path to a saved model."""
     if spec.startswith("baseline:"):
         name = spec.split(":", 1)[1]
-        if name == "dp-optimal":
+        if name == "optimum":
             u = unwrap_cvt_env(env)
-            dp = dp_solution(env_id, cycle)
-            if not dp.replayable:
-                raise ValueError(f"dp-optimal has no exact-following path on {cycle} to replay: the trace asks for "
-                                 "more than the powertrain can give (its floor chooses the speed too, which a ratio "
-                                 "replay cannot impose)")
-            return DpReplayPolicy(dp, u.pt, u.cfg.preview_s, u.core.action_dim)
+            if u.cfg.action_mode != "ratio_rate" or u.cfg.control != "ratio":
+                raise ValueError(f"baseline:optimum replays ratio_rate actions; the env has action_mode="
+                                 f"{u.cfg.action_mode!r}, control={u.cfg.control!r}")
+            return OptimumReplayPolicy(optimum_solution(env_id, cycle, env))
+        if name == "dp-optimal":
+            raise ValueError("baseline:dp-optimal is gone: baseline:optimum is the optimum on the env's own dynamics "
+                             "(the backward DP stays as cvtgym.baselines.dp.solve_dp)")
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
         return make_baseline(name, env)
@@ -215,8 +214,9 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
     return out
 
 
-def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True) -> dict[str, dict[str, Any]]:
-    """Per-cycle metrics (the ``simulate`` fuel/tracking keys) plus ``gap_to_dp_frac``."""
+def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True) -> dict[str, dict[str, Any]]:
+    """Per-cycle metrics (the ``simulate`` fuel/tracking keys) plus ``optimum_fuel_g`` and
+    ``gap_to_optimum_frac`` (the optimum of the env the policy is scored in)."""
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec)
@@ -226,10 +226,9 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_dp_gap: bool = True
         if policy is None or cycle_specific(spec):
             policy = make_policy(spec, env, env_id, cycle)
         m = run_episode(env, policy, cycle)
-        if with_dp_gap:
-            dp = dp_solution(env_id, cycle)
-            feasible = bool(np.isfinite(dp.fuel_g))  # inf: not even the banded floor exists
-            m["dp_fuel_g"] = dp.fuel_g if feasible else None
-            m["gap_to_dp_frac"] = m["fuel_g"] / dp.fuel_g - 1.0 if feasible else None
+        if with_optimum:
+            opt = optimum_solution(env_id, cycle, env)
+            m["optimum_fuel_g"] = opt.fuel_g
+            m["gap_to_optimum_frac"] = m["fuel_g"] / opt.fuel_g - 1.0
         results[load_cycle(cycle).name] = m
     return results

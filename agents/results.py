@@ -4,7 +4,7 @@
   into ``agents/pretrained/NAME/`` and records the metrics the shipped files score on the
   report cycles (``meta["scored"]``), so a test can check that loading reproduces them.
 * :func:`seed_table` scores the best model of several training runs (one per seed) beside
-  ool-economy (in the default env and in the agent's own action mode) and the DP floor on
+  ool-economy (in the default env and in the agent's own action mode) and the optimum on
   ECE, EUDC, NEDC and WLTC, as mean +- std over the seeds.
 """
 
@@ -22,10 +22,9 @@ from .benchmark import SERVO_LABEL
 from .evaluation import (
     agent_env_kwargs,
     check_env_id,
-    dp_solution,
     evaluate,
-    floor_tracking,
     make_policy,
+    optimum_solution,
     run_episode,
 )
 from .io import atomic_write_text
@@ -61,7 +60,7 @@ def ship_agent(run_dir: str | Path, name: str, dest_root: str | Path,
                 shutil.copy2(run / "best" / name, tmp / name)
         scored = evaluate(str(tmp / "model.zip"), meta["env_id"], list(cycles))
         meta["scored"] = {c: {k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac", "trace_rmse_kmh",
-                                                 "gap_to_dp_frac")} for c, m in scored.items()}
+                                                 "gap_to_optimum_frac")} for c, m in scored.items()}
         meta["source_run"] = run.name
         atomic_write_text(tmp / "meta.json", json.dumps(meta, indent=2))
         for shipped in tmp.iterdir():  # shipped files are part of the repository: world-readable
@@ -83,7 +82,7 @@ def _stats(values: list[float]) -> tuple[float, float]:
 
 def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCLES) -> dict[str, Any]:
     """Per env id: the agents' metrics (each seed, mean and std), ool-economy in the default
-    env and in the agents' action mode, and the DP floor."""
+    env and in the agents' action mode, and the optimum."""
     groups: dict[str, list[tuple[Path, dict[str, Any]]]] = {}
     for d in run_dirs:
         run = Path(d)
@@ -102,26 +101,25 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
             env = gym.make(env_id, **kwargs)
             own_mode = {c: run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c) for c in cycles}
             entry[SERVO_LABEL] = {}
-        entry["dp-floor"] = {}
+        entry["optimum"] = {}
         base = evaluate("baseline:ool-economy", env_id, list(cycles))
         for c in cycles:
-            dp = dp_solution(env_id, c)
+            opt = optimum_solution(env_id, c)
             fuels = [per_seed[s][c]["fuel_l_per_100km"] for s in per_seed]
             within = [per_seed[s][c]["within_2kmh_frac"] for s in per_seed]
-            gaps = [per_seed[s][c]["fuel_g"] / dp.fuel_g - 1.0 for s in per_seed]
+            gaps = [per_seed[s][c]["fuel_g"] / opt.fuel_g - 1.0 for s in per_seed]
             entry["agent"][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
-                                 "gap_to_dp_frac": _stats(gaps), "per_seed_fuel": fuels}
+                                 "gap_to_optimum_frac": _stats(gaps), "per_seed_fuel": fuels}
             entry["ool-economy"][c] = {"fuel_l_per_100km": base[c]["fuel_l_per_100km"],
                                        "within_2kmh_frac": base[c]["within_2kmh_frac"],
-                                       "gap_to_dp_frac": base[c]["gap_to_dp_frac"]}
+                                       "gap_to_optimum_frac": base[c]["gap_to_optimum_frac"]}
             if own_mode:
                 m = own_mode[c]
                 entry[SERVO_LABEL][c] = {"fuel_l_per_100km": m["fuel_l_per_100km"],
-                                                     "within_2kmh_frac": m["within_2kmh_frac"],
-                                                     "gap_to_dp_frac": m["fuel_g"] / dp.fuel_g - 1.0}
-            entry["dp-floor"][c] = {"fuel_l_per_100km": dp.fuel_l_per_100km,
-                                    "within_2kmh_frac": floor_tracking(dp)["within_2kmh_frac"],
-                                    "gap_to_dp_frac": 0.0, "band_kmh": dp.band_kmh}
+                                         "within_2kmh_frac": m["within_2kmh_frac"],
+                                         "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
+            entry["optimum"][c] = {"fuel_l_per_100km": opt.fuel_l_per_100km,
+                                   "within_2kmh_frac": opt.within_2kmh_frac, "gap_to_optimum_frac": 0.0}
         out["envs"][env_id] = entry
     return out
 
@@ -135,7 +133,7 @@ def _cell(v: Any, pct: bool = False, digits: int = 2) -> str:
 
 def seed_table_markdown(table: dict[str, Any]) -> str:
     cycles = table["cycles"]
-    head = ["env", "policy"] + [f"{c} {col}" for c in cycles for col in ("L/100 km", "gap to DP", "within 2 km/h")]
+    head = ["env", "policy"] + [f"{c} {col}" for c in cycles for col in ("L/100 km", "gap to optimum", "within 2 km/h")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for env_id, entry in table["envs"].items():
         n = len(entry["seeds"])
@@ -144,7 +142,7 @@ def seed_table_markdown(table: dict[str, Any]) -> str:
             cells = []
             for c in cycles:
                 m = entry[key][c]
-                cells += [_cell(m["fuel_l_per_100km"]), _cell(m["gap_to_dp_frac"], pct=True),
+                cells += [_cell(m["fuel_l_per_100km"]), _cell(m["gap_to_optimum_frac"], pct=True),
                           _cell(m["within_2kmh_frac"], digits=3)]
             lines.append("| " + " | ".join([env_id, label] + cells) + " |")
     return "\n".join(lines) + "\n"

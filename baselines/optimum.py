@@ -76,101 +76,92 @@ class OptimumResult:
 
 def action_levels(n_actions: int, lock: bool) -> Array:
     """The candidate actions of one node: (n_actions [x 2 with lock-up], action_dim)."""
-    rates = np.linspace(-1.0, 1.0, n_actions)
+    half = (n_actions - 1) // 2
+    mags = 2.0 ** -np.arange(half - 1, -1, -1.0)  # ..., 1/8, 1/4, 1/2, 1: fine near hold
+    rates = np.r_[-mags[::-1], 0.0, mags]
     if not lock:
         return rates[:, None]
     return np.array([(a, c) for c in (-1.0, 1.0) for a in rates])
 
 
-def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, band_penalty_g: float = 5.0,
-                  **env_kwargs: Any) -> OptimumResult:
+def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
+                  band_penalty_g: float = 5.0, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
-    ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``."""
+    ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
+    (the cheapest ``beam`` children)."""
     if n_bins < 10:
         raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
     if n_actions < 3 or n_actions % 2 == 0:
         raise ValueError(f"n_actions = {n_actions}: need an odd number >= 3 (0, hold, is a level)")
+    if beam < 1:
+        raise ValueError(f"beam = {beam}: need at least 1 node per cell")
     if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
         raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
     t0 = time.perf_counter()
     kwargs = {**env_kwargs, "action_mode": "ratio_rate"}
-    env = gym.make(env_id, **kwargs)
-    base: Any = env.unwrapped
+    base: Any = gym.make(env_id, **kwargs).unwrapped
     pt, cfg = base.pt, base.cfg
     if base.task != "cycle":
         raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
-    lock = cfg.lockup == "agent"
-    levels = action_levels(n_actions, lock)
+    lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
+    levels = action_levels(n_actions, cfg.lockup == "agent")
     n_act = levels.shape[0]
-    n_cells = n_bins * (2 if lock else 1)
-    n = n_cells * n_act
+    n_cells = n_bins * (2 if lockable else 1)
+    n = n_cells * beam * n_act  # at most: every cell's nodes, each branched on every action
     core = TaskCore(pt, cfg, "cycle", n)
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
     core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
     lo, hi = pt.unit.overall_ratio_span
-    steps = int(core.slots["ref_len"][0]) - 1
-    steps = int(np.ceil(steps / cfg.control_period_s))
-    actions = np.tile(levels, (n_cells, 1))
-    node_action = np.empty((steps, n_cells), dtype=np.int64)  # the action index into each kept cell ...
-    node_parent = np.empty((steps, n_cells), dtype=np.int64)  # ... and its parent cell at the stage before
-    alive = np.zeros(n_cells, dtype=bool)
-    alive[0] = True  # stage 0: one node, the reset state (every slot holds it)
-    cell_cost = np.full(n_cells, np.inf)
-    ratio_after = np.zeros((steps, n_cells))
-    done_at = steps
+    steps = int(np.ceil((int(core.slots["ref_len"][0]) - 1) / cfg.control_period_s))
+    kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
+    kept_ratio: list[Array] = []
+    m = 1  # nodes of the stage: one, the reset state
     for k in range(steps):
-        _, res = core.step_raw(actions)
-        sl = core.slots
+        active = m * n_act  # slot s = node * n_act + action
+        _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
+        sl, st = core.slots[:active], core.state.data[:active]
         cost = sl["fuel_g"] + band_penalty_g * (sl["samples"] - sl["within_band_samples"])
-        parent = np.arange(n) // n_act
-        cost[~alive[parent] | res["terminated"]] = np.inf
-        r = pt.unit.overall_ratio(core.state.variator_ratio, core.state.gear)
+        cost[res["terminated"]] = np.inf
+        r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
         cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-        if lock:
-            cell += n_bins * core.state.locked.astype(np.int64)
+        if lockable:
+            cell += n_bins * st["locked"].astype(np.int64)
         order = np.lexsort((cost, cell))
-        first = np.ones(n, dtype=bool)
-        first[1:] = cell[order[1:]] != cell[order[:-1]]
-        best = order[first]
-        best = best[np.isfinite(cost[best])]
-        if best.size == 0:
+        sorted_cell = cell[order]
+        group_start = np.flatnonzero(np.r_[True, sorted_cell[1:] != sorted_cell[:-1]])
+        rank = np.arange(active) - np.repeat(group_start, np.diff(np.r_[group_start, active]))
+        kept = order[(rank < beam) & np.isfinite(cost[order])]
+        if kept.size == 0:
             raise RuntimeError(f"optimum on {cycle}: every branch ended at step {k + 1} (the trace is lost "
                                "whatever the ratio does)")
-        alive[:] = False
-        alive[cell[best]] = True
-        cell_cost[:] = np.inf
-        cell_cost[cell[best]] = cost[best]
-        node_action[k, cell[best]] = best % n_act
-        node_parent[k, cell[best]] = parent[best]
-        ratio_after[k, cell[best]] = r[best]
-        if bool(res["truncated"][best].any()):
-            done_at = k + 1
+        kept_slots.append(kept)
+        kept_ratio.append(r[kept])
+        if bool(res["truncated"][kept].any()):
+            steps = k + 1
             break
-        # every cell's node branches again: slot c * n_act + j copies the node of cell c (dead
-        # cells copy any live node; their children are dropped)
-        src = np.full(n_cells, best[0])
-        src[cell[best]] = best
-        core.gather(np.repeat(src, n_act))
-    # the least-cost cell that finished, traced back
-    k_end = done_at - 1
-    c = int(np.argmin(cell_cost))
-    idx = np.empty(done_at, dtype=np.int64)
-    cells = np.empty(done_at, dtype=np.int64)
-    for k in range(k_end, -1, -1):
-        cells[k] = c
-        idx[k] = node_action[k, c]
-        c = int(node_parent[k, c])
-    seq = levels[idx]
-    win = int(node_parent[k_end, cells[k_end]]) * n_act + int(idx[k_end])  # its slot, still in the core
+        m = kept.size
+        core.gather(np.repeat(kept, n_act), ref=False)  # every node branches again
+    # the cheapest finished node, traced back through its parents
+    last = kept_slots[-1]
+    sl = core.slots
+    cost_end = sl["fuel_g"][last] + band_penalty_g * (sl["samples"][last] - sl["within_band_samples"][last])
+    j = int(np.argmin(cost_end))
+    win = int(last[j])
+    seq_idx = np.empty(steps, dtype=np.int64)
+    ratios = np.empty(steps)
+    for k in range(steps - 1, -1, -1):
+        s = int(kept_slots[k][j])
+        seq_idx[k] = s % n_act
+        ratios[k] = kept_ratio[k][j]
+        j = s // n_act  # the parent's node index at stage k - 1
     fuel = float(core.slots["fuel_g"][win])
     dist = float(core.slots["distance_m"][win])
-    m = core.metrics()
+    met = core.metrics()
     return OptimumResult(
-        env_id=env_id, cycle=load_cycle(cycle).name, env_kwargs=kwargs, actions=seq, fuel_g=fuel, distance_m=dist,
-        fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
-        within_2kmh_frac=float(m["within_2kmh_frac"][win]), trace_rmse_kmh=float(m["trace_rmse_kmh"][win]),
-        n_bins=n_bins, n_actions=n_actions, solve_time_s=time.perf_counter() - t0,
-        ratio=ratio_after[np.arange(done_at), cells])
+        env_id=env_id, cycle=load_cycle(cycle).name, env_kwargs=kwargs, actions=levels[seq_idx], fuel_g=fuel,
+        distance_m=dist, fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
+        within_2kmh_frac=float(met["within_2kmh_frac"][win]), trace_rmse_kmh=float(met["trace_rmse_kmh"][win]),
+        n_bins=n_bins, n_actions=n_actions, solve_time_s=time.perf_counter() - t0, ratio=ratios)
 
 
 class OptimumReplayPolicy:

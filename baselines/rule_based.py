@@ -19,6 +19,14 @@ Controllers:
 * ``off-the-beaten-track`` (two tracks): the economy OOL while the pedal is below 0.6, the
   performance OOL above 0.85, blended in between (the survey's "separate economy and
   performance tracks").
+* ``ool-economy+lockup`` (production CVT-TC units): the economy OOL's ratio, and the converter's
+  lock-up clutch commanded by the schedule ``lockup="schedule"`` runs inside the physics
+  (torque_converter.py): close when the converter's speed ratio (input shaft over engine speed,
+  from the observation) reaches ``lockup_speed_ratio`` (0.85) with the car above
+  ``lockup_min_speed_mps`` (30 km/h); stay closed down to ``lockup_release_speed_frac`` (0.8) of
+  that speed. It needs ``lockup="agent"`` (``cvtgym/CVT-TC-LockUp-v1``); elsewhere it is the
+  economy OOL with the clutch open. The command is held for the control period, where the
+  physics' own schedule decides every substep.
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ from cvtgym.envs.physics.ratio_control import (
 from cvtgym.envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
-RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track")
+RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup")
 ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
 
 
@@ -51,7 +59,7 @@ class RuleBasedPolicy:
     def __init__(self, name: str, pt: Powertrain, preview_s: int, action_dim: int, action_mode: str = "ratio_rate",
                  params: RatioControlParams | None = None,
                  engine_speed_span: tuple[float, float] | None = None, nominal_eff: float | None = None,
-                 env_ratio_control: RatioControlParams | None = None) -> None:
+                 env_ratio_control: RatioControlParams | None = None, lock_column: int | None = None) -> None:
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(RULE_BASED)}")
         if pt.transmission == "automatic":
@@ -69,6 +77,7 @@ class RuleBasedPolicy:
         # env's own OOL parameters, from which it computes the residual mode's base target
         self.nominal_eff = DriverParams().nominal_eff if nominal_eff is None else float(nominal_eff)
         self.env_ratio_control = env_ratio_control or RatioControlParams()
+        self.lock_column: int | None = lock_column
 
     # ---------------------------------------------------------------- controllers
     def _economy(self, s: DrivelineState, x: dict[str, Array]) -> Array:
@@ -89,7 +98,7 @@ class RuleBasedPolicy:
     def _targets(self, s: DrivelineState, x: dict[str, Array]) -> list[tuple[Array, Array, str]]:
         """(weight, target speed, servo feedback) terms whose weighted sum is the command."""
         one = np.ones(s.v_mps.shape)
-        if self.name == "ool-economy":
+        if self.name in ("ool-economy", "ool-economy+lockup"):
             return [(one, self._economy(s, x), "input")]
         if self.name == "ool-performance":
             return [(one, self._performance(s, x), "engine")]
@@ -125,7 +134,18 @@ class RuleBasedPolicy:
         action[:, 0] = clamp(self._command(s, x), -1.0, 1.0)
         if self.action_dim > 1:
             action[:, 1:] = -1.0  # lock-up open (the thesis never locks)
+            if self.lock_column is not None and self.name == "ool-economy+lockup":
+                action[:, self.lock_column] = np.where(self._lock_schedule(s), 1.0, -1.0)
         return (action[0] if single else action), state
+
+    def _lock_schedule(self, s: DrivelineState) -> NDArray[np.bool_]:
+        """The converter's lock-up schedule (module doc) on the observed state."""
+        tc = self.pt.params.torque_converter
+        w_in = self.pt.overall_ratio(s) * s.v_mps / self.pt.params.vehicle.wheel_radius_m
+        sr = w_in / np.maximum(s.engine_speed_radps, 1e-6)
+        engage = (sr >= tc.lockup_speed_ratio) & (s.v_mps >= tc.lockup_min_speed_mps)
+        hold = s.locked & (s.v_mps >= tc.lockup_release_speed_frac * tc.lockup_min_speed_mps)
+        return np.asarray(engage | hold)
 
 
 def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
@@ -137,4 +157,4 @@ def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
     core = base.core
     return RuleBasedPolicy(name, base.pt, cfg.preview_s, core.action_dim, cfg.action_mode,
                            engine_speed_span=core.engine_speed_span(), nominal_eff=core.driver_params.nominal_eff,
-                           env_ratio_control=core.ratio_control)
+                           env_ratio_control=core.ratio_control, lock_column=1 if cfg.lockup == "agent" else None)

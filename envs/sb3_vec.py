@@ -35,8 +35,9 @@ class CvtSb3VecEnv(VecEnv):
             raise ValueError(f"unknown env id {env_id!r}; valid: {', '.join(ENV_IDS)}")
         self.env_id = env_id
         spec = ENV_IDS[env_id]
+        fixed = {k: v for k, v in spec.items() if k not in ("transmission", "task")}  # the id's own settings
         self.runner = SlotRunner(num_envs, spec["transmission"], spec["task"], config, max_episode_steps,
-                                 **overrides)
+                                 **{**fixed, **overrides})
         core = self.runner.core
         obs_space = spaces.Box(core.obs_low, core.obs_high, dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, (core.action_dim,), dtype=np.float32)

@@ -225,17 +225,20 @@ class TaskCore:
         self.slots["ref_len"][mask] = ref_len
         self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
 
-    def gather(self, idx: NDArray[np.int64]) -> None:
-        """Make slot ``i`` a copy of slot ``idx[i]``: state, ledger, last outputs, bookkeeping and
-        reference (a search over the env's own dynamics branches from chosen slots this way)."""
+    def gather(self, idx: NDArray[np.int64], ref: bool = True) -> None:
+        """Make slot ``i`` a copy of slot ``idx[i]`` for ``i < len(idx)``: state, ledger, last
+        outputs, bookkeeping and (``ref``) reference trace. A search over the env's own dynamics
+        branches from chosen slots this way (with ``ref=False`` when every slot drives one trace)."""
         idx = np.asarray(idx, dtype=np.int64)
-        if idx.shape != (self.n,) or (self.n and (idx.min() < 0 or idx.max() >= self.n)):
-            raise ValueError(f"gather: need {self.n} slot indices in [0, {self.n}), got shape {idx.shape}")
-        self.state.data[:] = self.state.data[idx]
-        self.state.ledger.data[:] = self.state.ledger.data[idx]
-        self._last.data[:] = self._last.data[idx]
-        self.slots[:] = self.slots[idx]
-        self.ref[:] = self.ref[idx]
+        m = idx.size
+        if idx.ndim != 1 or m > self.n or (m and (idx.min() < 0 or idx.max() >= self.n)):
+            raise ValueError(f"gather: need at most {self.n} slot indices in [0, {self.n}), got shape {idx.shape}")
+        self.state.data[:m] = self.state.data[idx]
+        self.state.ledger.data[:m] = self.state.ledger.data[idx]
+        self._last.data[:m] = self._last.data[idx]
+        self.slots[:m] = self.slots[idx]
+        if ref:
+            self.ref[:m] = self.ref[idx]
 
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
@@ -272,15 +275,18 @@ class TaskCore:
         obs, res = self.step_raw(actions)
         return (obs, *results_as_arrays(res))
 
-    def step_raw(self, actions: NDArray[np.float64]) -> tuple[NDArray[np.float32], NDArray[np.void]]:
+    def step_raw(self, actions: NDArray[np.float64], n_active: int | None = None
+                 ) -> tuple[NDArray[np.float32], NDArray[np.void]]:
         """:meth:`step` without the dict: (a fresh obs, one :data:`~cvtgym.envs.period.RESULT_DTYPE`
         record per slot), for faces that build their own info. The results are the core's buffer,
-        overwritten by the next step: read or copy them before stepping again."""
-        res = self._results
-        obs = np.empty((self.n, self.obs_low.size), dtype=np.float32)
-        args = (self.pt.tab, self.pt.engine.lines, self._task, self.state.data, self.state.ledger.data,
-                self._last.data, self._has_last, self.slots, self.ref,
-                np.ascontiguousarray(actions, dtype=np.float64).reshape(self.n, self.action_dim), res,
+        overwritten by the next step: read or copy them before stepping again. ``n_active``: step
+        only the first ``n_active`` slots (``actions`` has that many rows; the rest stand still)."""
+        m = self.n if n_active is None else int(n_active)
+        res = self._results[:m]
+        obs = np.empty((m, self.obs_low.size), dtype=np.float32)
+        args = (self.pt.tab, self.pt.engine.lines, self._task, self.state.data[:m], self.state.ledger.data[:m],
+                self._last.data[:m], self._has_last, self.slots[:m], self.ref[:m],
+                np.ascontiguousarray(actions, dtype=np.float64).reshape(m, self.action_dim), res,
                 self._obs_columns, obs)
         if self._period is None:
             self._period = bind(_period_parallel if self.n >= PARALLEL_MIN_SLOTS else period, *args)
