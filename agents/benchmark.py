@@ -61,12 +61,20 @@ def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
     return out
 
 
+def driveline_label(env_id: str) -> str:
+    """The scoreboard's name for an env: its driveline, and ``lock-up`` where the agent commands
+    the converter's lock-up clutch."""
+    base = unwrap_cvt_env(gym.make(env_id))
+    return base.pt.transmission + (" lock-up" if base.cfg.lockup == "agent" else "")
+
+
 def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]) -> list[dict[str, Any]]:
     env_id, cycles, agents, out_dir = args
     from .plots import plot_operating_points
 
     env = gym.make(env_id)
     pt = unwrap_cvt_env(env).pt
+    drv = driveline_label(env_id)
     rows = []
     policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:ool-economy", SERVO_LABEL)]
     policies += [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
@@ -84,9 +92,9 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
             if label in ("ool-economy", "optimum") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",
-                                      Path(out_dir) / f"ops_{pt.transmission}_{label.replace(':', '_')}_{cycle}.png",
+                                      Path(out_dir) / f"ops_{drv.replace(' ', '-')}_{label.replace(':', '_')}_{cycle}.png",
                                       stride=1)
-            row = {"driveline": pt.transmission, "env_id": env_id, "policy": label, "cycle": cycle, **m,
+            row = {"driveline": drv, "env_id": env_id, "policy": label, "cycle": cycle, **m,
                    "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
             if label == "optimum":
                 row["solve_time_s"] = opt.solve_time_s

@@ -149,7 +149,11 @@ class SavedAgent:
             return
         from cvtgym.envs.env_config import env_config_from_mapping
 
-        want = dataclasses.asdict(env_config_from_mapping(kwargs))
+        from cvtgym.envs import ENV_IDS, id_settings
+
+        env_id = str(self.meta.get("env_id", ""))
+        fixed = id_settings(env_id) if env_id in ENV_IDS else {}  # what the id itself sets
+        want = dataclasses.asdict(env_config_from_mapping({**fixed, **kwargs}))
         have = dataclasses.asdict(unwrap_cvt_env(env).cfg)
         diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in ACTING_KEYS if want[k] != have[k]]
         if diff:

@@ -10,30 +10,40 @@ to the last digit.
 
 Method: forward dynamic programming with state aggregation. A *node* is one forward env state
 (the whole record: speeds, converter, driver integrator, ledger, metrics). Stage ``k`` holds at
-most one node per *cell*: the overall transmission ratio on ``n_bins`` uniform bins over the
-unit's span, times the lock-up clutch's state when lock-up is a control. Every node is branched
-on ``n_actions`` constant actions for one control period (all branches of a stage in one
-batched call of the compiled period), each child falls in the cell of its new ratio (and lock
-state), and each cell keeps the child of least cost-to-come:
+most ``beam`` nodes per *cell*: the overall transmission ratio on ``n_bins`` uniform bins over
+the unit's span, times the lock-up clutch's state where it can lock (open / locked, and closing
+while the agent commands it), times optionally ``speed_cells`` bins of the speed error. Every
+node is branched on ``n_actions`` constant actions for one control period (all branches of a
+stage in one batched call of the compiled period), each child falls in the cell of its new
+state, and each cell keeps the child of least selection cost:
 
-    cost = fuel so far (g) + ``band_penalty_g`` x (1 Hz samples outside 2 km/h so far),
+    fuel so far (g) + ``band_penalty_g`` x (1 Hz samples outside 2 km/h so far)
+                    + ``lag_g_per_j`` x (kinetic energy the car is short of the trace, J),
 
-with children whose episode ended (trace lost, engine stalled) dropped. The cell's node
-carries the full forward state of the best path into it, so its cost is exact, not
-interpolated; what aggregation gives up is the other state variables' influence on the future
-(two paths into one cell differ a little in converter slip, driver integrator and speed error,
-and only the cheaper survives). Its result is therefore a feasible action sequence whose fuel in
-the env is known exactly: an upper bound on the true optimum, which grid refinement and a local
-search seeded from it bound from the other side (tests, README "The optimum").
+with children whose episode ended (trace lost, engine stalled) dropped. The last term prices the
+one state variable aggregation loses that matters: a child that lagged the trace a little has
+burnt less so far and must make it up later, and without the term such children win their cells
+(on EUDC with lock-up as a control the optimum ended 1.6 % above the shipped agent). Its default
+is the engine's least BSFC (244.8 g/kWh on the 1.9 L map, 6.8e-5 g/J), the cheapest the engine
+can supply that energy; 2.5e-5 to 9e-5 g/J moved ECE/EUDC fuel by 0.1 % or less, 1.5e-4 g/J
+(twice the engine's best) made EUDC up to 2 % worse. The cell's node carries the full forward
+state of the best path into it, so its cost is exact, not interpolated; aggregation gives up the
+other state variables' influence on the future (converter slip, driver integrator) and only the
+cheaper survives. The result is therefore a feasible action sequence whose fuel in the env is known
+exactly: an upper bound on the true optimum, which grid refinement and a local search seeded from it
+bound from the other side (tests, README "The optimum"). The reported fuel is the plain fuel of the
+chosen path.
 
 Actions: ``action_mode`` ``"ratio_rate"`` (the design card's action): ``n_actions`` constant
-variator rates over ``[-1, 1]`` of the rate limit, held for the period. ``n_actions - 1`` a power
-of two makes every level exact in float32, so an SB3-style float32 replay books the same fuel.
-With ``lockup="agent"`` every rate is tried with the clutch commanded open and closed.
+variator rates, 0 and +-2^-k of the rate limit (..., 1/8, 1/4, 1/2, 1), held for the period. Fine
+steps near hold matter: with uniformly spaced rates the optimum could not hold the ratio just
+above the protection floor and ended 0.5 % above the backward DP's replay on EUDC. Powers of two
+are exact in float32, so an SB3-style float32 replay books the same fuel. With
+``lockup="agent"`` every rate is tried with the clutch commanded open and closed.
 
 ``band_penalty_g``: a sample outside 2 km/h costs this much fuel in the recursion (default
 5 g, a few seconds of full-load fuel), so the optimum stays on the trace wherever any
-policy can; the reported fuel is the plain fuel of the chosen path.
+policy can.
 """
 
 from __future__ import annotations
@@ -85,7 +95,8 @@ def action_levels(n_actions: int, lock: bool) -> Array:
 
 
 def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
-                  band_penalty_g: float = 5.0, **env_kwargs: Any) -> OptimumResult:
+                  band_penalty_g: float = 5.0, lag_g_per_j: float | None = None, speed_cells: int = 1,
+                  speed_cell_kmh: float = 0.5, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
     ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
     (the cheapest ``beam`` children)."""
@@ -95,6 +106,12 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         raise ValueError(f"n_actions = {n_actions}: need an odd number >= 3 (0, hold, is a level)")
     if beam < 1:
         raise ValueError(f"beam = {beam}: need at least 1 node per cell")
+    if lag_g_per_j is not None and not (np.isfinite(lag_g_per_j) and lag_g_per_j >= 0.0):
+        raise ValueError(f"lag_g_per_j = {lag_g_per_j}: need a finite value >= 0 (g per J), or None for the "
+                         "engine's least BSFC")
+    if speed_cells < 1 or not (np.isfinite(speed_cell_kmh) and speed_cell_kmh > 0.0):
+        raise ValueError(f"speed_cells = {speed_cells}, speed_cell_kmh = {speed_cell_kmh}: need >= 1 cells "
+                         "of a positive width")
     if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
         raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
     t0 = time.perf_counter()
@@ -103,10 +120,18 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     pt, cfg = base.pt, base.cfg
     if base.task != "cycle":
         raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
+    if lag_g_per_j is None:
+        lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
     lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
     levels = action_levels(n_actions, cfg.lockup == "agent")
     n_act = levels.shape[0]
-    n_cells = n_bins * (2 if lockable else 1)
+    agent_lock = cfg.lockup == "agent"
+    # lock states of a cell: open, locked, and (the agent commanding it) closing: a clutch that is
+    # still slipping is not the open converter's state
+    n_lock = (3 if agent_lock else 2) if lockable else 1
+    n_cells = n_bins * n_lock * speed_cells
+    from cvtgym.envs.physics.road import effective_mass_kg
+    m_eff = float(effective_mass_kg(pt.params.vehicle))
     n = n_cells * beam * n_act  # at most: every cell's nodes, each branched on every action
     core = TaskCore(pt, cfg, "cycle", n)
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
@@ -124,8 +149,19 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         cost[res["terminated"]] = np.inf
         r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
         cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
+        if lag_g_per_j > 0.0 or speed_cells > 1:
+            v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
+            dv = st["v_mps"] - v_ref
+            if speed_cells > 1:
+                band = np.clip(np.floor(dv * 3.6 / speed_cell_kmh + speed_cells / 2), 0, speed_cells - 1)
+                cell += n_bins * n_lock * band.astype(np.int64)
+            if lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
+                cost = cost + lag_g_per_j * 0.5 * m_eff * (v_ref**2 - st["v_mps"] ** 2)
         if lockable:
-            cell += n_bins * st["locked"].astype(np.int64)
+            lock_state = st["locked"].astype(np.int64)
+            if agent_lock:
+                lock_state = np.where(st["locked"], 1, np.where(sl["lock_cmd"], 2, 0))
+            cell += n_bins * lock_state
         order = np.lexsort((cost, cell))
         sorted_cell = cell[order]
         group_start = np.flatnonzero(np.r_[True, sorted_cell[1:] != sorted_cell[:-1]])
@@ -194,8 +230,10 @@ def local_search(result: OptimumResult, population: int = 64, iterations: int = 
     actions); the optimum itself is in the first batch, so the fuel is at most the optimum's."""
     from cvtgym.envs.batch import SequenceRunner
 
-    base: Any = gym.make(result.env_id, **result.env_kwargs).unwrapped
-    runner = SequenceRunner(population, base.transmission, result.cycle, **result.env_kwargs)
+    from cvtgym.envs import ENV_IDS, id_settings
+
+    runner = SequenceRunner(population, ENV_IDS[result.env_id]["transmission"], result.cycle,
+                            **{**id_settings(result.env_id), **result.env_kwargs})
     rng = np.random.default_rng(seed)
     steps, dim = result.actions.shape
     mean = result.actions.copy()

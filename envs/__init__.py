@@ -29,4 +29,12 @@ for _id, _kwargs in ENV_IDS.items():
                  vector_entry_point="cvtgym.envs.vector:CvtRatioVectorEnv",
                  kwargs=dict(_kwargs))
 
-__all__ = ["ENV_IDS"]
+
+
+def id_settings(env_id: str) -> dict[str, str]:
+    """The env settings an id fixes beyond its transmission and task (``lockup`` for the lock-up
+    id): what ``gym.make(env_id)`` passes to the env on top of the config."""
+    return {k: v for k, v in ENV_IDS[env_id].items() if k not in ("transmission", "task")}
+
+
+__all__ = ["ENV_IDS", "id_settings"]

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from . import ENV_IDS
+from . import ENV_IDS, id_settings
 from .batch import SlotRunner
 from .observation import observation_names
 from .task import slot_info
@@ -35,9 +35,8 @@ class CvtSb3VecEnv(VecEnv):
             raise ValueError(f"unknown env id {env_id!r}; valid: {', '.join(ENV_IDS)}")
         self.env_id = env_id
         spec = ENV_IDS[env_id]
-        fixed = {k: v for k, v in spec.items() if k not in ("transmission", "task")}  # the id's own settings
         self.runner = SlotRunner(num_envs, spec["transmission"], spec["task"], config, max_episode_steps,
-                                 **{**fixed, **overrides})
+                                 **{**id_settings(env_id), **overrides})
         core = self.runner.core
         obs_space = spaces.Box(core.obs_low, core.obs_high, dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, (core.action_dim,), dtype=np.float32)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import cvtgym  # noqa: F401
-from cvtgym.agents.evaluation import dp_solution, run_episode
+from cvtgym.agents.evaluation import run_episode
 from cvtgym.baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.physics import load_cycle
@@ -218,12 +218,13 @@ def test_reachable_trace_is_the_trace_where_the_car_can_follow_it(thesis):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_us06_floor_is_banded_and_below_every_baseline(env_id):
-    """US06 is beyond the 1.9 L car at a few seconds: the scoreboard's floor there is the banded
-    DP, and it is at or below every rule-based baseline."""
-    res = dp_solution(env_id, "US06")
-    assert res.band_kmh > 0.0 and np.isfinite(res.fuel_g)
+def test_us06_backward_floor_is_banded_and_below_every_baseline(env_id):
+    """US06 is beyond the 1.9 L car at a few seconds: the backward DP has no exact-following path
+    there, and its banded floor is at or below every rule-based baseline."""
     env = gym.make(env_id)
+    assert not np.isfinite(solve_dp(env.unwrapped.pt, load_cycle("US06")).fuel_g)  # no exact-following path
+    res = solve_dp(env.unwrapped.pt, load_cycle("US06"), band_kmh=2.0)
+    assert res.band_kmh > 0.0 and np.isfinite(res.fuel_g)
     for name in RULE_BASED:
         m = run_episode(env, make_baseline(name, env), "US06")
         assert res.fuel_g <= m["fuel_g"] and res.fuel_l_per_100km <= m["fuel_l_per_100km"], (env_id, name)

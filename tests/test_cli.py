@@ -9,6 +9,8 @@ import pytest
 from cvtgym.agents.benchmark import find_agents
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import TRANSMISSION_OF
+from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
+from cvtgym.baselines.rule_based import RULE_BASED
 
 EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_accel_mps2"}
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
@@ -125,16 +127,16 @@ def test_thesis_report_end_to_end(tmp_path, capsys):
 
 
 EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "episode_return",
-             "terminated", "dp_fuel_g", "gap_to_dp_frac"}
+             "terminated", "optimum_fuel_g", "gap_to_optimum_frac"}
 
 
-def test_evaluate_baseline_json_with_gap_to_dp(capsys):
+def test_evaluate_baseline_json_with_gap_to_the_optimum(capsys):
     code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
                        "--cycles", "ECE", "--json")
     assert code == 0
     data = json.loads(out)
     assert set(data) == {"ECE"} and set(data["ECE"]) == EVAL_KEYS
-    assert data["ECE"]["gap_to_dp_frac"] >= 0.0
+    assert data["ECE"]["gap_to_optimum_frac"] > 0.0
     assert data["ECE"]["within_2kmh_frac"] >= 0.99
 
 
@@ -148,7 +150,7 @@ def test_evaluate_baseline_json_with_gap_to_dp(capsys):
     ],
 )
 def test_evaluate_bad_input_one_line(capsys, argv, msg):
-    full = ["evaluate", "--env", "cvtgym/CVT-TC-v1", "--no-dp", *argv]
+    full = ["evaluate", "--env", "cvtgym/CVT-TC-v1", "--no-optimum", *argv]
     code, _, err = run(capsys, *full)
     assert code == 2 and msg in err and len(err.strip().splitlines()) == 1
 
@@ -156,13 +158,13 @@ def test_evaluate_bad_input_one_line(capsys, argv, msg):
 def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-dp")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum")
     assert code == 2 and "is not an SB3 .zip archive" in err and len(err.strip().splitlines()) == 1
     import zipfile
 
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("data", "{}")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-dp")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum")
     assert code == 2 and "could not be loaded" in err and len(err.strip().splitlines()) == 1
 
 
@@ -170,54 +172,57 @@ def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
 def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
     code = main(["benchmark", "--quick", "--out", str(tmp_path)])
     assert code == 0
-    n_agents = {drv: sum(TRANSMISSION_OF[e] == drv for _, e, _ in find_agents()) for drv in ("cvt-tc", "cvpst")}
+    n_agents = {e: sum(env_id == e for _, env_id, _ in find_agents()) for e in TRANSMISSION_OF}
     res = json.loads((tmp_path / "results.json").read_text())
     rows = res["rows"]
-    for drv in ("cvt-tc", "cvpst"):
+    for env_id in TRANSMISSION_OF:
         for cycle in ("ECE", "EUDC"):
-            floor = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle and r["policy"] == "dp-floor"]
-            assert len(floor) == 1
-            others = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
-                      and r["policy"] not in ("dp-floor", "dp-optimal") and not r["policy"].startswith("agent:")]
-            assert len(others) == 5  # four rule-based baselines and ool-economy through the speed servo
-            assert all(r["fuel_g"] >= floor[0]["fuel_g"] for r in others)
-            agents = [r for r in rows if r["driveline"] == drv and r["cycle"] == cycle
-                      and r["policy"].startswith("agent:")]
-            assert len(agents) == n_agents[drv] >= 1
+            mine = [r for r in rows if r["env_id"] == env_id and r["cycle"] == cycle]
+            opt = [r for r in mine if r["policy"] == "optimum"]
+            assert len(opt) == 1
+            # the optimum's row is its replay in the env, and equals what the solver booked
+            assert opt[0]["fuel_g"] == pytest.approx(opt[0]["optimum_fuel_g"], rel=1e-3)
+            others = [r for r in mine if r["policy"] != "optimum"]
+            assert len(others) == len(RULE_BASED) + 1 + n_agents[env_id]  # + ool-economy through the servo
+            # no row of the board below the optimum beyond its tolerance
+            assert all(r["fuel_g"] >= opt[0]["fuel_g"] * (1 - OPTIMUM_TOLERANCE) for r in others), \
+                [(r["policy"], r["gap_to_optimum_frac"]) for r in others]
     assert {r["policy"] for r in rows} >= {"shift-map", "ideal"}
     md = (tmp_path / "scoreboard.md").read_text()
-    assert "| cvt-tc | ool-economy |" in md and "| cvpst | dp-floor |" in md
+    assert "| cvt-tc | ool-economy |" in md and "| cvpst | optimum |" in md
+    assert "| cvt-tc lock-up | ool-economy+lockup |" in md
     assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,cycle,fuel_l_per_100km")
     assert (tmp_path / "scoreboard.png").stat().st_size > 10_000
-    # operating points of ool-economy, dp-optimal and every agent, per driveline and cycle
-    assert len(list(tmp_path.glob("ops_*.png"))) == 2 * (2 * 2 + sum(n_agents.values()))
+    # operating points of ool-economy, the optimum and every agent, per env and cycle
+    assert len(list(tmp_path.glob("ops_*.png"))) == 2 * (2 * len(TRANSMISSION_OF) + sum(n_agents.values()))
 
 
-def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_the_banded_floor(capsys):
-    """US06 asks for more than the 1.9 L car can give: the floor there is the banded DP."""
+def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_its_optimum(capsys):
+    """US06 asks for more than the 1.9 L car can give at a few seconds: the optimum there is the
+    best the env's own dynamics allow (the driver falls behind as every policy's does)."""
     code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
                        "--cycles", "US06", "--json")
     assert code == 0
     data = json.loads(out)["US06"]
     assert data["within_2kmh_frac"] < 0.99  # the car cannot follow every second
-    assert data["dp_fuel_g"] < data["fuel_g"] and data["gap_to_dp_frac"] == pytest.approx(
-        data["fuel_g"] / data["dp_fuel_g"] - 1.0)
-    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v1",
-                       "--cycles", "US06")
-    assert code == 2 and "dp-optimal has no exact-following path on US06 to replay" in err
+    assert data["optimum_fuel_g"] < data["fuel_g"] and data["gap_to_optimum_frac"] == pytest.approx(
+        data["fuel_g"] / data["optimum_fuel_g"] - 1.0)
+    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v1")
+    assert code == 2 and "baseline:dp-optimal is gone: baseline:optimum" in err and len(err.strip().splitlines()) == 1
 
 
-def test_scoreboard_marks_a_banded_floor_and_names_its_cycle():
+def test_scoreboard_markdown_bolds_the_optimum_and_splits_the_lockup_env():
     from cvtgym.agents.benchmark import _markdown
 
-    def row(policy, cycle, fuel, gap, band=0.0):
-        return {"driveline": "cvpst", "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel, "fuel_g": fuel * 100,
-                "gap_to_dp_frac": gap, "within_2kmh_frac": 0.98, "band_kmh": band}
+    def row(env_id, drv, policy, cycle, fuel, gap):
+        return {"driveline": drv, "env_id": env_id, "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel,
+                "fuel_g": fuel * 100, "gap_to_optimum_frac": gap, "within_2kmh_frac": 0.98}
 
-    rows = [row("ool-economy", "ECE", 8.14, 0.028), row("ool-economy", "US06", 7.73, 0.064),
-            row("dp-floor", "ECE", 7.92, 0.0), row("dp-floor", "US06", 7.27, 0.0, band=2.0)]
-    md = _markdown({"rows": rows, "cycles": ["ECE", "US06"], "agents": [], "wall_time_s": 1.0})
-    assert "| cvpst | dp-floor | **7.92** | **7.27** *banded* |" in md
-    assert "(US06 here)" in md and "+-2 km/h" in md
-    plain = _markdown({"rows": rows[:1] + rows[2:3], "cycles": ["ECE"], "agents": [], "wall_time_s": 1.0})
-    assert "banded" not in plain and "The DP floor follows the trace exactly. " in plain
+    rows = [row("cvtgym/CVPST-v1", "cvpst", "ool-economy", "ECE", 7.65, 0.053),
+            row("cvtgym/CVPST-v1", "cvpst", "optimum", "ECE", 7.26, 0.0),
+            row("cvtgym/CVT-TC-LockUp-v1", "cvt-tc lock-up", "optimum", "ECE", 8.21, 0.0)]
+    md = _markdown({"rows": rows, "cycles": ["ECE"], "agents": [], "wall_time_s": 1.0})
+    assert "| cvpst | ool-economy | 7.65 (+5.3 %) | 0.980 |" in md
+    assert "| cvpst | optimum | **7.26** | 0.980 |" in md and "| cvt-tc lock-up | optimum | **8.21** |" in md
+
+

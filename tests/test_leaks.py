@@ -237,23 +237,23 @@ def test_the_exploit_search_finds_nothing_in_any_configuration():
     assert all(r["best_fuel_g"] is not None for r in rows if r["control"] == "ratio")  # and finishing in band
 
 
-def test_the_exploit_search_flags_fuel_below_the_floor_and_quitting_that_pays(monkeypatch):
+def test_the_exploit_search_flags_fuel_below_the_optimum_and_quitting_that_pays(monkeypatch):
     cfg = exploit.Config("cvt-tc", "ratio_rate", "never", "ratio+throttle", 1.0)
     budget = exploit.Budget(population=8, cem_iterations=0)
     clean = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
     assert not any(r["exploit"] for r in clean)
-    from cvtgym.agents import evaluation
+    from cvtgym.baselines import optimum
 
-    real_dp = evaluation.dp_solution
+    real_solve = optimum.solve_optimum
 
-    def raised_floor(env_id, cycle):  # a floor above what honest driving burns
-        res = real_dp(env_id, cycle)
+    def raised_optimum(env_id, cycle, **kw):  # an optimum above what honest driving burns
+        res = real_solve(env_id, cycle, **kw)
         return dataclasses.replace(res, fuel_g=1.5 * res.fuel_g)
 
-    monkeypatch.setattr(evaluation, "dp_solution", raised_floor)
+    monkeypatch.setattr(optimum, "solve_optimum", raised_optimum)
     real_bases = exploit._baseline_runs
     monkeypatch.setattr(exploit, "_baseline_runs",  # a worst baseline below any quitting episode
                         lambda c, cyc: [{**b, "episode_return": -1e12} for b in real_bases(c, cyc)])
     rows = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
-    assert rows[0]["quitting_pays"] and rows[1]["beyond_dp_mismatch"] and rows[1]["below_dp_floor"]
+    assert rows[0]["quitting_pays"] and rows[1]["fuel_below_optimum"] and not rows[0]["fuel_below_optimum"]
     assert rows[0]["exploit"] and rows[1]["exploit"] and not rows[1]["fuel_below_ideal"]

@@ -25,8 +25,8 @@ def test_shipped_agent_reproduces_its_recorded_numbers_and_beats_ool_economy(nam
     assert {"algo", "seed", "command", "env_kwargs", "scored"} <= set(meta)
     assert (model.parent / "vecnormalize.pkl").is_file()
     cycles = ["ECE", "EUDC"]
-    res = evaluate(str(model), env_id, cycles, with_dp_gap=False)
-    ool = evaluate("baseline:ool-economy", env_id, cycles, with_dp_gap=False)
+    res = evaluate(str(model), env_id, cycles, with_optimum=False)
+    ool = evaluate("baseline:ool-economy", env_id, cycles, with_optimum=False)
     own = gym.make(env_id, **meta["env_kwargs"])  # ool-economy through the agent's own servo too
     for c in cycles:
         assert res[c]["fuel_g"] == pytest.approx(meta["scored"][c]["fuel_g"], rel=1e-9), c

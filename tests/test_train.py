@@ -64,7 +64,7 @@ def test_saved_agent_round_trip_and_recorded_metrics(tmp_path):
     final = tmp_path / "run" / "final"
     meta = json.loads((final / "meta.json").read_text())
     # evaluating the saved bundle reproduces the metrics recorded at save time
-    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_dp_gap=False)
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_optimum=False)
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
     # the normalisation statistics are applied on load
     env = gym.make("cvtgym/CVT-TC-v1")
@@ -82,11 +82,11 @@ def test_corrupt_stats_and_model_fail_with_one_line(tmp_path, capsys):
           progress_bar=False)
     final = tmp_path / "run" / "final"
     (final / "vecnormalize.pkl").write_bytes(b"\x80\x04garbage")
-    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-dp"])
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-optimum"])
     err = capsys.readouterr().err
     assert code == 2 and "normalisation file" in err and "is corrupt" in err and len(err.strip().splitlines()) == 1
     (final / "meta.json").write_text("{broken")
-    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-dp"])
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-optimum"])
     err = capsys.readouterr().err
     assert code == 2 and "corrupt JSON" in err
 
@@ -137,7 +137,7 @@ def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
     final = tmp_path / "run" / "final"
     meta = json.loads((final / "meta.json").read_text())
     assert meta["env_kwargs"] == {"action_mode": "engine_speed", "train_cycles": ["ECE"]}
-    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_dp_gap=False)
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_optimum=False)
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
     with pytest.raises(ValueError, match=r"trained in a different env: action_mode='ratio_rate' \(trained with "
                                          r"'engine_speed'\)"):

@@ -26,3 +26,4 @@ default:
   env: {randomize: true, action_mode: ool_residual}
 cvtgym/CVT-TC-v1: {}
 cvtgym/CVPST-v1: {}
+cvtgym/CVT-TC-LockUp-v1: {}

@@ -19,3 +19,4 @@ default:
   env: {randomize: true}
 cvtgym/CVT-TC-v1: {}
 cvtgym/CVPST-v1: {}
+cvtgym/CVT-TC-LockUp-v1: {}

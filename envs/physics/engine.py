@@ -439,5 +439,12 @@ class EngineModel:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(p > 0, self.fuel_rate_gps(w_radps, t_nm) / p * 3.6e6, np.inf)
 
+    def least_bsfc_g_per_kwh(self) -> float:
+        """The map's best BSFC: the least over idle to top speed and 2-100 % of full-load torque
+        (a 200 x 50 grid)."""
+        w = np.linspace(self.idle_speed_radps, self.max_speed_radps, 200)[:, None]
+        t = self.wot_torque_nm(w[:, 0])[:, None] * np.linspace(0.02, 1.0, 50)[None, :]
+        return float(np.min(self.bsfc_g_per_kwh(np.broadcast_to(w, t.shape), t)))
+
 
 drop_stale_caches(globals())

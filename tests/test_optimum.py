@@ -1,0 +1,144 @@
+"""The optimum on the env's own dynamics (baselines/optimum.py): its replay books its fuel, it is
+deterministic, refining its grid or searching around it does not beat it by more than its
+tolerance, and nothing the project ships (baselines, the backward DP's replay, the shipped agents)
+lands below it by more than that."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cvtgym  # noqa: F401
+from cvtgym.agents.benchmark import find_agents
+from cvtgym.agents.evaluation import make_policy, make_policy_env, optimum_solution, run_episode
+from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
+from cvtgym.baselines.dp import DpReplayPolicy, solve_dp
+from cvtgym.baselines.optimum import OptimumReplayPolicy, action_levels, local_search, solve_optimum
+from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.envs.physics import load_cycle
+
+ENVS = ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1"]
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+def test_the_replay_books_exactly_the_optimums_fuel(env_id):
+    """What the solver reports is what the env books for its actions, through the float32 actions
+    an SB3-style policy hands the env."""
+    res = optimum_solution(env_id, "ECE")
+    env = gym.make(env_id)
+    m = run_episode(env, OptimumReplayPolicy(res), "ECE")
+    assert not m["terminated"]
+    assert m["fuel_g"] == pytest.approx(res.fuel_g, rel=1e-12)
+    assert m["within_2kmh_frac"] == pytest.approx(res.within_2kmh_frac)
+    assert res.within_2kmh_frac == 1.0
+    assert np.array_equal(res.actions, res.actions.astype(np.float32))  # levels exact in float32
+    assert res.steps == 195 and res.ratio.shape == (195,)
+    # the same through the scoreboard's policy factory
+    pol = make_policy("baseline:optimum", env, env_id, "ECE")
+    assert run_episode(env, pol, "ECE")["fuel_g"] == m["fuel_g"]
+
+
+def test_the_solve_is_deterministic_and_reports_its_settings():
+    a = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=40, n_actions=9)
+    b = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=40, n_actions=9)
+    assert a.fuel_g == b.fuel_g and np.array_equal(a.actions, b.actions)
+    assert a.env_kwargs == {"action_mode": "ratio_rate"} and a.n_bins == 40 and a.n_actions == 9
+
+
+def test_action_levels_hold_and_fine_steps_near_it():
+    lv = action_levels(9, lock=False).ravel()
+    assert list(lv) == [-1.0, -0.5, -0.25, -0.125, 0.0, 0.125, 0.25, 0.5, 1.0]
+    both = action_levels(9, lock=True)
+    assert both.shape == (18, 2) and set(both[:, 1]) == {-1.0, 1.0}
+
+
+@pytest.mark.parametrize("env_id", ENVS[:2])
+@pytest.mark.parametrize("cycle", ["ECE", "EUDC"])
+def test_nothing_on_the_board_lands_below_the_optimum(env_id, cycle):
+    """Every rule-based baseline (rate and speed-servo forms), the backward DP's closed-loop replay
+    and every shipped agent of the env use at least the optimum's fuel less its tolerance."""
+    opt = optimum_solution(env_id, cycle)
+    floor = opt.fuel_g * (1.0 - OPTIMUM_TOLERANCE)
+    env = gym.make(env_id)
+    servo = gym.make(env_id, action_mode="engine_speed")
+    rivals = {name: run_episode(env, make_baseline(name, env), cycle) for name in RULE_BASED}
+    rivals["ool-economy (servo)"] = run_episode(servo, make_baseline("ool-economy", servo), cycle)
+    u = env.unwrapped
+    dp = solve_dp(u.pt, load_cycle(cycle), workers=1)
+    rivals["backward DP replay"] = run_episode(env, DpReplayPolicy(dp, u.pt, u.cfg.preview_s, u.core.action_dim),
+                                               cycle)
+    for name, e, model in find_agents():
+        if e == env_id:
+            penv = make_policy_env(env_id, str(model))
+            rivals[name] = run_episode(penv, make_policy(str(model), penv, env_id, cycle), cycle)
+    for name, m in rivals.items():
+        assert m["fuel_g"] >= floor, (name, m["fuel_g"] / opt.fuel_g - 1.0)
+
+
+@pytest.mark.parametrize("env_id", ENVS[:2])
+def test_refining_the_grid_moves_the_optimum_less_than_its_tolerance(env_id):
+    base = optimum_solution(env_id, "ECE")
+    for kw in ({"n_bins": 240}, {"n_actions": 21}, {"beam": 2}):
+        fine = solve_optimum(env_id, "ECE", **kw)
+        assert abs(fine.fuel_g / base.fuel_g - 1.0) < OPTIMUM_TOLERANCE, kw
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+def test_a_local_search_around_the_optimum_gains_less_than_its_tolerance(env_id):
+    res = optimum_solution(env_id, "ECE")
+    fuel, actions = local_search(res, population=32, iterations=4, sigma=0.01)
+    assert fuel <= res.fuel_g
+    assert fuel >= res.fuel_g * (1.0 - OPTIMUM_TOLERANCE)
+    assert actions.shape == res.actions.shape
+
+
+def test_lock_up_as_a_control_has_headroom_over_the_schedule():
+    """With the lock-up clutch as an action the optimum is below the open converter's and below the
+    scheduled lock-up baseline; the baseline in the lock-up env does what the physics' own
+    schedule does in the schedule env, within the hold of its 1 s command."""
+    lock = optimum_solution("cvtgym/CVT-TC-LockUp-v1", "ECE")
+    open_tc = optimum_solution("cvtgym/CVT-TC-v1", "ECE")
+    assert lock.fuel_g < open_tc.fuel_g * 0.95
+    env = gym.make("cvtgym/CVT-TC-LockUp-v1")
+    base = run_episode(env, make_baseline("ool-economy+lockup", env), "ECE")
+    assert lock.fuel_g < base["fuel_g"]
+    sched = gym.make("cvtgym/CVT-TC-v1", lockup="schedule")
+    same = run_episode(sched, make_baseline("ool-economy", sched), "ECE")
+    assert base["fuel_g"] == pytest.approx(same["fuel_g"], rel=0.01)
+    assert base["fuel_g"] < run_episode(env, make_baseline("ool-economy", env), "ECE")["fuel_g"] * 0.97
+    assert lock.actions.shape == (195, 2) and (lock.actions[:, 1] > 0).any()
+
+
+def test_the_optimum_depends_on_the_physics_settings_not_on_the_action_mode():
+    a = optimum_solution("cvtgym/CVT-TC-v1", "ECE", gym.make("cvtgym/CVT-TC-v1", action_mode="engine_speed"))
+    assert a is optimum_solution("cvtgym/CVT-TC-v1", "ECE")  # one solve serves every action mode
+    slow = optimum_solution("cvtgym/CVT-TC-v1", "ECE", gym.make("cvtgym/CVT-TC-v1", lockup="schedule"))
+    assert slow.env_kwargs["lockup"] == "schedule" and slow.fuel_g < a.fuel_g
+
+
+@pytest.mark.parametrize(("kw", "msg"), [({"n_bins": 5}, "n_bins = 5"), ({"n_actions": 4}, "n_actions = 4"),
+                                         ({"beam": 0}, "beam = 0"), ({"band_penalty_g": float("nan")},
+                                                                     "band_penalty_g = nan")])
+def test_bad_solver_settings_are_refused_in_one_line(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        solve_optimum("cvtgym/CVT-TC-v1", "ECE", **kw)
+
+
+def test_launch_ids_and_the_optimum_under_the_wrong_action_mode_are_refused():
+    with pytest.raises(ValueError, match="launch task"):
+        solve_optimum("cvtgym/CVT-TC-Launch-v1", "ECE")
+    env = gym.make("cvtgym/CVT-TC-v1", action_mode="engine_speed")
+    with pytest.raises(ValueError, match="replays ratio_rate actions"):
+        make_policy("baseline:optimum", env, "cvtgym/CVT-TC-v1", "ECE")
+
+
+def test_a_raised_result_is_caught_by_its_own_replay():
+    """The replay check the scoreboard test relies on can fail: a result whose fuel is not what
+    its actions book is told apart."""
+    res = optimum_solution("cvtgym/CVPST-v1", "ECE")
+    fake = dataclasses.replace(res, fuel_g=0.9 * res.fuel_g)
+    m = run_episode(gym.make("cvtgym/CVPST-v1"), OptimumReplayPolicy(fake), "ECE")
+    assert m["fuel_g"] != pytest.approx(fake.fuel_g, rel=1e-3)
