@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 from tqdm import tqdm
 
 from cvtgym.baselines.rule_based import RULE_BASED
@@ -48,6 +47,7 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 # ool-economy commanding its speed target through the speed servo of action_mode "engine_speed" /
 # "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
 SERVO_LABEL = "ool-economy (speed servo)"
+LOCKUP_ID = "cvtgym/CVT-TC-LockUp-v1"
 
 
 def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
@@ -91,9 +91,8 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
             m = run_episode(penv, built[label], cycle, record=rec)
             if label in ("ool-economy", "optimum") or label.startswith("agent:"):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
-                plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}",
-                                      Path(out_dir) / f"ops_{drv.replace(' ', '-')}_{label.replace(':', '_')}_{cycle}.png",
-                                      stride=1)
+                name = f"ops_{drv.replace(' ', '-')}_{label.replace(':', '_')}_{cycle}.png"
+                plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}", Path(out_dir) / name, stride=1)
             row = {"driveline": drv, "env_id": env_id, "policy": label, "cycle": cycle, **m,
                    "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
             if label == "optimum":
@@ -201,5 +200,29 @@ def _markdown(result: dict[str, Any]) -> str:
                 cells.append(f"{r['fuel_l_per_100km']:.2f}" + ("" if gap is None else f" ({100 * gap:+.1f} %)"))
             within.append(r["within_2kmh_frac"])
         lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
+    lines += _headroom(rows, cycles)
     lines += ["", "![scoreboard](scoreboard.png)", ""]
     return "\n".join(lines)
+
+
+def _headroom(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
+    """What lock-up as a control leaves to learn: the scheduled baseline's gap to the optimum of
+    the lock-up env, and that optimum against the open converter's."""
+    def fuel(policy: str, env_id: str, c: str) -> float | None:
+        m = [r["fuel_g"] for r in rows if r["policy"] == policy and r.get("env_id") == env_id and r["cycle"] == c]
+        return m[0] if m else None
+
+    cells = []
+    for c in cycles:
+        base, opt = fuel("ool-economy+lockup", LOCKUP_ID, c), fuel("optimum", LOCKUP_ID, c)
+        opt_open = fuel("optimum", "cvtgym/CVT-TC-v1", c)
+        if base is None or opt is None:
+            continue
+        cell = f"{c} {100 * (base / opt - 1):+.1f} %"
+        if opt_open is not None:
+            cell += f" (the optimum {100 * (opt / opt_open - 1):+.1f} % against the open converter's)"
+        cells.append(cell)
+    if not cells:
+        return []
+    return ["", "Headroom with lock-up as a control (`cvtgym/CVT-TC-LockUp-v1`): the scheduled lock-up baseline "
+            "`ool-economy+lockup` above the optimum: " + "; ".join(cells) + "."]

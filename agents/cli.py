@@ -196,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="score a policy (baseline or saved agent) on cycles",
                        description="Run a policy deterministically in a cvtgym env on each cycle and print the "
-                       "fuel and tracking metrics plus gap_to_optimum_frac (fuel / the optimum on the env's own dynamics - 1).", epilog=EPILOG)
+                       "fuel and tracking metrics plus gap_to_optimum_frac (fuel / the optimum on the env's own "
+                       "dynamics - 1).", epilog=EPILOG)
     p.add_argument("--policy", required=True,
                    help="baseline:NAME (ool-economy, ool-performance, speed-envelope, off-the-beaten-track, "
                    "optimum) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")

@@ -147,9 +147,8 @@ class SavedAgent:
         kwargs = _env_kwargs_of(self.meta, path.parent / "meta.json")
         if not kwargs:
             return
-        from cvtgym.envs.env_config import env_config_from_mapping
-
         from cvtgym.envs import ENV_IDS, id_settings
+        from cvtgym.envs.env_config import env_config_from_mapping
 
         env_id = str(self.meta.get("env_id", ""))
         fixed = id_settings(env_id) if env_id in ENV_IDS else {}  # what the id itself sets

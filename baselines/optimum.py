@@ -228,9 +228,8 @@ def local_search(result: OptimumResult, population: int = 64, iterations: int = 
     perturbs 5 s segments together. A candidate counts only if it finishes with at least the
     optimum's share of the cycle within 2 km/h. Returns (the least fuel found in g, its
     actions); the optimum itself is in the first batch, so the fuel is at most the optimum's."""
-    from cvtgym.envs.batch import SequenceRunner
-
     from cvtgym.envs import ENV_IDS, id_settings
+    from cvtgym.envs.batch import SequenceRunner
 
     runner = SequenceRunner(population, ENV_IDS[result.env_id]["transmission"], result.cycle,
                             **{**id_settings(result.env_id), **result.env_kwargs})

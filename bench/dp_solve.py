@@ -42,7 +42,8 @@ def main() -> None:
             solve_dp(pt, load_cycle("ECE"))  # warm-up
             t0 = time.perf_counter()
             dp = solve_dp(pt, cycle)
-            line += f"; backward DP {time.perf_counter() - t0:6.2f} s, {dp.fuel_l_per_100km:.4f} L/100 km (its own figure)"
+            dt = time.perf_counter() - t0
+            line += f"; backward DP {dt:6.2f} s, {dp.fuel_l_per_100km:.4f} L/100 km (its own figure)"
         print(line, flush=True)
     print(f"quality on {args.check_cycle}, change of the optimum's fuel:")
     for env_id in ENVS:

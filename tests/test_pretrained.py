@@ -31,7 +31,8 @@ def test_shipped_agent_reproduces_its_recorded_numbers_and_beats_ool_economy(nam
     for c in cycles:
         assert res[c]["fuel_g"] == pytest.approx(meta["scored"][c]["fuel_g"], rel=1e-9), c
         assert res[c]["within_2kmh_frac"] >= 0.99, c
-        best_ool = min(ool[c]["fuel_g"], run_episode(own, make_baseline("ool-economy", own), c)["fuel_g"])
+        names = ["ool-economy"] + (["ool-economy+lockup"] if own.unwrapped.cfg.lockup == "agent" else [])
+        best_ool = min([ool[c]["fuel_g"]] + [run_episode(own, make_baseline(n, own), c)["fuel_g"] for n in names])
         assert res[c]["fuel_g"] < best_ool, (c, res[c]["fuel_g"], best_ool)
 
 
