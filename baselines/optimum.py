@@ -221,13 +221,15 @@ class OptimumReplayPolicy:
         return (a[0] if obs.ndim == 1 else a), k + 1
 
 
-def local_search(result: OptimumResult, population: int = 64, iterations: int = 6, sigma: float = 0.15,
+def local_search(result: OptimumResult, population: int = 64, iterations: int = 6, sigma: float = 0.125,
                  seed: int = 0) -> tuple[float, Array]:
-    """Try to beat ``result`` near its own action sequence: a cross-entropy search whose first
-    mean is the optimum's sequence; half of every batch perturbs each step independently, half
-    perturbs 5 s segments together. A candidate counts only if it finishes with at least the
-    optimum's share of the cycle within 2 km/h. Returns (the least fuel found in g, its
-    actions); the optimum itself is in the first batch, so the fuel is at most the optimum's."""
+    """Try to beat ``result`` near its own action sequence: a greedy search over window edits.
+    Every batch holds the best sequence so far and ``population - 1`` edits of it, each adding a
+    constant offset (``sigma`` x 2^-k, k = 0..4, either sign) to the ratio action over a random
+    window of 2-30 control steps, or (with lock-up as a control) flipping the lock command over
+    one; the best edit that finishes with at least the optimum's share of the cycle within
+    2 km/h is kept. Returns (the least fuel found in g, its actions); the optimum itself is in the
+    first batch, so the fuel is at most the optimum's."""
     from cvtgym.envs import ENV_IDS, id_settings
     from cvtgym.envs.batch import SequenceRunner
 
@@ -235,23 +237,21 @@ def local_search(result: OptimumResult, population: int = 64, iterations: int = 
                             **{**id_settings(result.env_id), **result.env_kwargs})
     rng = np.random.default_rng(seed)
     steps, dim = result.actions.shape
-    mean = result.actions.copy()
-    best_fuel, best_actions = np.inf, result.actions.copy()
-    n_elite = max(2, population // 8)
+    best_fuel, best = np.inf, result.actions.copy()
     for _ in range(iterations + 1):
-        noise = rng.standard_normal((population, steps, dim)) * sigma
-        half = population // 2
-        seg = rng.standard_normal((population - half, (steps + 4) // 5, dim)) * sigma
-        noise[half:] = np.repeat(seg, 5, axis=1)[:, :steps]
-        cand = np.clip(mean[None] + noise, -1.0, 1.0)
-        cand[0] = result.actions if best_fuel == np.inf else best_actions
+        cand = np.repeat(best[None], population, axis=0)
+        for i in range(1, population):
+            length = int(rng.integers(2, 31))
+            t0 = int(rng.integers(0, max(steps - length, 1)))
+            if dim > 1 and rng.uniform() < 0.25:  # the lock command
+                cand[i, t0:t0 + length, 1] = -cand[i, t0, 1]
+            else:
+                cand[i, t0:t0 + length, 0] += rng.choice([-1.0, 1.0]) * sigma * 2.0 ** -rng.integers(0, 5)
+        cand = np.clip(cand, -1.0, 1.0)
         r = runner.run(cand)
         ok = ~r["terminated"] & (r["within_2kmh_frac"] >= result.within_2kmh_frac - 1e-9)
         cost = np.where(ok, r["fuel_g"], np.inf)
         i = int(np.argmin(cost))
         if cost[i] < best_fuel:
-            best_fuel, best_actions = float(cost[i]), cand[i].copy()
-        elite = cand[np.argsort(cost)[:n_elite]]
-        mean = 0.5 * mean + 0.5 * elite.mean(axis=0)
-        sigma *= 0.7
-    return best_fuel, best_actions
+            best_fuel, best = float(cost[i]), cand[i].copy()
+    return best_fuel, best

@@ -52,7 +52,7 @@ def main() -> None:
         for label, kw in (("240 bins", {"n_bins": 240}), ("21 rates", {"n_actions": 21}), ("beam 2", {"beam": 2})):
             cells.append(f"{label} {solve_optimum(env_id, args.check_cycle, **kw).fuel_g / base.fuel_g - 1:+.3%}")
         t0 = time.perf_counter()
-        fuel, _ = local_search(base, population=32, iterations=4, sigma=0.01)
+        fuel, _ = local_search(base, population=64, iterations=30)
         cells.append(f"local search {fuel / base.fuel_g - 1:+.3%} ({time.perf_counter() - t0:.1f} s)")
         print(f"  {env_id:<26} {base.fuel_l_per_100km:.4f} L/100 km; " + "; ".join(cells), flush=True)
 

@@ -89,10 +89,17 @@ def test_refining_the_grid_moves_the_optimum_less_than_its_tolerance(env_id):
 @pytest.mark.parametrize("env_id", ENVS)
 def test_a_local_search_around_the_optimum_gains_less_than_its_tolerance(env_id):
     res = optimum_solution(env_id, "ECE")
-    fuel, actions = local_search(res, population=32, iterations=4, sigma=0.01)
+    fuel, actions = local_search(res, population=64, iterations=10)
     assert fuel <= res.fuel_g
     assert fuel >= res.fuel_g * (1.0 - OPTIMUM_TOLERANCE)
     assert actions.shape == res.actions.shape
+
+
+def test_the_local_search_does_improve_a_coarse_solution():
+    """The check above can fail: from a coarse grid's sequence the same search finds fuel."""
+    coarse = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=20, n_actions=5)
+    fuel, _ = local_search(coarse, population=64, iterations=10)
+    assert fuel < coarse.fuel_g * (1.0 - 0.0005)
 
 
 def test_lock_up_as_a_control_has_headroom_over_the_schedule():
