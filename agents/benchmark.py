@@ -61,6 +61,14 @@ def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
     return out
 
 
+def baselines_for(env_id: str) -> list[str]:
+    """The rule-based rows of an env: all but the lock-up schedule, which only the lock-up env can
+    act on; there, the economy OOL with the clutch open and with it scheduled."""
+    if env_id == LOCKUP_ID:
+        return ["ool-economy", "ool-economy+lockup"]
+    return [n for n in RULE_BASED if n != "ool-economy+lockup"]
+
+
 def driveline_label(env_id: str) -> str:
     """The scoreboard's name for an env: its driveline, and ``lock-up`` where the agent commands
     the converter's lock-up clutch."""
@@ -76,7 +84,9 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     pt = unwrap_cvt_env(env).pt
     drv = driveline_label(env_id)
     rows = []
-    policies = [(f"baseline:{n}", n) for n in RULE_BASED] + [("baseline:ool-economy", SERVO_LABEL)]
+    policies = [(f"baseline:{n}", n) for n in baselines_for(env_id)]
+    if env_id != LOCKUP_ID:  # there the open-converter rows would repeat the CVT-TC's
+        policies.append(("baseline:ool-economy", SERVO_LABEL))
     policies += [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
     servo_env = gym.make(env_id, action_mode="engine_speed")
     built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)

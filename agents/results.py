@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .benchmark import SERVO_LABEL
+from .benchmark import SERVO_LABEL, baselines_for
 from .evaluation import (
     agent_env_kwargs,
     check_env_id,
@@ -101,8 +101,14 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
             env = gym.make(env_id, **kwargs)
             own_mode = {c: run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c) for c in cycles}
             entry[SERVO_LABEL] = {}
-        entry["optimum"] = {}
         base = evaluate("baseline:ool-economy", env_id, list(cycles))
+        # the lock-up env's scheduled baseline (benchmark.baselines_for), in the agents' action mode
+        lock_base = (evaluate("baseline:ool-economy+lockup", env_id, list(cycles))
+                     if "ool-economy+lockup" in baselines_for(env_id) else {})
+        if lock_base:
+            entry["ool-economy+lockup"] = {c: {k: lock_base[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",
+                                                                             "gap_to_optimum_frac")} for c in cycles}
+        entry["optimum"] = {}
         for c in cycles:
             opt = optimum_solution(env_id, c)
             fuels = [per_seed[s][c]["fuel_l_per_100km"] for s in per_seed]

@@ -23,7 +23,9 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v1``) or a power-split
     CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v1``). A driver
     model (feedforward + PI) works the pedals to follow a drive cycle; the agent sets how fast
-    the ratio changes. The aim is the least fuel while the car stays on the trace. The launch
+    the ratio changes. The aim is the least fuel while the car stays on the trace.
+    ``cvtgym/CVT-TC-LockUp-v1`` is the CVT-TC with ``lockup="agent"``: the agent commands the
+    converter's lock-up clutch too (the lever every production torque-converter CVT uses). The launch
     ids (``cvtgym/CVT-TC-Launch-v1``, ``cvtgym/CVPST-Launch-v1``) hold wide-open throttle from rest
     and reward distance gained: the agent learns the ratio schedule of a fastest launch.
 

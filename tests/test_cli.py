@@ -6,11 +6,10 @@ import json
 
 import pytest
 
-from cvtgym.agents.benchmark import find_agents
+from cvtgym.agents.benchmark import baselines_for, find_agents
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import TRANSMISSION_OF
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
-from cvtgym.baselines.rule_based import RULE_BASED
 
 EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_accel_mps2"}
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
@@ -183,7 +182,8 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             # the optimum's row is its replay in the env, and equals what the solver booked
             assert opt[0]["fuel_g"] == pytest.approx(opt[0]["optimum_fuel_g"], rel=1e-3)
             others = [r for r in mine if r["policy"] != "optimum"]
-            assert len(others) == len(RULE_BASED) + 1 + n_agents[env_id]  # + ool-economy through the servo
+            servo = int(env_id != "cvtgym/CVT-TC-LockUp-v1")  # ool-economy through the agents' servo
+            assert len(others) == len(baselines_for(env_id)) + servo + n_agents[env_id]
             # no row of the board below the optimum beyond its tolerance
             assert all(r["fuel_g"] >= opt[0]["fuel_g"] * (1 - OPTIMUM_TOLERANCE) for r in others), \
                 [(r["policy"], r["gap_to_optimum_frac"]) for r in others]
