@@ -191,7 +191,14 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     session = len(list((run_dir / "tb").glob("session_*"))) if (run_dir / "tb").is_dir() else 0
     logger = configure(str(run_dir / "tb" / f"session_{session}"), ["csv", "tensorboard"])
     model.set_logger(logger)
-    val_cycles = list(cfg.get("validation_cycles") or ["NEDC"])
+    env_cfg = venv.get_attr("cfg")[0]
+    val_cycles = list(cfg.get("validation_cycles") or env_cfg.validation_cycles)
+    from cvtgym.envs.physics.cycles import cycle_content
+
+    seen = set().union(*map(cycle_content, val_cycles)) & set().union(*map(cycle_content, env_cfg.test_cycles))
+    if seen:
+        raise ValueError(f"validation_cycles {val_cycles} share {', '.join(sorted(seen))} with the env's test_cycles "
+                         f"{list(env_cfg.test_cycles)}: a test cycle must never select a checkpoint")
     every_ckpt = int(cfg.get("checkpoint_every", 100000))
     every_eval = int(cfg.get("eval_every", every_ckpt))
 

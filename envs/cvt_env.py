@@ -133,6 +133,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       phase; the car's acceleration keeps each step's energy exactly; the physics step is 0.05 s
       on cycles and 0.0125 s on launches (``physics_dt_s: null``, by measurement), at most 0.05 s.
       v0 ids are gone (``gym.make`` names v1); agents trained on v0 must be retrained.
+      Later in v1 (same dynamics): ``cvtgym/CVT-TC-LockUp-v1``; the config's ``eval_cycles`` became
+      ``validation_cycles`` and ``test_cycles``, disjoint in content from ``train_cycles`` (training
+      samples ECE, EUDC, Artemis motorway 130 and synthetic cycles; UDDS and the Artemis urban and
+      rural cycles moved to the test set).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

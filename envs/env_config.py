@@ -18,7 +18,10 @@ Keys (all SI):
 ``tracking_band_kmh``           the tracking band the squared error is scaled by (2 km/h)
 ``max_tracking_error_kmh``      trace lost -> terminated
 ``train_cycles``                cycle names sampled on reset (``synthetic`` = generated)
-``eval_cycles``                 held-out cycles (used by evaluation tools)
+``validation_cycles``           cycles training scores checkpoints on (the best is kept by them)
+``test_cycles``                 held-out cycles no agent sees in training or selection; the three
+                                sets must be disjoint in content (an NEDC is made of ECE and EUDC,
+                                FTP-75 of UDDS: ``cycles.CYCLE_CONTENT``)
 ``synthetic_duration_s``        length of generated cycles
 ``randomize``                   domain randomisation on reset (bool)
 ``randomization.{mass_frac,grade_pct,wind_mps,drag_frac}``  its declared bounds
@@ -38,7 +41,7 @@ from typing import Any
 
 from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
-from .physics.cycles import CYCLE_FILES, _key
+from .physics.cycles import CYCLE_FILES, _key, cycle_content
 from .physics.driveline import MAX_DT_S
 from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 from .physics.units import RPM_TO_RADPS
@@ -65,8 +68,9 @@ class EnvConfig:
     reward: RewardWeights = field(default_factory=RewardWeights)
     tracking_band_kmh: float = 2.0
     max_tracking_error_kmh: float = 25.0
-    train_cycles: tuple[str, ...] = ("ECE", "EUDC", "UDDS", "HWFET", "ARTEMIS-URBAN", "ARTEMIS-RURAL", "synthetic")
-    eval_cycles: tuple[str, ...] = ("NEDC", "WLTC", "FTP-75", "US06", "JAPAN-10-15")
+    train_cycles: tuple[str, ...] = ("ECE", "EUDC", "ARTEMIS-MOTORWAY-130", "synthetic")
+    validation_cycles: tuple[str, ...] = ("WLTC", "HWFET")
+    test_cycles: tuple[str, ...] = ("ARTEMIS-URBAN", "ARTEMIS-RURAL", "JAPAN-10-15", "UDDS", "US06", "FTP-75")
     synthetic_duration_s: float = 600.0
     randomize: bool = False
     randomization: Randomization = field(default_factory=Randomization)
@@ -141,7 +145,7 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
             if value not in _CHOICES[key]:
                 raise ConfigError(f"{where} = {value!r}; valid: {', '.join(_CHOICES[key])}")
             kw[key] = value
-        elif key in ("train_cycles", "eval_cycles"):
+        elif key in ("train_cycles", "validation_cycles", "test_cycles"):
             if not isinstance(value, (list, tuple)) or not value:
                 raise ConfigError(f"{where} = {value!r}: expected a non-empty list of cycle names")
             names = []
@@ -178,6 +182,15 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
             given = f"physics_dt_s = {dt}" if cfg.physics_dt_s is not None else f"the {task} step {dt} s"
             raise ConfigError(f"{origin}: control_period_s = {cfg.control_period_s} must be a whole number of "
                               f"{given}")
+    sets = {k: getattr(cfg, k) for k in ("train_cycles", "validation_cycles", "test_cycles")}
+    names = list(sets)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            shared = {c for x in sets[a] for c in cycle_content(x)} & {c for y in sets[b] for c in cycle_content(y)}
+            if shared:
+                raise ConfigError(f"{origin}: {a} and {b} share {', '.join(sorted(shared))} (a cycle made of "
+                                  "another counts as it: NEDC = ECE + EUDC, FTP-75 = UDDS + ...); the sets must be "
+                                  "disjoint")
     return cfg
 
 

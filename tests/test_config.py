@@ -82,3 +82,20 @@ def test_the_default_env_file_is_the_documented_defaults():
     from cvtgym.envs.env_config import EnvConfig, load_env_config
 
     assert load_env_config("default") == EnvConfig()
+
+
+def test_the_cycle_split_is_disjoint_in_content():
+    """Training, validation and test cycles share no cycle, counting what a cycle is made of."""
+    from cvtgym.envs.env_config import load_env_config
+    from cvtgym.envs.physics.cycles import cycle_content
+
+    cfg = load_env_config()
+    sets = [set().union(*map(cycle_content, s)) for s in (cfg.train_cycles, cfg.validation_cycles, cfg.test_cycles)]
+    assert not (sets[0] & sets[1]) and not (sets[0] & sets[2]) and not (sets[1] & sets[2])
+    assert {"ARTEMIS-URBAN", "ARTEMIS-RURAL", "JAPAN-10-15", "UDDS", "US06"} <= set(cfg.test_cycles)
+    assert cycle_content("NEDC") == {"ECE", "EUDC"} and cycle_content("ftp75") == {"UDDS"}
+    for bad, shared in ((dict(train_cycles=["NEDC"], validation_cycles=["ECE"]), "ECE"),
+                        (dict(test_cycles=["FTP-75"], train_cycles=["UDDS"]), "UDDS"),
+                        (dict(validation_cycles=["ARTEMIS-MOTORWAY-150"]), "ARTEMIS-MOTORWAY")):
+        with pytest.raises(ConfigError, match=f"share {shared}"):
+            load_env_config(**bad)

@@ -160,3 +160,10 @@ def test_ship_records_scores_that_loading_reproduces(tmp_path):
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["scored"]["ECE"]["fuel_g"], rel=1e-9)
     with pytest.raises(ValueError, match="has no best/meta.json"):
         ship_agent(tmp_path / "nowhere", "x", tmp_path / "pretrained")
+
+
+def test_a_test_cycle_never_selects_a_checkpoint(tmp_path):
+    path = _config(tmp_path, "ppo")
+    path.write_text(path.read_text().replace("validation_cycles: [ECE]", "validation_cycles: [FTP-75]"))
+    with pytest.raises(ValueError, match="share UDDS with the env's test_cycles"):
+        train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=path, progress_bar=False)

@@ -1,6 +1,7 @@
-# PPO hyperparameters keyed by env id (data only: activations and schedules by name).
+# PPO hyperparameters keyed by env id (data only: activations and schedules by name): the residual
+# agents (ool_residual). configs/agents/ppo_scratch.yaml: the same PPO from scratch on the ratio rate.
 # Keys: SB3 PPO arguments, plus n_envs, total_timesteps, normalize, env (env config overrides),
-# checkpoint_every, eval_every (env steps), validation_cycles.
+# checkpoint_every, eval_every (env steps), validation_cycles (default: the env config's).
 # The shipped agents (agents/pretrained/) were trained with exactly this file.
 default:
   n_envs: 256
@@ -21,7 +22,6 @@ default:
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
   checkpoint_every: 500000
   eval_every: 2000000
-  validation_cycles: [NEDC, WLTC]
   # residual on the economy OOL's speed target (envs/cvt_env.py, action_mode); domain randomisation on
   env: {randomize: true, action_mode: ool_residual}
 cvtgym/CVT-TC-v1: {}

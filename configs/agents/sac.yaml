@@ -15,7 +15,6 @@ default:
   normalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
   checkpoint_every: 50000
   eval_every: 50000
-  validation_cycles: [NEDC, WLTC]
   env: {randomize: true}
 cvtgym/CVT-TC-v1: {}
 cvtgym/CVPST-v1: {}

@@ -15,8 +15,10 @@ reward:
   progress: 0.1                    # launch tasks: per metre gained
 tracking_band_kmh: 2.0
 max_tracking_error_kmh: 25.0       # beyond this the episode terminates (trace lost)
-train_cycles: [ECE, EUDC, UDDS, HWFET, ARTEMIS-URBAN, ARTEMIS-RURAL, synthetic]
-eval_cycles: [NEDC, WLTC, FTP-75, US06, JAPAN-10-15]
+# three disjoint sets (in content: an NEDC is made of ECE and EUDC, FTP-75 of UDDS; checked on load)
+train_cycles: [ECE, EUDC, ARTEMIS-MOTORWAY-130, synthetic]     # sampled on reset
+validation_cycles: [WLTC, HWFET]   # training keeps the checkpoint that is best on these
+test_cycles: [ARTEMIS-URBAN, ARTEMIS-RURAL, JAPAN-10-15, UDDS, US06, FTP-75]   # never seen: results tables
 synthetic_duration_s: 600.0
 randomize: false                   # domain randomisation on reset
 randomization:

@@ -39,6 +39,24 @@ CYCLE_FILES: dict[str, str] = {
     "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
 }
 MAX_SPEED_KMH = 250.0
+# what each registered cycle is made of, where it repeats another (envs/data/SOURCES.md): every
+# NEDC is 4 x ECE + EUDC; FTP-75 is UDDS plus a repeat of its first 505 s; the two Artemis motorway
+# cycles are one profile with different top speeds. A split of cycles into training, validation and
+# test sets is disjoint only if their contents are.
+CYCLE_CONTENT: dict[str, frozenset[str]] = {
+    "NEDC": frozenset({"ECE", "EUDC"}), "NEDC-R83-MANUAL": frozenset({"ECE", "EUDC"}),
+    "NEDC-R83-AUTOMATIC": frozenset({"ECE", "EUDC"}), "FTP-75": frozenset({"UDDS"}),
+    "ARTEMIS-MOTORWAY-130": frozenset({"ARTEMIS-MOTORWAY"}), "ARTEMIS-MOTORWAY-150": frozenset({"ARTEMIS-MOTORWAY"}),
+}
+
+
+def cycle_content(name: str) -> frozenset[str]:
+    """The registered cycles ``name`` is made of (itself for most; see :data:`CYCLE_CONTENT`);
+    a CSV path or ``synthetic`` is its own content."""
+    canon = {_key(k): k for k in CYCLE_FILES}.get(_key(name))
+    if canon is None:
+        return frozenset({name})
+    return CYCLE_CONTENT.get(canon, frozenset({canon}))
 
 
 def _key(name: str) -> str:

@@ -1,0 +1,28 @@
+# PPO from scratch: the design card's action (action_mode ratio_rate, the variator rate), no
+# residual on a baseline; otherwise configs/agents/ppo.yaml.
+# Keys: SB3 PPO arguments, plus n_envs, total_timesteps, normalize, env (env config overrides),
+# checkpoint_every, eval_every (env steps), validation_cycles (default: the env config's).
+default:
+  n_envs: 256
+  total_timesteps: 10000000
+  policy: MlpPolicy
+  learning_rate: {schedule: linear, initial: 3.0e-4}
+  n_steps: 32
+  batch_size: 2048
+  n_epochs: 5
+  # a ratio decision pays off within seconds (fuel now, engine inertia); a 10 s horizon keeps
+  # the advantage estimates far less noisy than 0.99 (measured: NEDC/WLTC fuel after 1M steps)
+  gamma: 0.9
+  gae_lambda: 0.9
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -2.0}
+  normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  checkpoint_every: 500000
+  eval_every: 2000000
+  # the ratio rate itself (the registered ids' default action); domain randomisation on
+  env: {randomize: true, action_mode: ratio_rate}
+cvtgym/CVT-TC-v1: {}
+cvtgym/CVPST-v1: {}
+cvtgym/CVT-TC-LockUp-v1: {}
