@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from cvtgym.envs.physics.driveline import MAX_DT_S, TRANSMISSIONS
+
+REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
 from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
@@ -144,7 +146,10 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     from .io import atomic_write_text
     from .results import seed_table, seed_table_markdown
 
-    table = seed_table(args.runs)
+    cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
+    if not cycles:
+        raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
+    table = seed_table(args.runs, cycles)
     md = seed_table_markdown(table)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -241,9 +246,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
     p.set_defaults(func=cmd_ship)
 
-    p = sub.add_parser("seed-table", help="agents of several seeds vs ool-economy and DP on ECE, EUDC, NEDC, WLTC",
-                       epilog=EPILOG)
+    p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
+                       description="Score each run's best model (grouped by env, algorithm and action mode; mean "
+                       "and std over the seeds) beside every baseline of the env and the optimum.", epilog=EPILOG)
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="training run directories (one per seed)")
+    p.add_argument("--cycles", default=",".join(REPORT_CYCLES_DEFAULT),
+                   help=f"comma-separated cycles (default {','.join(REPORT_CYCLES_DEFAULT)})")
     p.add_argument("--out", default=None, metavar="FILE.md", help="also write Markdown (and FILE.json)")
     p.set_defaults(func=cmd_seed_table)
     return parser

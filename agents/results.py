@@ -80,52 +80,58 @@ def _stats(values: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
+def _agent_label(meta: dict[str, Any]) -> str:
+    """A group's name: the algorithm and how it acts (a residual on the OOL or from scratch)."""
+    mode = (meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate")
+    how = "residual on the OOL" if mode == "ool_residual" else f"from scratch, {mode}"
+    return f"{str(meta.get('algo', 'ppo')).upper()} ({how})"
+
+
 def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCLES) -> dict[str, Any]:
-    """Per env id: the agents' metrics (each seed, mean and std), ool-economy in the default
-    env and in the agents' action mode, and the optimum."""
-    groups: dict[str, list[tuple[Path, dict[str, Any]]]] = {}
+    """Per env id: each group of agents (one algorithm and action mode, several seeds: each seed,
+    mean and std), every rule-based baseline of the env (``benchmark.baselines_for``; ool-economy
+    also through the agents' own speed servo where they use one), and the optimum."""
+    import gymnasium as gym
+
+    groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
     for d in run_dirs:
         run = Path(d)
         meta = _run_meta(run)
-        groups.setdefault(meta["env_id"], []).append((run, meta))
+        groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
-    for env_id, runs in groups.items():
-        per_seed = {int(m["seed"]): evaluate(str(r / "best" / "model.zip"), env_id, list(cycles)) for r, m in runs}
-        kwargs = agent_env_kwargs(str(runs[0][0] / "best" / "model.zip"))
-        mode = kwargs.get("action_mode", "ratio_rate")
-        own_mode: dict[str, Any] = {}
-        entry: dict[str, Any] = {"seeds": sorted(per_seed), "agent": {}, "ool-economy": {}}
-        if mode != "ratio_rate":  # the OOL through the agents' own servo: the like-for-like reference
-            import gymnasium as gym
-
-            env = gym.make(env_id, **kwargs)
-            own_mode = {c: run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c) for c in cycles}
-            entry[SERVO_LABEL] = {}
-        base = evaluate("baseline:ool-economy", env_id, list(cycles))
-        # the lock-up env's scheduled baseline (benchmark.baselines_for), in the agents' action mode
-        lock_base = (evaluate("baseline:ool-economy+lockup", env_id, list(cycles))
-                     if "ool-economy+lockup" in baselines_for(env_id) else {})
-        if lock_base:
-            entry["ool-economy+lockup"] = {c: {k: lock_base[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",
-                                                                             "gap_to_optimum_frac")} for c in cycles}
-        entry["optimum"] = {}
-        for c in cycles:
-            opt = optimum_solution(env_id, c)
-            fuels = [per_seed[s][c]["fuel_l_per_100km"] for s in per_seed]
-            within = [per_seed[s][c]["within_2kmh_frac"] for s in per_seed]
-            gaps = [per_seed[s][c]["fuel_g"] / opt.fuel_g - 1.0 for s in per_seed]
-            entry["agent"][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
-                                 "gap_to_optimum_frac": _stats(gaps), "per_seed_fuel": fuels}
-            entry["ool-economy"][c] = {"fuel_l_per_100km": base[c]["fuel_l_per_100km"],
-                                       "within_2kmh_frac": base[c]["within_2kmh_frac"],
-                                       "gap_to_optimum_frac": base[c]["gap_to_optimum_frac"]}
-            if own_mode:
-                m = own_mode[c]
-                entry[SERVO_LABEL][c] = {"fuel_l_per_100km": m["fuel_l_per_100km"],
-                                         "within_2kmh_frac": m["within_2kmh_frac"],
-                                         "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
-            entry["optimum"][c] = {"fuel_l_per_100km": opt.fuel_l_per_100km,
-                                   "within_2kmh_frac": opt.within_2kmh_frac, "gap_to_optimum_frac": 0.0}
+    for env_id, by_label in groups.items():
+        entry: dict[str, Any] = {"seeds": {}, "agents": {}, "baselines": {}}
+        opt = {c: optimum_solution(env_id, c) for c in cycles}
+        servo_modes: set[str] = set()
+        for label, runs in by_label.items():
+            per_seed = {int(m["seed"]): evaluate(str(r / "best" / "model.zip"), env_id, list(cycles))
+                        for r, m in runs}
+            entry["seeds"][label] = sorted(per_seed)
+            mode = agent_env_kwargs(str(runs[0][0] / "best" / "model.zip")).get("action_mode", "ratio_rate")
+            if mode in ("engine_speed", "ool_residual"):
+                servo_modes.add(mode)
+            entry["agents"][label] = {}
+            for c in cycles:
+                fuels = [per_seed[s][c]["fuel_l_per_100km"] for s in per_seed]
+                within = [per_seed[s][c]["within_2kmh_frac"] for s in per_seed]
+                gaps = [per_seed[s][c]["fuel_g"] / opt[c].fuel_g - 1.0 for s in per_seed]
+                entry["agents"][label][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
+                                             "gap_to_optimum_frac": _stats(gaps), "per_seed_fuel": fuels}
+        for name in baselines_for(env_id):
+            res = evaluate(f"baseline:{name}", env_id, list(cycles))
+            entry["baselines"][name] = {c: {k: res[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",
+                                                                    "gap_to_optimum_frac")} for c in cycles}
+        for mode in sorted(servo_modes):  # the OOL through the agents' own servo: the like-for-like reference
+            env = gym.make(env_id, action_mode=mode)
+            row = {}
+            for c in cycles:
+                m = run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c)
+                row[c] = {"fuel_l_per_100km": m["fuel_l_per_100km"], "within_2kmh_frac": m["within_2kmh_frac"],
+                          "gap_to_optimum_frac": m["fuel_g"] / opt[c].fuel_g - 1.0}
+            entry["baselines"][SERVO_LABEL] = row
+        entry["baselines"]["optimum"] = {c: {"fuel_l_per_100km": opt[c].fuel_l_per_100km,
+                                             "within_2kmh_frac": opt[c].within_2kmh_frac,
+                                             "gap_to_optimum_frac": 0.0} for c in cycles}
         out["envs"][env_id] = entry
     return out
 
@@ -138,17 +144,21 @@ def _cell(v: Any, pct: bool = False, digits: int = 2) -> str:
 
 
 def seed_table_markdown(table: dict[str, Any]) -> str:
+    """One row per agent group (mean ± std of its seeds) and per baseline; each cycle's cell is
+    the fuel with the gap to the optimum in brackets; the last column the least share within 2 km/h."""
     cycles = table["cycles"]
-    head = ["env", "policy"] + [f"{c} {col}" for c in cycles for col in ("L/100 km", "gap to optimum", "within 2 km/h")]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = ["| env | policy | " + " | ".join(cycles) + " | min within 2 km/h |", "|" + "---|" * (len(cycles) + 3)]
     for env_id, entry in table["envs"].items():
-        n = len(entry["seeds"])
-        for key in [k for k in entry if k != "seeds"]:
-            label = f"agent (mean ± std, {n} seeds)" if key == "agent" else key
-            cells = []
+        rows = [(f"{label}, {len(entry['seeds'][label])} seeds", m, True) for label, m in entry["agents"].items()]
+        rows += [(name, m, False) for name, m in entry["baselines"].items()]
+        for label, m, is_agent in rows:
+            cells, within = [], []
             for c in cycles:
-                m = entry[key][c]
-                cells += [_cell(m["fuel_l_per_100km"]), _cell(m["gap_to_optimum_frac"], pct=True),
-                          _cell(m["within_2kmh_frac"], digits=3)]
-            lines.append("| " + " | ".join([env_id, label] + cells) + " |")
+                x = m[c]
+                if label == "optimum":
+                    cells.append(f"**{x['fuel_l_per_100km']:.2f}**")
+                else:
+                    cells.append(f"{_cell(x['fuel_l_per_100km'])} ({_cell(x['gap_to_optimum_frac'], pct=True)})")
+                within.append(x["within_2kmh_frac"][0] if is_agent else x["within_2kmh_frac"])
+            lines.append(f"| {env_id} | {label} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     return "\n".join(lines) + "\n"

@@ -226,3 +226,25 @@ def test_scoreboard_markdown_bolds_the_optimum_and_splits_the_lockup_env():
     assert "| cvpst | optimum | **7.26** | 0.980 |" in md and "| cvt-tc lock-up | optimum | **8.21** |" in md
 
 
+
+
+def test_seed_table_markdown_groups_agents_and_lists_every_baseline():
+    from cvtgym.agents.results import _agent_label, seed_table_markdown
+
+    assert _agent_label({"algo": "ppo", "env_kwargs": {"action_mode": "ool_residual"}}) == "PPO (residual on the OOL)"
+    assert _agent_label({"algo": "sac", "env_kwargs": {}}) == "SAC (from scratch, ratio_rate)"
+    agent = {"fuel_l_per_100km": (9.32, 0.02), "within_2kmh_frac": (0.995, 0.0), "gap_to_optimum_frac": (0.02, 0.002)}
+    base = {"fuel_l_per_100km": 9.40, "within_2kmh_frac": 0.99, "gap_to_optimum_frac": 0.029}
+    opt = {"fuel_l_per_100km": 9.13, "within_2kmh_frac": 1.0, "gap_to_optimum_frac": 0.0}
+    table = {"cycles": ["ECE"], "envs": {"cvtgym/CVT-TC-v1": {
+        "seeds": {"PPO (residual on the OOL)": [0, 1, 2]}, "agents": {"PPO (residual on the OOL)": {"ECE": agent}},
+        "baselines": {"ool-economy": {"ECE": base}, "optimum": {"ECE": opt}}}}}
+    md = seed_table_markdown(table)
+    assert "| cvtgym/CVT-TC-v1 | PPO (residual on the OOL), 3 seeds | 9.32 ± 0.02 (+2.0 ± 0.2 %) | 0.995 |" in md
+    assert "| cvtgym/CVT-TC-v1 | ool-economy | 9.40 (+2.9 %) | 0.990 |" in md
+    assert "| cvtgym/CVT-TC-v1 | optimum | **9.13** | 1.000 |" in md
+
+
+def test_seed_table_refuses_an_empty_cycle_list(capsys):
+    code, _, err = run(capsys, "seed-table", "runs/none", "--cycles", " ,")
+    assert code == 2 and "give at least one cycle name" in err
