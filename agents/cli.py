@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from cvtgym.envs.physics.driveline import MAX_DT_S, TRANSMISSIONS
+from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
-from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 

@@ -103,14 +103,19 @@ class SavedAgent:
     randomisation, reward weights) may differ. A mismatch is refused with the differing keys.
     """
 
-    def __init__(self, path: str | Path, env: gym.Env) -> None:
+    def __init__(self, path: str | Path, env: gym.Env, stats_path: str | Path | None = None,
+                 meta_path: str | Path | None = None) -> None:
+        """``stats_path`` / ``meta_path``: the normalisation statistics and meta file (default:
+        ``vecnormalize.pkl`` and ``meta.json`` beside the model; a training checkpoint names its
+        statistics by step and has its run's meta elsewhere)."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"model file {str(path)!r} does not exist")
         if not zipfile.is_zipfile(path):
             raise ValueError(f"model file {str(path)!r} is not an SB3 .zip archive (corrupt or wrong file)")
-        meta_path = path.parent / "meta.json"
+        meta_path = path.parent / "meta.json" if meta_path is None else Path(meta_path)
         self.meta: dict[str, Any] = {}
+        self.meta_file = meta_path
         if meta_path.is_file():
             try:
                 self.meta = json.loads(meta_path.read_text())
@@ -128,7 +133,7 @@ class SavedAgent:
             raise ValueError(f"model file {str(path)!r} could not be loaded ({type(exc).__name__}: {exc})") from None
         self.vecnorm: Any = None  # the training VecNormalize (statistics only, no venv)
         self.obs_rms = None
-        stats = path.parent / "vecnormalize.pkl"
+        stats = path.parent / "vecnormalize.pkl" if stats_path is None else Path(stats_path)
         if stats.is_file():
             import pickle
 
@@ -144,7 +149,7 @@ class SavedAgent:
                              f"{self.model.observation_space.shape}, env gives {env.observation_space.shape}")
 
     def _check_env_settings(self, path: Path, env: gym.Env) -> None:
-        kwargs = _env_kwargs_of(self.meta, path.parent / "meta.json")
+        kwargs = _env_kwargs_of(self.meta, Path(self.meta_file))
         if not kwargs:
             return
         from cvtgym.envs import ENV_IDS, id_settings

@@ -167,3 +167,20 @@ def test_a_test_cycle_never_selects_a_checkpoint(tmp_path):
     path.write_text(path.read_text().replace("validation_cycles: [ECE]", "validation_cycles: [FTP-75]"))
     with pytest.raises(ValueError, match="share UDDS with the env's test_cycles"):
         train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=path, progress_bar=False)
+
+
+def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
+    """Every checkpoint of a run is scored on the validation cycles against the optimum; time to
+    solution is the first tracked checkpoint below each gap; the plot is written."""
+    from cvtgym.agents.curves import learning_curve, plot_learning_curves, time_to_solution
+
+    train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
+    curve = learning_curve(tmp_path / "run", ["ECE"])
+    assert [p["steps"] for p in curve["points"]] == [256, 512]
+    assert all(p["gap"] > 0.0 and np.isfinite(p["wall_s"]) for p in curve["points"])
+    fake = {"points": [{"steps": 1, "wall_s": 1.0, "gap": 0.05, "tracked": True},
+                       {"steps": 2, "wall_s": 2.0, "gap": 0.015, "tracked": False},
+                       {"steps": 3, "wall_s": 3.0, "gap": 0.015, "tracked": True}]}
+    assert time_to_solution(fake) == {"2%": {"steps": 3, "wall_s": 3.0}, "1%": None}
+    plot_learning_curves([curve], tmp_path / "curves.png")
+    assert (tmp_path / "curves.png").stat().st_size > 5_000
