@@ -152,9 +152,20 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     table = seed_table(args.runs, cycles)
     md = seed_table_markdown(table)
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(Path(args.out), md)
-        atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps(_jsonable(table), indent=2))
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out, md)
+        atomic_write_text(out.with_suffix(".json"), json.dumps(_jsonable(table), indent=2))
+        from .results import plot_agent_operating_points
+
+        # the first run of each env and agent group, on the table's first cycle, beside the OOL and the optimum
+        firsts: dict[tuple[str, str], str] = {}
+        for r in args.runs:
+            meta = json.loads((Path(r) / "best" / "meta.json").read_text())
+            firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode"))), r)
+        for (env_id, mode), r in firsts.items():
+            name = f"{out.stem}_ops_{env_id.split('/')[-1]}_{mode}_{cycles[0]}.png"
+            plot_agent_operating_points(r, cycles[0], out.parent / name)
     print(md)
     return 0
 

@@ -40,14 +40,20 @@ def plot_acceleration(hist: History, title: str, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path, stride: int = 5) -> None:
-    """Engine operating points of a run (every ``stride``-th sample) over the BSFC map with the OOL."""
+def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path, stride: int = 5,
+                          label: str = "operating points", overlays: list[tuple[str, History]] | None = None) -> None:
+    """Engine operating points of a run (every ``stride``-th sample) over the BSFC map with the OOL;
+    ``overlays``: other runs' points on the same map, each with its label."""
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
     draw_bsfc_map(ax, pt)
-    w = hist.array("engine_speed_radps")[::stride] * RADPS_TO_RPM
-    tq = hist.array("engine_torque_nm")[::stride]
-    ax.scatter(w, tq, s=3, c="tab:red", alpha=0.35, label="operating points")
-    ax.set_ylim(bottom=min(0.0, float(np.min(tq))))
+    lowest = 0.0
+    colours = ("tab:red", "tab:blue", "tab:purple", "tab:orange")  # the map draws the OOL in green
+    for i, (name, h) in enumerate([(label, hist), *(overlays or [])]):
+        w = h.array("engine_speed_radps")[::stride] * RADPS_TO_RPM
+        tq = h.array("engine_torque_nm")[::stride]
+        ax.scatter(w, tq, s=3 if i == 0 else 4, c=colours[i % len(colours)], alpha=0.35, label=name)
+        lowest = min(lowest, float(np.min(tq)))
+    ax.set_ylim(bottom=lowest)
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()

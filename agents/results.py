@@ -87,6 +87,33 @@ def _agent_label(meta: dict[str, Any]) -> str:
     return f"{str(meta.get('algo', 'ppo')).upper()} ({how})"
 
 
+def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Path) -> None:
+    """One agent's engine operating points on ``cycle`` against ool-economy's and the optimum's,
+    on the BSFC map (the env's own episodes, one point per control step)."""
+    import gymnasium as gym
+
+    from cvtgym.envs.physics.simulate import History
+
+    from .evaluation import make_policy_env
+    from .plots import plot_operating_points
+
+    run = Path(run_dir)
+    meta = _run_meta(run)
+    env_id, model = meta["env_id"], str(run / "best" / "model.zip")
+
+    def points(env: Any, spec: str) -> History:
+        rec: list[tuple[float, float]] = []
+        run_episode(env, make_policy(spec, env, env_id, cycle), cycle, record=rec)
+        return History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
+
+    env = gym.make(env_id)
+    base = "baseline:ool-economy+lockup" if "ool-economy+lockup" in baselines_for(env_id) else "baseline:ool-economy"
+    label = f"{_agent_label(meta)} seed {meta['seed']}"
+    others = [(base.split(":")[1], points(env, base)), ("optimum", points(env, "baseline:optimum"))]
+    plot_operating_points(env.unwrapped.pt, points(make_policy_env(env_id, model), model),
+                          f"{env_id} / {cycle}", Path(path), stride=1, label=label, overlays=others)
+
+
 def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCLES) -> dict[str, Any]:
     """Per env id: each group of agents (one algorithm and action mode, several seeds: each seed,
     mean and std), every rule-based baseline of the env (``benchmark.baselines_for``; ool-economy
