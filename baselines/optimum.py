@@ -57,6 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cvtgym.envs.physics import load_cycle
+from cvtgym.envs.physics.road import effective_mass_kg
 from cvtgym.envs.physics.units import litres_per_100km
 from cvtgym.envs.task import TaskCore, draw_setup
 
@@ -123,14 +124,13 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     if lag_g_per_j is None:
         lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
     lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
-    levels = action_levels(n_actions, cfg.lockup == "agent")
-    n_act = levels.shape[0]
     agent_lock = cfg.lockup == "agent"
+    levels = action_levels(n_actions, agent_lock)
+    n_act = levels.shape[0]
     # lock states of a cell: open, locked, and (the agent commanding it) closing: a clutch that is
     # still slipping is not the open converter's state
     n_lock = (3 if agent_lock else 2) if lockable else 1
     n_cells = n_bins * n_lock * speed_cells
-    from cvtgym.envs.physics.road import effective_mass_kg
     m_eff = float(effective_mass_kg(pt.params.vehicle))
     n = n_cells * beam * n_act  # at most: every cell's nodes, each branched on every action
     core = TaskCore(pt, cfg, "cycle", n)
