@@ -21,10 +21,28 @@ from cvtgym.envs.task import SlotSetup, TaskCore
 CVTGYM_IDS = sorted(i for i in gym.registry if i.startswith("cvtgym/"))
 
 
-def test_registry_has_the_four_ids():
+def test_registry_has_the_five_ids():
     assert CVTGYM_IDS == sorted(cvtgym.ENV_IDS)
-    assert set(CVTGYM_IDS) == {"cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-Launch-v1",
-                               "cvtgym/CVPST-Launch-v1"}
+    assert set(CVTGYM_IDS) == {"cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1",
+                               "cvtgym/CVT-TC-Launch-v1", "cvtgym/CVPST-Launch-v1"}
+
+
+def test_the_lockup_id_has_the_clutch_as_a_second_action_on_every_face():
+    from cvtgym.envs.sb3_vec import make_sb3_vec_env
+
+    env = gym.make("cvtgym/CVT-TC-LockUp-v1")
+    assert env.action_space.shape == (2,) and env.unwrapped.cfg.lockup == "agent"
+    vec = gym.make_vec("cvtgym/CVT-TC-LockUp-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.single_action_space.shape == (2,)
+    venv = make_sb3_vec_env("cvtgym/CVT-TC-LockUp-v1", n_envs=2, seed=0)
+    assert venv.action_space.shape == (2,)
+    # closing the clutch at speed locks the converter: the same in the single env and the vector env
+    obs, _ = env.reset(seed=0, options={"cycle": "EUDC"})
+    for _ in range(60):
+        obs, *_ = env.step(np.array([0.0, 1.0], dtype=np.float32))
+    assert bool(env.unwrapped.core.state.locked[0])
+    vec.close()
+    venv.close()
 
 
 @pytest.mark.parametrize("env_id", CVTGYM_IDS)
