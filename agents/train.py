@@ -169,6 +169,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     total = int(cfg["total_timesteps"])
     env_over = dict(cfg.get("env") or {})
     venv = make_sb3_vec_env(env_id, int(cfg["n_envs"]), seed=seed, **env_over)
+    val_cycles = _validation_cycles(cfg, venv.get_attr("cfg")[0])
     norm = dict(cfg.get("normalize") or {})
     cls = _algo_class(algo)
     ckpt = latest_checkpoint(run_dir) if resume else None
@@ -191,14 +192,6 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     session = len(list((run_dir / "tb").glob("session_*"))) if (run_dir / "tb").is_dir() else 0
     logger = configure(str(run_dir / "tb" / f"session_{session}"), ["csv", "tensorboard"])
     model.set_logger(logger)
-    env_cfg = venv.get_attr("cfg")[0]
-    val_cycles = list(cfg.get("validation_cycles") or env_cfg.validation_cycles)
-    from cvtgym.envs.physics.cycles import cycle_content
-
-    seen = set().union(*map(cycle_content, val_cycles)) & set().union(*map(cycle_content, env_cfg.test_cycles))
-    if seen:
-        raise ValueError(f"validation_cycles {val_cycles} share {', '.join(sorted(seen))} with the env's test_cycles "
-                         f"{list(env_cfg.test_cycles)}: a test cycle must never select a checkpoint")
     every_ckpt = int(cfg.get("checkpoint_every", 100000))
     every_eval = int(cfg.get("eval_every", every_ckpt))
 
@@ -253,6 +246,19 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         logger.close()
     return {"run_dir": str(run_dir), "num_timesteps": int(model.num_timesteps), "final_metrics": final_metrics,
             "resumed_from": ckpt[2] if ckpt else None}
+
+
+def _validation_cycles(cfg: dict[str, Any], env_cfg: Any) -> list[str]:
+    """The agent config's ``validation_cycles`` (default: the env config's), refused where they
+    share a cycle with the env's test cycles (a test cycle must never select a checkpoint)."""
+    from cvtgym.envs.physics.cycles import cycle_content
+
+    val = list(cfg.get("validation_cycles") or env_cfg.validation_cycles)
+    seen = set().union(*map(cycle_content, val)) & set().union(*map(cycle_content, env_cfg.test_cycles))
+    if seen:
+        raise ValueError(f"validation_cycles {val} share {', '.join(sorted(seen))} with the env's test_cycles "
+                         f"{list(env_cfg.test_cycles)}: a test cycle must never select a checkpoint")
+    return val
 
 
 def validate(model: Any, venv_n: Any, env_id: str, cycles: list[str], env_over: dict[str, Any]) -> dict[str, Any]:
