@@ -20,7 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .evaluation import SavedAgent, optimum_solution, run_episode
+from .evaluation import SavedAgent, optimum_solution, run_episode, unwrap_cvt_env
 
 TARGETS = (0.02, 0.01)  # the gaps time to solution is measured to
 
@@ -54,7 +54,7 @@ def learning_curve(run_dir: str | Path, cycles: list[str] | None = None) -> dict
     meta = json.loads(meta_file.read_text())
     env_id = str(meta["env_id"])
     env = gym.make(env_id, **{k: v for k, v in (meta.get("env_kwargs") or {}).items() if k != "randomize"})
-    cycles = list(cycles or env.unwrapped.cfg.validation_cycles)
+    cycles = list(cycles or unwrap_cvt_env(env).cfg.validation_cycles)
     opt = {c: optimum_solution(env_id, c).fuel_g for c in cycles}
     steps_log, wall_log = _wall_times(run)
     points = []

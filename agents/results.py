@@ -94,7 +94,7 @@ def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Pat
 
     from cvtgym.envs.physics.simulate import History
 
-    from .evaluation import make_policy_env
+    from .evaluation import make_policy_env, unwrap_cvt_env
     from .plots import plot_operating_points
 
     run = Path(run_dir)
@@ -110,7 +110,7 @@ def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Pat
     base = "baseline:ool-economy+lockup" if "ool-economy+lockup" in baselines_for(env_id) else "baseline:ool-economy"
     label = f"{_agent_label(meta)} seed {meta['seed']}"
     others = [(base.split(":")[1], points(env, base)), ("optimum", points(env, "baseline:optimum"))]
-    plot_operating_points(env.unwrapped.pt, points(make_policy_env(env_id, model), model),
+    plot_operating_points(unwrap_cvt_env(env).pt, points(make_policy_env(env_id, model), model),
                           f"{env_id} / {cycle}", Path(path), stride=1, label=label, overlays=others)
 
 
