@@ -191,23 +191,21 @@ def _markdown(result: dict[str, Any]) -> str:
              "|---|---|" + "---|" * (len(cycles) + 1)]
     keys: list[tuple[str, str, str]] = []
     for r in rows:
-        k = (r["driveline"], r.get("env_id", ""), r["policy"])
+        k = (r["driveline"], r["env_id"], r["policy"])
         if k not in keys:
             keys.append(k)
     for drv, env_id, pol in keys:
         cells, within = [], []
         for c in cycles:
-            match = [r for r in rows if (r["driveline"], r.get("env_id", ""), r["policy"]) == (drv, env_id, pol)
-                     and r["cycle"] == c]
+            match = [r for r in rows if (r["driveline"], r["env_id"], r["policy"], r["cycle"]) == (drv, env_id, pol, c)]
             if not match:
                 cells.append("")
                 continue
             r = match[0]
-            gap = r["gap_to_optimum_frac"]
             if pol == "optimum":
                 cells.append(f"**{r['fuel_l_per_100km']:.2f}**")
             else:
-                cells.append(f"{r['fuel_l_per_100km']:.2f}" + ("" if gap is None else f" ({100 * gap:+.1f} %)"))
+                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * r['gap_to_optimum_frac']:+.1f} %)")
             within.append(r["within_2kmh_frac"])
         lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     lines += _headroom(rows, cycles)
@@ -219,7 +217,7 @@ def _headroom(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
     """What lock-up as a control leaves to learn: the scheduled baseline's gap to the optimum of
     the lock-up env, and that optimum against the open converter's."""
     def fuel(policy: str, env_id: str, c: str) -> float | None:
-        m = [r["fuel_g"] for r in rows if r["policy"] == policy and r.get("env_id") == env_id and r["cycle"] == c]
+        m = [r["fuel_g"] for r in rows if (r["policy"], r["env_id"], r["cycle"]) == (policy, env_id, c)]
         return m[0] if m else None
 
     cells = []

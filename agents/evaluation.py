@@ -50,6 +50,12 @@ _OPTIMUM_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "lockup", "prote
                  "tracking_band_kmh", "max_tracking_error_kmh")
 
 
+@lru_cache(maxsize=16)
+def _default_config(env_id: str) -> Any:
+    """The registered id's env config (one env built per id and process)."""
+    return unwrap_cvt_env(gym.make(env_id)).cfg
+
+
 @lru_cache(maxsize=64)
 def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...]) -> OptimumResult:
     return solve_optimum(env_id, cycle, **dict(settings))
@@ -58,9 +64,8 @@ def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ..
 def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None) -> OptimumResult:
     """The optimum of ``cycle`` on the env ``env`` (default: the registered ``env_id``), solved
     once per process for each (id, cycle, physics settings): :func:`baselines.optimum.solve_optimum`."""
-    check_env_id(env_id)
-    cfg = unwrap_cvt_env(env if env is not None else gym.make(env_id)).cfg
-    default = unwrap_cvt_env(gym.make(env_id)).cfg
+    default = _default_config(check_env_id(env_id))
+    cfg = default if env is None else unwrap_cvt_env(env).cfg
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
     return _optimum_cached(env_id, load_cycle(cycle).name, settings)
 

@@ -12,7 +12,7 @@ Method: forward dynamic programming with state aggregation. A *node* is one forw
 (the whole record: speeds, converter, driver integrator, ledger, metrics). Stage ``k`` holds at
 most ``beam`` nodes per *cell*: the overall transmission ratio on ``n_bins`` uniform bins over
 the unit's span, times the lock-up clutch's state where it can lock (open / locked, and closing
-while the agent commands it), times optionally ``speed_cells`` bins of the speed error. Every
+while the agent commands it). Every
 node is branched on ``n_actions`` constant actions for one control period (all branches of a
 stage in one batched call of the compiled period), each child falls in the cell of its new
 state, and each cell keeps the child of least selection cost:
@@ -96,8 +96,7 @@ def action_levels(n_actions: int, lock: bool) -> Array:
 
 
 def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
-                  band_penalty_g: float = 5.0, lag_g_per_j: float | None = None, speed_cells: int = 1,
-                  speed_cell_kmh: float = 0.5, **env_kwargs: Any) -> OptimumResult:
+                  band_penalty_g: float = 5.0, lag_g_per_j: float | None = None, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
     ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
     (the cheapest ``beam`` children)."""
@@ -110,9 +109,6 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     if lag_g_per_j is not None and not (np.isfinite(lag_g_per_j) and lag_g_per_j >= 0.0):
         raise ValueError(f"lag_g_per_j = {lag_g_per_j}: need a finite value >= 0 (g per J), or None for the "
                          "engine's least BSFC")
-    if speed_cells < 1 or not (np.isfinite(speed_cell_kmh) and speed_cell_kmh > 0.0):
-        raise ValueError(f"speed_cells = {speed_cells}, speed_cell_kmh = {speed_cell_kmh}: need >= 1 cells "
-                         "of a positive width")
     if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
         raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
     t0 = time.perf_counter()
@@ -130,7 +126,7 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     # lock states of a cell: open, locked, and (the agent commanding it) closing: a clutch that is
     # still slipping is not the open converter's state
     n_lock = (3 if agent_lock else 2) if lockable else 1
-    n_cells = n_bins * n_lock * speed_cells
+    n_cells = n_bins * n_lock
     m_eff = float(effective_mass_kg(pt.params.vehicle))
     n = n_cells * beam * n_act  # at most: every cell's nodes, each branched on every action
     core = TaskCore(pt, cfg, "cycle", n)
@@ -140,23 +136,23 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     steps = int(np.ceil((int(core.slots["ref_len"][0]) - 1) / cfg.control_period_s))
     kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
     kept_ratio: list[Array] = []
+
+    def plain_cost(slots: NDArray[np.void]) -> Array:
+        """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
+        return np.asarray(slots["fuel_g"] + band_penalty_g * (slots["samples"] - slots["within_band_samples"]))
+
     m = 1  # nodes of the stage: one, the reset state
     for k in range(steps):
         active = m * n_act  # slot s = node * n_act + action
         _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
         sl, st = core.slots[:active], core.state.data[:active]
-        cost = sl["fuel_g"] + band_penalty_g * (sl["samples"] - sl["within_band_samples"])
+        cost = plain_cost(sl)
         cost[res["terminated"]] = np.inf
         r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
         cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-        if lag_g_per_j > 0.0 or speed_cells > 1:
+        if lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
             v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
-            dv = st["v_mps"] - v_ref
-            if speed_cells > 1:
-                band = np.clip(np.floor(dv * 3.6 / speed_cell_kmh + speed_cells / 2), 0, speed_cells - 1)
-                cell += n_bins * n_lock * band.astype(np.int64)
-            if lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
-                cost = cost + lag_g_per_j * 0.5 * m_eff * (v_ref**2 - st["v_mps"] ** 2)
+            cost = cost + lag_g_per_j * 0.5 * m_eff * (v_ref**2 - st["v_mps"] ** 2)
         if lockable:
             lock_state = st["locked"].astype(np.int64)
             if agent_lock:
@@ -179,9 +175,7 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         core.gather(np.repeat(kept, n_act), ref=False)  # every node branches again
     # the cheapest finished node, traced back through its parents
     last = kept_slots[-1]
-    sl = core.slots
-    cost_end = sl["fuel_g"][last] + band_penalty_g * (sl["samples"][last] - sl["within_band_samples"][last])
-    j = int(np.argmin(cost_end))
+    j = int(np.argmin(plain_cost(core.slots[last])))
     win = int(last[j])
     seq_idx = np.empty(steps, dtype=np.int64)
     ratios = np.empty(steps)

@@ -139,13 +139,10 @@ class RuleBasedPolicy:
         return (action[0] if single else action), state
 
     def _lock_schedule(self, s: DrivelineState) -> NDArray[np.bool_]:
-        """The converter's lock-up schedule (module doc) on the observed state."""
-        tc = self.pt.params.torque_converter
+        """The converter's lock-up schedule (module doc; the physics' own kernel) on the observed state."""
+        assert self.pt.tc is not None
         w_in = self.pt.overall_ratio(s) * s.v_mps / self.pt.params.vehicle.wheel_radius_m
-        sr = w_in / np.maximum(s.engine_speed_radps, 1e-6)
-        engage = (sr >= tc.lockup_speed_ratio) & (s.v_mps >= tc.lockup_min_speed_mps)
-        hold = s.locked & (s.v_mps >= tc.lockup_release_speed_frac * tc.lockup_min_speed_mps)
-        return np.asarray(engage | hold)
+        return self.pt.tc.lockup_schedule(s.v_mps, s.locked, w_in / np.maximum(s.engine_speed_radps, 1e-6))
 
 
 def make_baseline(name: str, env: Any) -> RuleBasedPolicy:

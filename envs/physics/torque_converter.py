@@ -46,7 +46,7 @@ from .tables import as_record, numpy_face, table_from
 from .units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
-_F = np.float64
+_F, _B = np.float64, np.bool_
 
 LOCKUP_MODES = ("never", "schedule", "agent")
 LOCK_NEVER, LOCK_SCHEDULE, LOCK_AGENT = range(len(LOCKUP_MODES))
@@ -147,14 +147,21 @@ def lockup_allowed(c: TcTab, w_turbine: float) -> bool:
 
 
 @njit(**JIT)
+def lockup_schedule(c: TcTab, v: float, locked: bool, sr: float) -> bool:
+    """The ``schedule`` mode's rule (module doc): close at speed ratio ``lockup_speed_ratio`` above
+    ``lockup_min_speed_mps``; a closed clutch holds down to ``lockup_release_speed_frac`` of it."""
+    engage = sr >= c.lockup_speed_ratio and v >= c.lockup_min_speed_mps
+    return engage or (locked and v >= c.lockup_release_speed_frac * c.lockup_min_speed_mps)
+
+
+@njit(**JIT)
 def lockup_command(c: TcTab, v: float, locked: bool, sr: float, agent_cmd: bool, w_turbine: float) -> bool:
     """Whether the lock-up clutch is commanded closed (module doc)."""
     if c.lockup == LOCK_NEVER or not lockup_allowed(c, w_turbine):
         return False
     if c.lockup == LOCK_AGENT:
         return agent_cmd
-    engage = sr >= c.lockup_speed_ratio and v >= c.lockup_min_speed_mps
-    return engage or (locked and v >= c.lockup_release_speed_frac * c.lockup_min_speed_mps)
+    return lockup_schedule(c, v, locked, sr)
 
 
 @njit(**JIT)
@@ -166,6 +173,7 @@ def lockup_capacity(c: TcTab, commanded: bool) -> float:
 _capacity = numpy_face(tc_capacity, (_F,))
 _torque_ratio = numpy_face(tc_torque_ratio, (_F,))
 _torques = numpy_face(tc_torques, (_F, _F), (_F, _F, _F))
+_schedule = numpy_face(lockup_schedule, (_F, _B, _F), (_B,))
 
 
 # ---------------------------------------------------------------------- numpy face
@@ -243,6 +251,11 @@ class TorqueConverterModel:
             (T_impeller N*m, T_turbine N*m, SR), each shape (n,).
         """
         return _torques(self.tab, w_impeller_radps, w_turbine_radps)  # type: ignore[no-any-return]
+
+    def lockup_schedule(self, v_mps: Array, locked: NDArray[np.bool_], speed_ratio: Array) -> NDArray[np.bool_]:
+        """The lock-up schedule's command (``lockup="schedule"``; the kernel the physics runs) for
+        vehicle speed, lock state and converter speed ratio."""
+        return np.asarray(_schedule(self.tab, v_mps, locked, speed_ratio), dtype=bool)
 
     def speed_ratio_for_turbine_load(self, load_nm_s2: Array) -> Array:
         """Drive-side SR at which ``T_turbine / w_turbine^2`` equals ``load`` (inverse lookup).
