@@ -11,16 +11,76 @@ import json
 import math
 import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cvtgym.envs.physics.driveline import MAX_DT_S, TRANSMISSIONS
+from cvtgym.envs.physics.driveline import MAX_DT_S, MIN_DT_S, TRANSMISSIONS
 from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
 
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
+
+
+class OutputError(ValueError):
+    """An output place that cannot be written (checked before the work starts)."""
+
+
+def writable_dir(path: str | Path, flag: str) -> Path:
+    """``path`` as a directory the work can write into (created with its parents), checked by
+    writing a probe file before any work starts; one line naming the flag and the reason."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{flag} {str(p)!r}: is a file, not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=p, prefix=".cvtgym-probe.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{flag} {str(p)!r}: cannot write there ({exc.strerror or exc})") from None
+    return p
+
+
+def writable_file(path: str | Path, flag: str) -> Path:
+    """``path`` as a file the work can write (its directory checked by :func:`writable_dir`)."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"{flag} {str(p)!r}: is a directory, not a file")
+    writable_dir(p.parent if str(p.parent) else ".", flag)
+    return p
+
+
+def parse_env_kwargs(text: str | None) -> dict[str, Any] | None:
+    """``--env-kwargs`` JSON -> a mapping of env settings (validated by the env itself)."""
+    if text is None:
+        return None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--env-kwargs {text!r}: not JSON ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--env-kwargs {text!r}: expected a JSON object of env settings, e.g. "
+                         "'{\"action_mode\": \"ratio_rate\"}'")
+    return data
+
+
+def _warn_trace_lost(cycle: str, m: dict[str, Any]) -> None:
+    if m.get("trace_lost"):
+        print(f"cvtgym: warning: {cycle}: the car lost the trace (more than 25 km/h off it; within 2 km/h "
+              f"{100 * float(m.get('within_2kmh_frac', 0.0)):.0f} % of the time): its fuel is not comparable",
+              file=sys.stderr)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("cvtgym")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _jsonable(x: Any) -> Any:
@@ -52,6 +112,8 @@ def cmd_accel(args: argparse.Namespace) -> int:
     from cvtgym.envs.physics import Powertrain
     from cvtgym.envs.physics.simulate import acceleration_test
 
+    if args.trace:
+        writable_file(args.trace, "--trace")
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     res = acceleration_test(pt, dt=args.dt)
     if args.trace:
@@ -71,6 +133,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     controller = args.controller or default_controller(args.transmission)
     check_controller(controller, args.transmission)
+    for flag, value in (("--trace", args.trace), ("--plot", args.plot)):
+        if value:
+            writable_file(value, flag)
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     cycle = load_cycle(args.cycle)
     res = simulate_cycle(pt, cycle, controller, dt=args.dt)
@@ -83,6 +148,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .plots import plot_cycle
 
         plot_cycle(res.history, f"{args.transmission} on {cycle.name} ({controller})", Path(args.plot))
+    _warn_trace_lost(cycle.name, metrics)
     _emit(metrics, args.json)
     return 0
 
@@ -90,6 +156,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_thesis(args: argparse.Namespace) -> int:
     from .thesis import run_thesis
 
+    writable_dir(args.out, "--out")
     res = run_thesis(args.out, workers=args.workers)
     print(f"report written to {Path(args.out) / 'report.md'} in {res['wall_time_s']:.1f} s")
     return 0
@@ -101,7 +168,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
     if not cycles:
         raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
-    res = evaluate(args.policy, args.env, cycles, with_optimum=not args.no_optimum)
+    res = evaluate(args.policy, args.env, cycles, with_optimum=not args.no_optimum,
+                   env_kwargs=parse_env_kwargs(args.env_kwargs))
+    for cycle, m in res.items():
+        _warn_trace_lost(cycle, m)
     if args.json:
         print(json.dumps(_jsonable(res), indent=2))
     else:
@@ -114,6 +184,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from .benchmark import run_benchmark
 
+    writable_dir(args.out, "--out")
     res = run_benchmark(args.out, quick=args.quick, workers=args.workers)
     print((Path(args.out) / "scoreboard.md").read_text())
     print(f"scoreboard written to {Path(args.out) / 'scoreboard.md'} in {res['wall_time_s']:.1f} s")
@@ -125,19 +196,28 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.resume is None and (args.algo is None or args.env is None or args.out is None):
         raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
+    if args.resume is not None and args.force:
+        raise ValueError("--force replaces a run and --resume continues it: give one")
+    if args.resume is None:
+        writable_dir(args.out, "--out")
+    elif Path(args.resume).is_dir():
+        writable_dir(args.resume, "--resume")
     res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed,
                 total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
                 progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
-                torch_threads=args.torch_threads)
+                torch_threads=args.torch_threads, force=args.force)
     print(json.dumps(_jsonable(res), indent=2))
     return 0
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
     from .benchmark import PRETRAINED_DIR
-    from .results import ship_agent
+    from .results import check_ship_name, ship_agent
 
-    meta = ship_agent(args.run, args.name, args.dest or PRETRAINED_DIR)
+    dest = Path(args.dest or PRETRAINED_DIR)
+    check_ship_name(args.name)
+    writable_dir(dest, "--dest")
+    meta = ship_agent(args.run, args.name, dest, force=args.force)
     print(json.dumps(_jsonable(meta["scored"]), indent=2))
     return 0
 
@@ -149,11 +229,12 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
     if not cycles:
         raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
+    if args.out:
+        writable_file(args.out, "--out")
     table = seed_table(args.runs, cycles)
     md = seed_table_markdown(table)
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out, md)
         atomic_write_text(out.with_suffix(".json"), json.dumps(_jsonable(table), indent=2))
         from .results import plot_agent_operating_points
@@ -170,13 +251,49 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     return 0
 
 
+LISTABLE = ("cycles", "baselines", "envs", "vehicles")
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    if args.what == "cycles":
+        from cvtgym.envs.physics import load_cycle
+        from cvtgym.envs.physics.cycles import cycle_names
+
+        for name in cycle_names():
+            c = load_cycle(name)
+            print(f"{name:<22} {c.duration_s:6.0f} s  {c.distance_m / 1000:6.2f} km  "
+                  f"max {float(c.speed_mps.max()) * 3.6:5.1f} km/h")
+        print("synthetic              random stops, ramps and cruises (training; seeded by the env)")
+    elif args.what == "baselines":
+        from .evaluation import BASELINES
+
+        for name in BASELINES:
+            print(f"baseline:{name}")
+    elif args.what == "envs":
+        from cvtgym.envs import ENV_IDS
+
+        for env_id, kw in ENV_IDS.items():
+            print(f"{env_id:<26} {', '.join(f'{k}={v}' for k, v in kw.items())}")
+    else:
+        from cvtgym.envs.paths import configs_dir
+
+        for f in sorted((configs_dir() / "vehicles").glob("*.yaml")):
+            print(f.stem)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cvtgym",
         description="CVT ratio-control simulator, Gymnasium environments and benchmark.",
         epilog=EPILOG,
     )
+    parser.add_argument("--version", action="version", version=f"cvtgym {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("list", help="list the cycles, baselines, env ids or vehicles", epilog=EPILOG)
+    p.add_argument("what", choices=LISTABLE, help="what to list")
+    p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("accel", help="wide-open-throttle acceleration test from rest",
                        description="Wide-open throttle from rest (thesis test). CVTs follow the "
@@ -220,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
     p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
     p.add_argument("--no-optimum", action="store_true", help="skip the optimum (no gap_to_optimum_frac)")
+    p.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help="env settings on top of the id's, e.g. '{\"action_mode\": \"ool_residual\"}'; required for a "
+                   "model without meta.json ('{}' for the id's defaults)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
 
@@ -245,6 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--total-timesteps", type=int, default=None, help="override the config's total_timesteps")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory")
     p.add_argument("--resume", default=None, metavar="DIR", help="resume the run in DIR")
+    p.add_argument("--force", action="store_true", help="replace the run already in --out (deleted first)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--torch-threads", type=int, default=None, metavar="N",
                    help="torch threads (default: min(2, cores); use 1 per run when running two runs at once)")
@@ -255,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", metavar="RUN_DIR", help="training run directory (its best/ bundle is shipped)")
     p.add_argument("--name", required=True, help="folder name under agents/pretrained")
     p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
+    p.add_argument("--force", action="store_true", help="replace an agent of the same name")
     p.set_defaults(func=cmd_ship)
 
     p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
@@ -272,14 +394,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     dt = getattr(args, "dt", None)
-    if dt is not None and not (0.0 < dt <= MAX_DT_S):
-        parser.error(f"--dt = {dt}: must be in (0, {MAX_DT_S}] s")
+    if dt is not None and not (MIN_DT_S <= dt <= MAX_DT_S):
+        parser.error(f"--dt = {dt}: must be in [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by "
+                     "under 0.1 % and only run longer)")
     try:
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (ValueError, FileNotFoundError) as exc:
+    except KeyboardInterrupt as exc:
+        detail = f": {exc}" if str(exc) else ""
+        print(f"cvtgym: interrupted{detail}", file=sys.stderr)
+        return 130
+    except OSError as exc:  # unwritable, missing, full disk, permission: one line
+        if exc.filename is not None and exc.strerror:
+            msg = f"{exc.filename}: {exc.strerror}"
+        else:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"cvtgym: error: {msg}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"cvtgym: error: {msg}", file=sys.stderr)
         return 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import zipfile
 from functools import lru_cache
 from pathlib import Path
@@ -56,34 +57,110 @@ def _default_config(env_id: str) -> Any:
     return unwrap_cvt_env(gym.make(env_id)).cfg
 
 
+# the solver's settings (solve_optimum's defaults; part of the disk cache's key)
+OPTIMUM_GRID = {"n_bins": 120, "n_actions": 17, "beam": 1, "band_penalty_g": 5.0, "lag_g_per_j": None}
+
+
+def _optimum_key(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...]) -> str:
+    """The disk cache's key: the physics' fingerprint, the id, every env setting that differs from
+    its defaults, the vehicle file's content, the cycle's samples and the solver's grid."""
+    import hashlib
+
+    from cvtgym.envs.config import read_yaml_config
+    from cvtgym.envs.paths import physics_fingerprint
+
+    vehicle = dict(settings).get("vehicle", _default_config(env_id).vehicle)
+    h = hashlib.sha256()
+    for part in (physics_fingerprint(), env_id, repr(settings), repr(sorted(OPTIMUM_GRID.items())),
+                 json.dumps(read_yaml_config(vehicle, "vehicle", "vehicles")[0], sort_keys=True, default=str)):
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(np.ascontiguousarray(cycle.time_s).tobytes())
+    h.update(np.ascontiguousarray(cycle.speed_mps).tobytes())
+    return h.hexdigest()[:24]
+
+
+def _load_cached(file: Path) -> OptimumResult | None:
+    try:
+        with np.load(file, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            return OptimumResult(actions=z["actions"].copy(), ratio=z["ratio"].copy(), **meta)
+    except FileNotFoundError:
+        return None
+    except Exception:  # a corrupt or foreign cache file: solve again and overwrite it
+        return None
+
+
+def _store_cached(file: Path, res: OptimumResult) -> None:
+    from .io import atomic_target
+
+    meta = {k: v for k, v in dataclasses.asdict(res).items() if k not in ("actions", "ratio")}
+    try:
+        with atomic_target(file) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, actions=res.actions, ratio=res.ratio, meta=np.array(json.dumps(meta, default=str)))
+    except OSError:
+        pass  # a cache that cannot be written costs time, never a result
+
+
 @lru_cache(maxsize=64)
 def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...]) -> OptimumResult:
-    return solve_optimum(env_id, cycle, **dict(settings))
+    """Solved once per process, and kept on disk under :func:`cvtgym.envs.paths.cache_dir`
+    ``/optimum`` keyed by :func:`_optimum_key` (``CVTGYM_NO_CACHE=1`` turns the disk off)."""
+    from cvtgym.envs.paths import cache_dir
+
+    use_disk = os.environ.get("CVTGYM_NO_CACHE", "") in ("", "0")
+    file = cache_dir() / "optimum" / f"{_optimum_key(env_id, load_cycle(cycle), settings)}.npz"
+    if use_disk:
+        hit = _load_cached(file)
+        if hit is not None:
+            return hit
+    res = solve_optimum(env_id, cycle, **OPTIMUM_GRID, **dict(settings))
+    if use_disk:
+        _store_cached(file, res)
+    return res
 
 
 def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None) -> OptimumResult:
-    """The optimum of ``cycle`` on the env ``env`` (default: the registered ``env_id``), solved
-    once per process for each (id, cycle, physics settings): :func:`baselines.optimum.solve_optimum`."""
+    """The optimum of ``cycle`` (a name or a CSV path) on the env ``env`` (default: the registered
+    ``env_id``), solved once for each (id, cycle, physics settings) and cached in memory and on
+    disk: :func:`baselines.optimum.solve_optimum`."""
     default = _default_config(check_env_id(env_id))
     cfg = default if env is None else unwrap_cvt_env(env).cfg
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
-    return _optimum_cached(env_id, load_cycle(cycle).name, settings)
+    cyc = load_cycle(cycle)
+    name = cyc.name if Path(cycle).suffix.lower() != ".csv" else str(Path(cycle).resolve())
+    return _optimum_cached(env_id, name, settings)
 
 
-def agent_env_kwargs(spec: str) -> dict[str, Any]:
+def read_meta(meta: Path) -> dict[str, Any] | None:
+    """A saved agent's parsed ``meta.json`` (``None`` when there is none)."""
+    if not meta.is_file():
+        return None
+    try:
+        data = json.loads(meta.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{meta}: corrupt JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{meta}: expected a JSON object, found {type(data).__name__}")
+    return data
+
+
+def agent_env_kwargs(spec: str, declared: dict[str, Any] | None = None) -> dict[str, Any]:
     """Env settings a saved agent was trained with (``env_kwargs`` in the ``meta.json`` beside
     the model; domain randomisation excluded), so it is scored in the env it learnt; ``{}`` for
-    baselines and for models without a meta file."""
+    baselines. A model without a meta file must have its settings ``declared`` (the CLI's
+    ``--env-kwargs``; ``{}`` for the id's defaults), or it is refused: scoring it in the default
+    env when it learnt another action mode gives a wrong number silently."""
     if spec.startswith("baseline:"):
-        return {}
-    meta = Path(spec).parent / "meta.json"
-    if not meta.is_file():
-        return {}
-    try:
-        data = json.loads(meta.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{meta}: corrupt JSON ({exc.msg} at line {exc.lineno})") from None
-    return _env_kwargs_of(data, meta)
+        return dict(declared or {})
+    check_model_file(Path(spec))
+    meta = read_meta(Path(spec).parent / "meta.json")
+    if meta is None:
+        if declared is None:
+            raise ValueError(f"model {spec!r} has no meta.json beside it, so the env it was trained in is unknown; "
+                             "state its settings with --env-kwargs JSON ('{}' for the id's defaults)")
+        return dict(declared)
+    return {**_env_kwargs_of(meta, Path(spec).parent / "meta.json"), **(declared or {})}
 
 
 def _env_kwargs_of(meta: dict[str, Any], where: Path) -> dict[str, Any]:
@@ -94,18 +171,31 @@ def _env_kwargs_of(meta: dict[str, Any], where: Path) -> dict[str, Any]:
     return {k: v for k, v in kwargs.items() if k != "randomize"}
 
 
-def make_policy_env(env_id: str, spec: str) -> gym.Env:
+def make_policy_env(env_id: str, spec: str, declared: dict[str, Any] | None = None) -> gym.Env:
     """The env ``spec`` is scored in: the registered defaults plus a saved agent's settings."""
-    return gym.make(check_env_id(env_id), **agent_env_kwargs(spec))
+    return gym.make(check_env_id(env_id), **agent_env_kwargs(spec, declared))
+
+
+def check_model_file(path: Path) -> None:
+    if not path.is_file():
+        raise ValueError(f"model file {str(path)!r} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"model file {str(path)!r} is not an SB3 .zip archive (corrupt or wrong file)")
+
+
+def _space_text(space: Any) -> str:
+    return f"{type(space).__name__}{getattr(space, 'shape', '')}"
 
 
 class SavedAgent:
     """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it.
 
-    When ``meta.json`` records the agent's ``env_kwargs``, the env must agree on every setting
-    that changes what an observation or an action means (``ACTING_KEYS``: vehicle, periods,
-    preview, action mode, lock-up, control, protection); training-only settings (cycles,
-    randomisation, reward weights) may differ. A mismatch is refused with the differing keys.
+    The model is refused (one line naming both sides) when its ``meta.json`` names another env
+    id, when its action or observation space differs from the env's, or when the env differs on
+    a setting that changes what an observation or an action means (``ACTING_KEYS``: vehicle,
+    periods, preview, action mode, lock-up, control, protection); training-only settings (cycles,
+    randomisation, reward weights) may differ. Without ``meta.json`` the caller vouches for the
+    env (:func:`agent_env_kwargs` asks the user to declare its settings).
     """
 
     def __init__(self, path: str | Path, env: gym.Env, stats_path: str | Path | None = None,
@@ -114,18 +204,11 @@ class SavedAgent:
         ``vecnormalize.pkl`` and ``meta.json`` beside the model; a training checkpoint names its
         statistics by step and has its run's meta elsewhere)."""
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"model file {str(path)!r} does not exist")
-        if not zipfile.is_zipfile(path):
-            raise ValueError(f"model file {str(path)!r} is not an SB3 .zip archive (corrupt or wrong file)")
+        check_model_file(path)
         meta_path = path.parent / "meta.json" if meta_path is None else Path(meta_path)
-        self.meta: dict[str, Any] = {}
         self.meta_file = meta_path
-        if meta_path.is_file():
-            try:
-                self.meta = json.loads(meta_path.read_text())
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{meta_path}: corrupt JSON ({exc.msg} at line {exc.lineno})") from None
+        meta = read_meta(meta_path)
+        self.meta: dict[str, Any] = meta or {}
         algo = str(self.meta.get("algo", "ppo")).lower()
         from stable_baselines3 import PPO, SAC, TD3
 
@@ -148,19 +231,28 @@ class SavedAgent:
                 self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
             except Exception as exc:
                 raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
-        self._check_env_settings(path, env)
-        if self.model.observation_space.shape != env.observation_space.shape:
-            raise ValueError(f"model {str(path)!r} expects observations of shape "
-                             f"{self.model.observation_space.shape}, env gives {env.observation_space.shape}")
+        if meta is not None:
+            self._check_env_settings(path, env)
+        for what, mine, theirs in (("actions", self.model.action_space, env.action_space),
+                                   ("observations", self.model.observation_space, env.observation_space)):
+            if type(mine) is not type(theirs) or getattr(mine, "shape", None) != getattr(theirs, "shape", None):
+                raise ValueError(f"model {str(path)!r} has {what} {_space_text(mine)}; the env's are "
+                                 f"{_space_text(theirs)}")
+        box = self.model.action_space
+        if isinstance(box, gym.spaces.Box) and not (np.array_equal(box.low, env.action_space.low)
+                                                    and np.array_equal(box.high, env.action_space.high)):
+            raise ValueError(f"model {str(path)!r} acts in [{box.low.tolist()}, {box.high.tolist()}]; the env's "
+                             f"action bounds differ")
 
     def _check_env_settings(self, path: Path, env: gym.Env) -> None:
-        kwargs = _env_kwargs_of(self.meta, Path(self.meta_file))
-        if not kwargs:
-            return
         from cvtgym.envs import ENV_IDS, id_settings
         from cvtgym.envs.env_config import env_config_from_mapping
 
         env_id = str(self.meta.get("env_id", ""))
+        asked = env.spec.id if env.spec is not None else None
+        if env_id and asked is not None and env_id != asked:
+            raise ValueError(f"model {str(path)!r} was trained on {env_id}, not {asked} (meta.json env_id)")
+        kwargs = _env_kwargs_of(self.meta, Path(self.meta_file))
         fixed = id_settings(env_id) if env_id in ENV_IDS else {}  # what the id itself sets
         want = dataclasses.asdict(env_config_from_mapping({**fixed, **kwargs}))
         have = dataclasses.asdict(unwrap_cvt_env(env).cfg)
@@ -224,15 +316,20 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
     out = {k: float(info[k]) for k in keys}
     out["episode_return"] = total
     out["terminated"] = bool(te)
+    out["trace_lost"] = bool(info["trace_lost"])
+    out["engine_stalled"] = bool(info["engine_stalled"])
     return out
 
 
-def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True) -> dict[str, dict[str, Any]]:
-    """Per-cycle metrics (the ``simulate`` fuel/tracking keys) plus ``optimum_fuel_g`` and
-    ``gap_to_optimum_frac`` (the optimum of the env the policy is scored in)."""
+def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True,
+             env_kwargs: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Per-cycle metrics (the ``simulate`` fuel/tracking keys, ``trace_lost``, ``engine_stalled``)
+    plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
+    scored in). ``env_kwargs``: env settings on top of the id's (a model without ``meta.json``
+    needs them, see :func:`agent_env_kwargs`)."""
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
-    env = make_policy_env(env_id, spec)
+    env = make_policy_env(env_id, spec, env_kwargs)
     policy = None
     for cycle in cycles:
         load_cycle(cycle)  # validate the name before any work

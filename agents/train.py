@@ -44,6 +44,7 @@ from .io import atomic_target, atomic_write_text
 ALGOS = ("ppo", "sac", "td3")
 EXTRA_KEYS = ("n_envs", "total_timesteps", "normalize", "env", "checkpoint_every", "eval_every",
               "validation_cycles")
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
@@ -53,40 +54,211 @@ def _algo_class(algo: str) -> Any:
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
 
 
-def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
-    """Hyperparameters for ``env_id`` from ``configs/agents/ALGO.yaml`` (``default`` merged with
-    the env's own entry), validated: unknown keys get a suggestion."""
-    if algo not in ALGOS:
-        raise ConfigError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
-    file = Path(path) if path else configs_dir() / "agents" / f"{algo}.yaml"
+# parameters a YAML file cannot carry (Python objects) or that the trainer sets itself
+FORBIDDEN_KEYS = ("rollout_buffer_class", "rollout_buffer_kwargs", "replay_buffer_class", "replay_buffer_kwargs",
+                  "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
+POLICIES = ("MlpPolicy",)  # the observation is a flat vector: no image or dict policies
+NORMALIZE_KEYS = {"norm_obs": bool, "norm_reward": bool, "clip_obs": float, "clip_reward": float, "epsilon": float}
+POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output", "n_critics",
+                 "share_features_extractor", "full_std", "use_expln")
+# (lower, upper, lower inclusive) for numeric keys; ints are marked by the type
+_RANGES: dict[str, tuple[type, float, float, bool]] = {
+    "n_envs": (int, 1, 4096, True), "total_timesteps": (int, 1, 1e12, True), "checkpoint_every": (int, 1, 1e12, True),
+    "eval_every": (int, 1, 1e12, True), "n_steps": (int, 1, 1e7, True), "batch_size": (int, 1, 1e7, True),
+    "n_epochs": (int, 1, 1000, True), "buffer_size": (int, 1, 1e9, True), "learning_starts": (int, 0, 1e12, True),
+    "train_freq": (int, 1, 1e7, True), "target_update_interval": (int, 1, 1e7, True),
+    "policy_delay": (int, 1, 1000, True), "stats_window_size": (int, 1, 1e6, True),
+    "gamma": (float, 0.0, 1.0, False), "gae_lambda": (float, 0.0, 1.0, True), "tau": (float, 0.0, 1.0, False),
+    "clip_range": (float, 0.0, 10.0, False), "ent_coef": (float, 0.0, 10.0, True), "vf_coef": (float, 0.0, 100.0, True),
+    "max_grad_norm": (float, 0.0, 1e6, False), "target_kl": (float, 0.0, 10.0, False),
+    "target_policy_noise": (float, 0.0, 10.0, True), "target_noise_clip": (float, 0.0, 10.0, True),
+}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``; mappings (``env``, ``normalize``, ``policy_kwargs``) merge key
+    by key, a ``learning_rate`` schedule and every other value replace."""
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "learning_rate":
+            out[k] = {**out[k], **v}
+        else:
+            out[k] = v
+    return out
+
+
+def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
+    from cvtgym.envs.physics.cycles import read_text_file
+
     if not file.is_file():
         raise ConfigError(f"agent config file {str(file)!r} does not exist")
     try:
-        data = yaml.safe_load(file.read_text(encoding="utf-8")) or {}
+        data = yaml.safe_load(read_text_file(file, "agent config file")) or {}
     except yaml.YAMLError as exc:
         raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"{file.name}: top level must be a mapping of env ids")
-    cfg = {**(data.get("default") or {}), **(data.get(env_id) or {})}
-    valid = [p for p in inspect.signature(_algo_class(algo).__init__).parameters if p not in ("self", "env")]
-    valid += list(EXTRA_KEYS)
-    for key in cfg:
-        if key not in valid:
-            close = difflib.get_close_matches(key, valid, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"{file.name}: unknown key {key!r} for {algo}{hint}")
-    act = (cfg.get("policy_kwargs") or {}).get("activation_fn")
-    if act is not None and act not in ACTIVATIONS:
-        raise ConfigError(f"{file.name}: policy_kwargs.activation_fn = {act!r}; valid: {', '.join(ACTIVATIONS)}")
-    lr = cfg.get("learning_rate")
-    if isinstance(lr, dict) and (lr.get("schedule") not in ("linear", "constant") or "initial" not in lr):
-        raise ConfigError(f"{file.name}: learning_rate = {lr!r}; expected a number or "
-                          "{schedule: linear|constant, initial: NUMBER}")
+        raise ConfigError(f"{file.name}: top level must be a mapping of env ids (default:, cvtgym/...-v1:)")
+    for key in ("default", env_id):
+        if not isinstance(data.get(key) or {}, dict):
+            raise ConfigError(f"{file.name}: {key}: must be a mapping of hyperparameters, found {data[key]!r}")
+    return {**(data.get("default") or {}), **(data.get(env_id) or {})}
+
+
+def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
+    """Hyperparameters for ``env_id``: the shipped ``configs/agents/ALGO.yaml`` (``default``
+    merged with the env's own entry), with a user file ``path`` (same layout) merged over it, every
+    key and value validated (:func:`check_agent_config`) before any training starts."""
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
+    shipped = configs_dir() / "agents" / f"{algo}.yaml"
+    cfg = _read_agent_yaml(shipped, env_id)
+    name = shipped.name
+    if path is not None:
+        cfg = _merge(cfg, _read_agent_yaml(Path(path), env_id))
+        name = Path(path).name
+    check_agent_config(algo, env_id, cfg, name)
     return cfg
 
 
-def _sb3_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
-    """YAML data -> SB3 constructor arguments (activations and schedules resolved by name)."""
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _check_range(key: str, v: Any, where: str) -> None:
+    kind, lo, hi, lo_incl = _RANGES[key]
+    ok = _is_number(v) and (kind is float or float(v).is_integer())
+    ok = ok and (lo <= v if lo_incl else lo < v) and v <= hi
+    if not ok:
+        side = "[" if lo_incl else "("
+        what = "an integer" if kind is int else "a number"
+        raise ConfigError(f"{where}: {key} = {v!r}; expected {what} in {side}{lo:g}, {hi:g}]")
+
+
+def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) -> None:
+    """Every key and value of a resolved agent config, one line for the first bad one: known
+    keys (with a suggestion), numeric ranges, schedules, policy names and kwargs, noise,
+    normalisation, env settings (the env's own validator) and validation cycles (loaded)."""
+    params = inspect.signature(_algo_class(algo).__init__).parameters
+    valid = [p for p in params if p not in ("self", "env", *FORBIDDEN_KEYS)] + list(EXTRA_KEYS)
+    for key in cfg:
+        if key in FORBIDDEN_KEYS:
+            raise ConfigError(f"{where}: {key} cannot be set from a config file (the trainer sets it)")
+        if key not in valid:
+            close = difflib.get_close_matches(key, valid, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{where}: unknown key {key!r} for {algo}{hint}")
+    for key in ("n_envs", "total_timesteps", "policy"):
+        if key not in cfg:
+            raise ConfigError(f"{where}: {key} is missing")
+    if cfg["policy"] not in POLICIES:
+        raise ConfigError(f"{where}: policy = {cfg['policy']!r}; valid: {', '.join(POLICIES)} "
+                          "(observations are vectors)")
+    for key, v in cfg.items():
+        if key == "ent_coef" and algo == "sac" and isinstance(v, str):
+            if not (v == "auto" or (v.startswith("auto_") and _is_number(_float_or_none(v[5:])))):
+                raise ConfigError(f"{where}: ent_coef = {v!r}; expected a number, 'auto' or 'auto_NUMBER'")
+        elif key == "clip_range" and isinstance(v, dict):
+            _check_schedule(key, v, where)
+        elif key in _RANGES:
+            _check_range(key, v, where)
+        elif key == "gradient_steps" and not (isinstance(v, int) and not isinstance(v, bool) and (v >= 1 or v == -1)):
+            raise ConfigError(f"{where}: gradient_steps = {v!r}; expected an integer >= 1, or -1")
+        elif key not in EXTRA_KEYS and key not in ("learning_rate", "policy", "policy_kwargs", "action_noise",
+                                                   "target_entropy", "clip_range_vf", "gradient_steps"):
+            default = params[key].default
+            if isinstance(default, bool) and not isinstance(v, bool):
+                raise ConfigError(f"{where}: {key} = {v!r}; expected true or false")
+    lr = cfg.get("learning_rate", 3e-4)
+    if isinstance(lr, dict):
+        _check_schedule("learning_rate", lr, where)
+    elif not (_is_number(lr) and 0 < lr <= 1):
+        raise ConfigError(f"{where}: learning_rate = {lr!r}; expected a number in (0, 1] or "
+                          "{schedule: linear|constant, initial: NUMBER}")
+    _check_policy_kwargs(cfg.get("policy_kwargs"), where)
+    noise = cfg.get("action_noise")
+    if noise is not None and not (isinstance(noise, dict) and noise.get("type") in NOISE_TYPES
+                                  and _is_number(noise.get("sigma")) and noise["sigma"] > 0 and len(noise) == 2):
+        raise ConfigError(f"{where}: action_noise = {noise!r}; expected {{type: normal|ornstein-uhlenbeck, "
+                          "sigma: NUMBER > 0}")
+    norm = cfg.get("normalize") or {}
+    if not isinstance(norm, dict):
+        raise ConfigError(f"{where}: normalize = {norm!r}; expected a mapping ({', '.join(NORMALIZE_KEYS)})")
+    for k, v in norm.items():
+        if k not in NORMALIZE_KEYS:
+            close = difflib.get_close_matches(k, list(NORMALIZE_KEYS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{where}: unknown key normalize.{k}{hint}; valid: {', '.join(NORMALIZE_KEYS)}")
+        if NORMALIZE_KEYS[k] is bool and not isinstance(v, bool):
+            raise ConfigError(f"{where}: normalize.{k} = {v!r}; expected true or false")
+        if NORMALIZE_KEYS[k] is float and not (_is_number(v) and v > 0):
+            raise ConfigError(f"{where}: normalize.{k} = {v!r}; expected a number > 0")
+    env = cfg.get("env") or {}
+    if not isinstance(env, dict):
+        raise ConfigError(f"{where}: env = {env!r}; expected a mapping of env settings")
+    from cvtgym.envs import ENV_IDS, id_settings
+    from cvtgym.envs.env_config import env_config_from_mapping
+
+    try:
+        env_cfg = env_config_from_mapping({**(id_settings(env_id) if env_id in ENV_IDS else {}), **env})
+    except ValueError as exc:
+        raise ConfigError(f"{where}: env: {exc}") from None
+    val = cfg.get("validation_cycles")
+    if val is not None:
+        if not (isinstance(val, list) and val and all(isinstance(c, str) for c in val)):
+            raise ConfigError(f"{where}: validation_cycles = {val!r}; expected a list of cycle names")
+        from cvtgym.envs.physics import load_cycle
+
+        for c in val:
+            try:
+                load_cycle(c)
+            except ValueError as exc:
+                raise ConfigError(f"{where}: validation_cycles: {exc}") from None
+    _validation_cycles(cfg, env_cfg)
+
+
+def _float_or_none(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _check_schedule(key: str, v: dict[str, Any], where: str) -> None:
+    if not (v.get("schedule") in ("linear", "constant") and _is_number(v.get("initial")) and v["initial"] > 0
+            and set(v) == {"schedule", "initial"}):
+        raise ConfigError(f"{where}: {key} = {v!r}; expected a number or {{schedule: linear|constant, "
+                          "initial: NUMBER > 0}")
+
+
+def _check_policy_kwargs(pk: Any, where: str) -> None:
+    if pk is None:
+        return
+    if not isinstance(pk, dict):
+        raise ConfigError(f"{where}: policy_kwargs = {pk!r}; expected a mapping")
+    for k in pk:
+        if k not in POLICY_KWARGS:
+            close = difflib.get_close_matches(k, list(POLICY_KWARGS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{where}: unknown key policy_kwargs.{k}{hint}")
+    act = pk.get("activation_fn")
+    if act is not None and act not in ACTIVATIONS:
+        raise ConfigError(f"{where}: policy_kwargs.activation_fn = {act!r}; valid: {', '.join(ACTIVATIONS)}")
+    arch = pk.get("net_arch")
+
+    def layers(x: Any) -> bool:
+        return isinstance(x, list) and all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096 for n in x)
+
+    if arch is not None and not (layers(arch) or (isinstance(arch, dict) and set(arch) <= {"pi", "vf", "qf"}
+                                                  and all(layers(x) for x in arch.values()))):
+        raise ConfigError(f"{where}: policy_kwargs.net_arch = {arch!r}; expected a list of layer sizes "
+                          "(1-4096) or {pi: [...], vf: [...]} / {pi: [...], qf: [...]}")
+    if "log_std_init" in pk and not _is_number(pk["log_std_init"]):
+        raise ConfigError(f"{where}: policy_kwargs.log_std_init = {pk['log_std_init']!r}; expected a number")
+
+
+def _sb3_kwargs(cfg: dict[str, Any], action_dim: int = 1) -> dict[str, Any]:
+    """YAML data -> SB3 constructor arguments (activations, schedules and action noise resolved by
+    name)."""
     import torch.nn as nn
 
     kw = {k: v for k, v in cfg.items() if k not in EXTRA_KEYS}
@@ -95,10 +267,18 @@ def _sb3_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
         pk["activation_fn"] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[
             pk["activation_fn"]]
     kw["policy_kwargs"] = pk
-    lr = kw.get("learning_rate")
-    if isinstance(lr, dict):
-        initial = float(lr["initial"])
-        kw["learning_rate"] = (lambda p, a=initial: a * p) if lr["schedule"] == "linear" else initial
+    noise = kw.get("action_noise")
+    if isinstance(noise, dict):  # {type: normal|ornstein-uhlenbeck, sigma: S}, as rl-zoo3's noise_type/noise_std
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        dim = int(action_dim)
+        cls = NormalActionNoise if noise["type"] == "normal" else OrnsteinUhlenbeckActionNoise
+        kw["action_noise"] = cls(mean=np.zeros(dim), sigma=float(noise["sigma"]) * np.ones(dim))
+    for key in ("learning_rate", "clip_range"):
+        sched = kw.get(key)
+        if isinstance(sched, dict):
+            initial = float(sched["initial"])
+            kw[key] = (lambda p, a=initial: a * p) if sched["schedule"] == "linear" else initial
     return kw
 
 
@@ -135,8 +315,12 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
 
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
-          command: str = "", torch_threads: int | None = None) -> dict[str, Any]:
-    """Train (or resume) one agent; returns a summary with the final step count and paths."""
+          command: str = "", torch_threads: int | None = None, force: bool = False) -> dict[str, Any]:
+    """Train (or resume) one agent; returns a summary with the final step count and paths.
+
+    A new run refuses an ``out`` that already holds a run unless ``force`` (which deletes it
+    first), so two runs never mix in one directory. Ctrl-C (``KeyboardInterrupt``) saves a
+    checkpoint at the current step before it propagates, so ``resume`` goes on from there."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
@@ -166,6 +350,17 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         cfg = load_agent_config(algo, env_id, config)
         if total_timesteps is not None:
             cfg["total_timesteps"] = int(total_timesteps)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ValueError(f"--out {str(run_dir)!r}: is a file, not a directory")
+        if run_dir.is_dir() and any(run_dir.iterdir()):
+            if not force:
+                raise ValueError(f"--out {str(run_dir)!r} is not empty (a run is there): continue it with --resume "
+                                 f"{str(run_dir)!r}, or replace it with --force")
+            import shutil
+
+            shutil.rmtree(run_dir)
+    if total_timesteps is not None and total_timesteps < 1:
+        raise ValueError(f"--total-timesteps = {total_timesteps}: must be at least 1")
     total = int(cfg["total_timesteps"])
     env_over = dict(cfg.get("env") or {})
     venv = make_sb3_vec_env(env_id, int(cfg["n_envs"]), seed=seed, **env_over)
@@ -182,7 +377,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
         venv_n = VecNormalize(venv, gamma=float(cfg.get("gamma", 0.99)), **norm)
-        model = cls(env=venv_n, seed=seed, device="cpu", verbose=0, **_sb3_kwargs(cfg))
+        model = cls(env=venv_n, seed=seed, device="cpu", verbose=0,
+                    **_sb3_kwargs(cfg, int(np.prod(venv.action_space.shape))))
         atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
         atomic_write_text(run_dir / "command.txt", (command or " ".join(sys.argv)) + "\n")
         env_cfg = venv.get_attr("cfg")[0]
@@ -239,7 +435,14 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     remaining = max(0, total - int(model.num_timesteps))
     try:
         if remaining:
-            model.learn(remaining, callback=cb, reset_num_timesteps=ckpt is None, progress_bar=progress_bar)
+            try:
+                model.learn(remaining, callback=cb, reset_num_timesteps=ckpt is None, progress_bar=progress_bar)
+            except KeyboardInterrupt:
+                t = int(model.num_timesteps)
+                _atomic_save_model(model, run_dir / "checkpoints" / f"model_{t}.zip")
+                _atomic_save_pickle(venv_n, run_dir / "checkpoints" / f"vecnormalize_{t}.pkl")
+                raise KeyboardInterrupt(f"checkpoint saved at {t:,} steps; go on with: cvtgym train --resume "
+                                        f"{run_dir}") from None
         final_metrics = cb.evaluate()
         save_bundle(run_dir / "final", final_metrics)
     finally:

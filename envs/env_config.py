@@ -42,8 +42,8 @@ from typing import Any
 from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, _key, cycle_content
-from .physics.driveline import MAX_DT_S
-from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
+from .physics.driveline import MAX_DT_S, MIN_DT_S
+from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH
 from .physics.units import RPM_TO_RADPS
 from .reward import RewardWeights
 
@@ -67,7 +67,7 @@ class EnvConfig:
     control: str = "ratio"
     reward: RewardWeights = field(default_factory=RewardWeights)
     tracking_band_kmh: float = 2.0
-    max_tracking_error_kmh: float = 25.0
+    max_tracking_error_kmh: float = TRACE_LOST_KMH
     train_cycles: tuple[str, ...] = ("ECE", "EUDC", "ARTEMIS-MOTORWAY-130", "synthetic")
     validation_cycles: tuple[str, ...] = ("WLTC", "HWFET")
     test_cycles: tuple[str, ...] = ("ARTEMIS-URBAN", "ARTEMIS-RURAL", "JAPAN-10-15", "UDDS", "US06", "FTP-75")
@@ -113,7 +113,7 @@ def _number(where: str, value: Any, lo: float, hi: float) -> float:
 
 
 _RANGES = {
-    "control_period_s": (0.1, 10.0), "physics_dt_s": (0.005, MAX_DT_S), "preview_s": (0, 30),
+    "control_period_s": (0.1, 10.0), "physics_dt_s": (MIN_DT_S, MAX_DT_S), "preview_s": (0, 30),
     "tracking_band_kmh": (0.1, 20.0), "max_tracking_error_kmh": (1.0, 200.0),
     "synthetic_duration_s": (60.0, 7200.0), "launch_duration_s": (1.0, 600.0),
     "protection_low_speed_radps": (50.0, 300.0),

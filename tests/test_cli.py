@@ -15,7 +15,7 @@ EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_ac
 ACCEL_KEYS = {"t_0_100_s", "d_0_100_m", "v_max_kmh", "t_vmax_s", "d_vmax_m", "t_0_1000m_s",
               "v_at_1000m_kmh", "a_avg_0_35s_mps2", "a_avg_0_120s_mps2"} | EVENT_KEYS
 SIM_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "trace_max_abs_error_kmh",
-            "within_2kmh_frac", "transmission_efficiency", "losses_j"} | EVENT_KEYS
+            "within_2kmh_frac", "trace_lost", "transmission_efficiency", "losses_j"} | EVENT_KEYS
 
 
 def run(capsys, *argv):
@@ -126,7 +126,7 @@ def test_thesis_report_end_to_end(tmp_path, capsys):
 
 
 EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "episode_return",
-             "terminated", "optimum_fuel_g", "gap_to_optimum_frac"}
+             "terminated", "optimum_fuel_g", "gap_to_optimum_frac", "trace_lost", "engine_stalled"}
 
 
 def test_evaluate_baseline_json_with_gap_to_the_optimum(capsys):
@@ -163,7 +163,8 @@ def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
 
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("data", "{}")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum",
+                       "--env-kwargs", "{}")
     assert code == 2 and "could not be loaded" in err and len(err.strip().splitlines()) == 1
 
 

@@ -1,7 +1,16 @@
 """Drive cycles: the named registry, a validated CSV loader and a seeded synthetic generator.
 
-Cycles are 1 Hz speed traces (km/h in the files, m/s inside). Provenance of every shipped
-file: envs/data/SOURCES.md. Names are case-insensitive; ``-``, ``_`` and spaces are ignored.
+Cycles are speed traces (km/h in the files, m/s inside). Provenance of every shipped file:
+envs/data/SOURCES.md. Names are case-insensitive; ``-``, ``_`` and spaces are ignored.
+
+User CSV files (``time_s,speed_kmh``): any sampling interval, even or uneven, is accepted; the
+trace is kept as given and every consumer reads it by linear interpolation (the tasks resample it
+to whole seconds, :func:`cvtgym.envs.reference.to_1hz`, the simulator at each integration step).
+UTF-8 with or without a byte-order mark (Excel's "CSV UTF-8") and CRLF or LF line ends are
+accepted; anything that does not decode as text is refused naming the file. A cycle may last at
+most :data:`MAX_CYCLE_DURATION_S` (6 h, four times the longest legislative cycle family's day
+of driving) and hold at most :data:`MAX_CYCLE_ROWS` samples (6 h at 100 Hz), so a wrong file
+fails in a second rather than simulating for hours.
 """
 
 from __future__ import annotations
@@ -39,6 +48,8 @@ CYCLE_FILES: dict[str, str] = {
     "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
 }
 MAX_SPEED_KMH = 250.0
+MAX_CYCLE_DURATION_S = 6 * 3600.0
+MAX_CYCLE_ROWS = int(MAX_CYCLE_DURATION_S * 100)
 # what each registered cycle is made of, where it repeats another (envs/data/SOURCES.md): every
 # NEDC is 4 x ECE + EUDC; FTP-75 is UDDS plus a repeat of its first 505 s; the two Artemis motorway
 # cycles are one profile with different top speeds. A split of cycles into training, validation and
@@ -102,7 +113,11 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     Raises:
         ValueError: one line naming the file, row, field, value and what is allowed.
     """
-    reader = csv.DictReader(io.StringIO(text))
+    if text.startswith("\ufeff"):  # a byte-order mark (Excel's "CSV UTF-8")
+        text = text[1:]
+    if "\x00" in text:
+        raise _fail(name, "is a binary file, not a CSV text file with columns time_s,speed_kmh")
+    reader = csv.DictReader(io.StringIO(text, newline=None))
     cols = reader.fieldnames or []
     for col in ("time_s", "speed_kmh"):
         if col not in cols:
@@ -110,6 +125,8 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     t: list[float] = []
     v: list[float] = []
     for row_no, row in enumerate(reader, start=2):
+        if row_no - 1 > MAX_CYCLE_ROWS:
+            raise _fail(name, f"more than {MAX_CYCLE_ROWS:,} samples (the cap: 6 h at 100 Hz)")
         for col, store in (("time_s", t), ("speed_kmh", v)):
             raw = row.get(col)
             try:
@@ -123,6 +140,9 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
             raise _fail(name, f"row {row_no}: speed_kmh = {v[-1]} outside [0, {MAX_SPEED_KMH}]")
         if len(t) > 1 and t[-1] <= t[-2]:
             raise _fail(name, f"row {row_no}: time_s = {t[-1]} not after {t[-2]} (must increase)")
+        if t[-1] - t[0] > MAX_CYCLE_DURATION_S:
+            raise _fail(name, f"row {row_no}: time_s = {t[-1]} makes the cycle longer than the cap of "
+                        f"{MAX_CYCLE_DURATION_S:.0f} s (6 h)")
     if len(t) < 2:
         raise _fail(name, f"needs at least 2 rows, found {len(t)}")
     time = np.asarray(t) - t[0]
@@ -140,6 +160,20 @@ def _registry_cycle(canonical: str) -> Cycle:
     return cyc
 
 
+def read_text_file(path: Path, what: str) -> str:
+    """A user's text file as ``str``: UTF-8 (a byte-order mark dropped), one line naming the file
+    when it cannot be read or is not text."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{what} {str(path)!r}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {str(path)!r}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                         f"{exc.start}); expected a CSV text file") from None
+
+
 def load_cycle(name_or_path: str | Path) -> Cycle:
     """A registry cycle by name (``ECE``, ``wltc``, ``ftp75`` ...) or a user CSV file path."""
     text = str(name_or_path)
@@ -150,7 +184,7 @@ def load_cycle(name_or_path: str | Path) -> Cycle:
     if path.suffix.lower() == ".csv" or path.exists():
         if not path.is_file():
             raise ValueError(f"cycle file {str(path)!r} does not exist")
-        return parse_cycle_csv(path.read_text(encoding="utf-8"), path.name)
+        return parse_cycle_csv(read_text_file(path, "cycle file"), path.name)
     raise ValueError(f"unknown cycle {text!r}; valid: {', '.join(CYCLE_FILES)} or a CSV path")
 
 

@@ -77,6 +77,10 @@ _NEWTON_ITERS = 2
 # a step are explicit in the engine's speed, and at 0.1 s an engine that loses 60 rad/s in one step
 # (a lock-up closing while coasting at a crawl) books a negative converter loss (-250 J measured).
 MAX_DT_S = 0.05
+# The finest step the tools accept: the README's step-size table converges by 0.005 s (fuel and
+# 0-100 km/h change by less than 0.1 % below it), and a finer step only makes a run longer (an
+# NEDC at 1e-5 s is 118 M steps).
+MIN_DT_S = 0.005
 _SOLVE_TOL_RADPS = 1e-9  # the engine-speed solve stops once its residual is below this
 _BRACKETED_ITERS = 16  # the launch clutch's solve (its capacity has kinks; bisection halves the bracket)
 
@@ -762,7 +766,8 @@ class Powertrain(Tabled):
         Args:
             s: state, fields of shape (n,).
             inp: inputs, fields of shape (n,).
-            dt: step in seconds, in (0, :data:`MAX_DT_S`] (the simulators use 0.0125 to 0.05 s).
+            dt: step in seconds, in (0, :data:`MAX_DT_S`] (the simulators use 0.0125 to 0.05 s and
+                refuse steps below :data:`MIN_DT_S`).
         """
         if not (0.0 < dt <= MAX_DT_S):
             raise ValueError(f"dt = {dt!r} s: allowed (0, {MAX_DT_S}] s (the events are exact up to it)")

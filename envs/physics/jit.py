@@ -50,12 +50,26 @@ def process_pool(max_workers: int, initializer: Any = None) -> Any:
     or BLAS's pools, after an agent was loaded) can inherit a lock held by a thread that does
     not exist in the child, and hang: the DP's pool did, inside the benchmark, after the
     pretrained agents were scored in the same process. Workers load the compiled kernels from
-    the on-disk cache."""
+    the on-disk cache. On Ctrl-C a worker exits at once without a traceback (the parent reports
+    the interruption), so the pool shuts down without finishing its queue."""
+    import functools
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=max_workers, initializer=initializer,
+    return ProcessPoolExecutor(max_workers=max_workers, initializer=functools.partial(_worker_start, initializer),
                                mp_context=multiprocessing.get_context("forkserver"))
+
+
+def _quit_on_interrupt(signum: int, frame: Any) -> None:
+    os._exit(130)
+
+
+def _worker_start(initializer: Any) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, _quit_on_interrupt)
+    if initializer is not None:
+        initializer()
 
 
 def bind(dispatcher: Any, *args: Any) -> Any:

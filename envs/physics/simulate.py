@@ -18,7 +18,17 @@ from numpy.typing import NDArray
 from .automatic import shift_map_gear
 from .cycles import Cycle
 from .data import check_fuel_map
-from .driveline import ENERGY_TERMS, LOSS_TERMS, DrivelineState, Powertrain, StepInputs, StepOutputs, energy_balance
+from .driveline import (
+    ENERGY_TERMS,
+    LOSS_TERMS,
+    MAX_DT_S,
+    MIN_DT_S,
+    DrivelineState,
+    Powertrain,
+    StepInputs,
+    StepOutputs,
+    energy_balance,
+)
 from .driver import DriverModel, DriverParams
 from .ratio_control import RatioControlParams, ool_economy_rate, ool_performance_rate
 from .units import MPS_TO_KMH, litres_per_100km
@@ -28,6 +38,18 @@ CONTROLLERS = ("ool-economy", "ool-performance", "shift-map")
 # the largest steps whose figures stay within 0.3 % of dt = 0.01 s on every driveline (README, "Step size"):
 DEFAULT_DT_S = 0.05  # cycles: ECE/EUDC fuel (0.1 s passes too, but exceeds driveline.MAX_DT_S)
 ACCEL_DT_S = 0.0125  # acceleration runs: the 0-100 km/h time (the CVT-TC's at 0.02 s: +0.36 %)
+# a run is flagged ``trace_lost`` when the car was once this far off the trace (the envs'
+# ``max_tracking_error_kmh`` default, where their episodes terminate)
+TRACE_LOST_KMH = 25.0
+# a wide-open-throttle run that never gets faster than this has a car that cannot move
+MIN_MOVING_SPEED_KMH = 1.0
+
+
+def check_dt(dt: float) -> None:
+    """Refuse a step outside [:data:`MIN_DT_S`, :data:`MAX_DT_S`] in one line."""
+    if not (MIN_DT_S <= dt <= MAX_DT_S):
+        raise ValueError(f"dt = {dt!r} s: allowed [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by under "
+                         "0.1 % and only run longer)")
 
 RatioController = Callable[
     [Powertrain, DrivelineState, Array, Array, "StepOutputs | None", float], tuple[Array, NDArray[np.int64] | None]
@@ -111,6 +133,7 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
                    dt: float = DEFAULT_DT_S, driver: DriverParams | None = None,
                    ratio_params: RatioControlParams | None = None) -> RunResult:
     """Follow ``cycle`` with the driver model and the named controller (one car)."""
+    check_dt(dt)
     check_controller(controller, pt.transmission)
     check_fuel_map(pt.params.engine.map)
     drv = DriverModel(pt, 1, driver)
@@ -149,6 +172,7 @@ def cycle_metrics(pt: Powertrain, cycle: Cycle, hist: History, start: DrivelineS
         "trace_rmse_kmh": float(np.sqrt(np.mean(err_kmh**2))),
         "trace_max_abs_error_kmh": float(np.max(np.abs(err_kmh))),
         "within_2kmh_frac": float(np.mean(np.abs(err_kmh) <= 2.0)),
+        "trace_lost": bool(np.max(np.abs(err_kmh)) > TRACE_LOST_KMH),
         "transmission_efficiency": e["wheel_drive"] / eng if eng > 0 else 0.0,
         "losses_j": {k: e[k] for k in LOSS_TERMS},
         "energy_residual_frac": energy_residual_frac(pt, start, end),
@@ -169,6 +193,7 @@ def acceleration_test(pt: Powertrain, *, dt: float = ACCEL_DT_S, t_end_s: float 
     the automatic on its shift map. Runs at least ``t_min_s``, then stops once the speed
     changed by less than ``settle_kmh_per_10s`` over the last 10 s (top speed reached), or at
     ``t_end_s``."""
+    check_dt(dt)
     controller = "shift-map" if pt.transmission == "automatic" else "ool-performance"
     ctrl = controller_fn(controller, ratio_params)
     s = pt.initial_state(1)
@@ -186,6 +211,10 @@ def acceleration_test(pt: Powertrain, *, dt: float = ACCEL_DT_S, t_end_s: float 
             v_hist = hist.fields["v_mps"]
             if abs(v_hist[-1] - v_hist[-1 - lag]) * MPS_TO_KMH < settle_kmh_per_10s:
                 break
+    v_top_kmh = float(np.max(hist.array("v_mps"))) * MPS_TO_KMH
+    if v_top_kmh < MIN_MOVING_SPEED_KMH:
+        raise ValueError(f"the car does not move at wide-open throttle (top speed {v_top_kmh:.3g} km/h after "
+                         f"{float(s.t_s[0]):.0f} s): check the vehicle's mass, engine torque and ratios")
     metrics = {**acceleration_metrics(hist), "energy_residual_frac": energy_residual_frac(pt, start, s),
                **event_metrics(hist)}
     return RunResult(hist, start, s, metrics)
