@@ -15,12 +15,12 @@ import csv
 import io
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-from tqdm import tqdm
 
 from cvtgym.baselines.rule_based import RULE_BASED
 from cvtgym.envs.config import load_vehicle
@@ -33,6 +33,7 @@ from cvtgym.envs.physics.units import litres_per_100km
 from .evaluation import (
     TRANSMISSION_OF,
     cycle_specific,
+    have_sb3,
     make_policy,
     make_policy_env,
     optimum_solution,
@@ -40,6 +41,7 @@ from .evaluation import (
     unwrap_cvt_env,
 )
 from .io import atomic_write_text
+from .progress import Progress
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
 QUICK_CYCLES = ("ECE", "EUDC")
@@ -76,18 +78,25 @@ def driveline_label(env_id: str) -> str:
     return base.pt.transmission + (" lock-up" if base.cfg.lockup == "agent" else "")
 
 
+def _policies(env_id: str, agents: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """(spec, row label) of every row the board scores on ``env_id``."""
+    policies = [(f"baseline:{n}", n) for n in baselines_for(env_id)]
+    if env_id != LOCKUP_ID:  # there the open-converter rows would repeat the CVT-TC's
+        policies.append(("baseline:ool-economy", SERVO_LABEL))
+    return policies + [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
+
+
 def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]) -> list[dict[str, Any]]:
     env_id, cycles, agents, out_dir = args
     from .plots import plot_operating_points
+
+    os.environ["CVTGYM_PROGRESS"] = "0"  # a worker: the parent draws the one progress line
 
     env = gym.make(env_id)
     pt = unwrap_cvt_env(env).pt
     drv = driveline_label(env_id)
     rows = []
-    policies = [(f"baseline:{n}", n) for n in baselines_for(env_id)]
-    if env_id != LOCKUP_ID:  # there the open-converter rows would repeat the CVT-TC's
-        policies.append(("baseline:ool-economy", SERVO_LABEL))
-    policies += [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
+    policies = _policies(env_id, agents)
     servo_env = gym.make(env_id, action_mode="engine_speed")
     built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)
     for cycle in cycles:
@@ -144,20 +153,28 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
     t0 = time.perf_counter()
     cycles = QUICK_CYCLES if quick else FULL_CYCLES
     agents = find_agents()
-    jobs = [(env_id, cycles, [(n, str(p)) for n, e, p in agents if e == env_id], str(out))
-            for env_id in TRANSMISSION_OF]
+    if agents and not have_sb3():
+        print(f"cvtgym: warning: stable-baselines3 is not installed: the {len(agents)} shipped agents' rows are left "
+              "out (pip install 'cvtgym[train]')", file=sys.stderr)
+        agents = []
+    # one job per driveline and cycle (the bar counts policy runs: cycles x policies, then the
+    # automatic and the ideal car on each cycle)
+    jobs = [(env_id, (cycle,), [(n, str(p)) for n, e, p in agents if e == env_id], str(out))
+            for env_id in TRANSMISSION_OF for cycle in cycles]
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
-    with process_pool(workers) as pool, tqdm(total=len(jobs) + 1, desc="benchmark",
-                                                                 unit="driveline") as bar:
+    total = sum(len(_policies(j[0], j[2])) for j in jobs) + 2 * len(cycles)
+    with process_pool(workers) as pool, Progress(total, "benchmark", "policy runs") as bar:
         futures = [pool.submit(_driveline_job, j) for j in jobs]
-        for f in futures:
+        for j, f in zip(jobs, futures, strict=True):
+            bar.set_note(f"{j[0]} {j[1][0]}")
             rows += f.result()
-            bar.update(1)
+            bar.update(len(_policies(j[0], j[2])))
         floor_tc = {r["cycle"]: r["optimum_fuel_g"] for r in rows
                     if r["policy"] == "optimum" and r["env_id"] == "cvtgym/CVT-TC-v1"}
+        bar.set_note("automatic and ideal car")
         rows += _reference_rows(cycles, floor_tc)
-        bar.update(1)
+        bar.update(2 * len(cycles))
     result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
               "wall_time_s": time.perf_counter() - t0}
     atomic_write_text(out / "results.json", json.dumps(result, indent=2, allow_nan=False))

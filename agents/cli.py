@@ -251,6 +251,18 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_zoo(args: argparse.Namespace) -> int:
+    from .evaluation import TRANSMISSION_OF
+    from .io import atomic_write_text
+    from .zoo import export_zoo
+
+    writable_file(args.out, "--out")
+    atomic_write_text(args.out, export_zoo(args.algo, list(TRANSMISSION_OF), args.config))
+    print(f"rl-zoo3 hyperparameters written to {args.out}; train with: python -m rl_zoo3.train --algo {args.algo} "
+          f"--env cvtgym/CVT-TC-v1 --gym-packages cvtgym --conf-file {args.out}")
+    return 0
+
+
 LISTABLE = ("cycles", "baselines", "envs", "vehicles")
 
 
@@ -378,6 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
     p.add_argument("--force", action="store_true", help="replace an agent of the same name")
     p.set_defaults(func=cmd_ship)
+
+    p = sub.add_parser("export-zoo", help="write an agent config as an rl-zoo3 hyperparameter file",
+                       description="Resolve configs/agents/ALGO.yaml (with --config merged over it) for every cycle "
+                       "id and write it in rl-zoo3's format, for `python -m rl_zoo3.train --conf-file`.", epilog=EPILOG)
+    p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
+    p.add_argument("--config", default=None, help="a user YAML merged over the shipped one (as for train)")
+    p.add_argument("--out", required=True, metavar="FILE.yml", help="output file")
+    p.set_defaults(func=cmd_export_zoo)
 
     p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
                        description="Score each run's best model (grouped by env, algorithm and action mode; mean "

@@ -32,6 +32,20 @@ ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "acti
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst", "cvtgym/CVT-TC-LockUp-v1": "cvt-tc"}
 
 
+def have_sb3() -> bool:
+    """Whether the ``train`` extra (stable-baselines3, torch) is installed."""
+    import importlib.util
+
+    return importlib.util.find_spec("stable_baselines3") is not None
+
+
+def require_sb3(what: str) -> None:
+    """One line when ``what`` needs the ``train`` extra and it is not installed."""
+    if not have_sb3():
+        raise ValueError(f"{what} needs stable-baselines3 and torch, which `pip install cvtgym` leaves out: "
+                         "pip install 'cvtgym[train]'")
+
+
 def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
     """The cvtgym env under any wrappers (a clear error for foreign envs)."""
     base = env.unwrapped
@@ -102,25 +116,41 @@ def _store_cached(file: Path, res: OptimumResult) -> None:
         pass  # a cache that cannot be written costs time, never a result
 
 
-@lru_cache(maxsize=64)
-def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...]) -> OptimumResult:
+_memo: dict[tuple[str, str, tuple[tuple[str, Any], ...]], OptimumResult] = {}
+
+
+def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...],
+                    progress: bool = True) -> OptimumResult:
     """Solved once per process, and kept on disk under :func:`cvtgym.envs.paths.cache_dir`
     ``/optimum`` keyed by :func:`_optimum_key` (``CVTGYM_NO_CACHE=1`` turns the disk off)."""
     from cvtgym.envs.paths import cache_dir
 
+    from .progress import Progress
+
+    memo_key = (env_id, cycle, settings)
+    if memo_key in _memo:
+        return _memo[memo_key]
     use_disk = os.environ.get("CVTGYM_NO_CACHE", "") in ("", "0")
     file = cache_dir() / "optimum" / f"{_optimum_key(env_id, load_cycle(cycle), settings)}.npz"
-    if use_disk:
-        hit = _load_cached(file)
-        if hit is not None:
-            return hit
-    res = solve_optimum(env_id, cycle, **OPTIMUM_GRID, **dict(settings))
-    if use_disk:
-        _store_cached(file, res)
-    return res
+    hit = _load_cached(file) if use_disk else None
+    if hit is None:
+        with Progress(1, f"optimum {load_cycle(cycle).name} on {env_id}", "stages", enabled=None if progress
+                      else False) as bar:
+
+            def tick(stage: int, stages: int) -> None:
+                bar.set_total(stages)
+                bar.update(stage - bar.done)
+
+            hit = solve_optimum(env_id, cycle, **OPTIMUM_GRID, progress=tick, **dict(settings))
+        if use_disk:
+            _store_cached(file, hit)
+    if len(_memo) >= 64:
+        _memo.pop(next(iter(_memo)))
+    _memo[memo_key] = hit
+    return hit
 
 
-def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None) -> OptimumResult:
+def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None, progress: bool = True) -> OptimumResult:
     """The optimum of ``cycle`` (a name or a CSV path) on the env ``env`` (default: the registered
     ``env_id``), solved once for each (id, cycle, physics settings) and cached in memory and on
     disk: :func:`baselines.optimum.solve_optimum`."""
@@ -129,7 +159,7 @@ def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None) -> Opt
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
     cyc = load_cycle(cycle)
     name = cyc.name if Path(cycle).suffix.lower() != ".csv" else str(Path(cycle).resolve())
-    return _optimum_cached(env_id, name, settings)
+    return _optimum_cached(env_id, name, settings, progress)
 
 
 def read_meta(meta: Path) -> dict[str, Any] | None:
@@ -210,6 +240,7 @@ class SavedAgent:
         meta = read_meta(meta_path)
         self.meta: dict[str, Any] = meta or {}
         algo = str(self.meta.get("algo", "ppo")).lower()
+        require_sb3("loading a saved agent")
         from stable_baselines3 import PPO, SAC, TD3
 
         classes: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -322,7 +353,7 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
 
 
 def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True,
-             env_kwargs: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+             env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, dict[str, Any]]:
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
     scored in). ``env_kwargs``: env settings on top of the id's (a model without ``meta.json``
@@ -330,15 +361,21 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec, env_kwargs)
-    policy = None
     for cycle in cycles:
-        load_cycle(cycle)  # validate the name before any work
-        if policy is None or cycle_specific(spec):
-            policy = make_policy(spec, env, env_id, cycle)
-        m = run_episode(env, policy, cycle)
-        if with_optimum:
-            opt = optimum_solution(env_id, cycle, env)
-            m["optimum_fuel_g"] = opt.fuel_g
-            m["gap_to_optimum_frac"] = m["fuel_g"] / opt.fuel_g - 1.0
-        results[load_cycle(cycle).name] = m
+        load_cycle(cycle)  # validate every name before any work
+    policy = None
+    from .progress import Progress
+
+    with Progress(len(cycles), f"evaluate {spec}", "cycles", enabled=None if progress else False) as bar:
+        for cycle in cycles:
+            bar.set_note(load_cycle(cycle).name)
+            if policy is None or cycle_specific(spec):
+                policy = make_policy(spec, env, env_id, cycle)
+            m = run_episode(env, policy, cycle)
+            if with_optimum:
+                opt = optimum_solution(env_id, cycle, env, progress)
+                m["optimum_fuel_g"] = opt.fuel_g
+                m["gap_to_optimum_frac"] = m["fuel_g"] / opt.fuel_g - 1.0
+            results[load_cycle(cycle).name] = m
+            bar.update()
     return results

@@ -139,13 +139,26 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
         meta = _run_meta(run)
         groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
+    from .progress import Progress
+
+    # per env: every seed, every baseline, the optimum and the OOL through the agents' servo
+    n_runs = sum(sum(map(len, g.values())) + len(baselines_for(e)) + 2 for e, g in groups.items())
+    bar = Progress(n_runs * len(cycles), "seed-table", "policy runs")
+
+    def scored(spec: str, env_id: str) -> dict[str, Any]:
+        bar.set_note(f"{env_id} {spec}")
+        res = evaluate(spec, env_id, list(cycles), progress=False)
+        bar.update(len(cycles))
+        return res
+
     for env_id, by_label in groups.items():
         entry: dict[str, Any] = {"seeds": {}, "agents": {}, "baselines": {}}
-        opt = {c: optimum_solution(env_id, c) for c in cycles}
+        bar.set_note(f"optimum on {env_id}")
+        opt = {c: optimum_solution(env_id, c, progress=False) for c in cycles}
+        bar.update(len(cycles))
         servo_modes: set[str] = set()
         for label, runs in by_label.items():
-            per_seed = {int(m["seed"]): evaluate(str(r / "best" / "model.zip"), env_id, list(cycles))
-                        for r, m in runs}
+            per_seed = {int(m["seed"]): scored(str(r / "best" / "model.zip"), env_id) for r, m in runs}
             entry["seeds"][label] = sorted(per_seed)
             mode = agent_env_kwargs(str(runs[0][0] / "best" / "model.zip")).get("action_mode", "ratio_rate")
             if mode in ("engine_speed", "ool_residual"):
@@ -158,7 +171,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
                 entry["agents"][label][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
                                              "gap_to_optimum_frac": _stats(gaps), "per_seed_fuel": fuels}
         for name in baselines_for(env_id):
-            res = evaluate(f"baseline:{name}", env_id, list(cycles))
+            res = scored(f"baseline:{name}", env_id)
             entry["baselines"][name] = {c: {k: res[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",
                                                                     "gap_to_optimum_frac")} for c in cycles}
         for mode in sorted(servo_modes):  # the OOL through the agents' own servo: the like-for-like reference
@@ -169,10 +182,12 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
                 row[c] = {"fuel_l_per_100km": m["fuel_l_per_100km"], "within_2kmh_frac": m["within_2kmh_frac"],
                           "gap_to_optimum_frac": m["fuel_g"] / opt[c].fuel_g - 1.0}
             entry["baselines"][SERVO_LABEL] = row
+        bar.update(len(cycles))
         entry["baselines"]["optimum"] = {c: {"fuel_l_per_100km": opt[c].fuel_l_per_100km,
                                              "within_2kmh_frac": opt[c].within_2kmh_frac,
                                              "gap_to_optimum_frac": 0.0} for c in cycles}
         out["envs"][env_id] = entry
+    bar.close()
     return out
 
 

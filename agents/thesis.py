@@ -61,15 +61,19 @@ def run_thesis(out_dir: str | Path, workers: int | None = None) -> dict[str, Any
     fuel: dict[str, dict[str, dict]] = {tx: {} for tx in TRANSMISSIONS}
     jobs_a = [(tx, ACCEL_VEHICLE, str(out)) for tx in TRANSMISSIONS]
     jobs_f = [(tx, c, FUEL_VEHICLE, str(out)) for tx in TRANSMISSIONS for c in CYCLES]
-    with process_pool(workers) as pool:
+    from .progress import Progress
+
+    with process_pool(workers) as pool, Progress(len(jobs_a) + len(jobs_f), "thesis", "runs") as bar:
         fut_f = [pool.submit(_fuel_job, j) for j in jobs_f]
         fut_a = [pool.submit(_accel_job, j) for j in jobs_a]
         for fa in fut_a:
             tx, m = fa.result()
             accel[tx] = m
+            bar.update()
         for ff in fut_f:
             tx, c, mf = ff.result()
             fuel[tx][c] = mf
+            bar.update()
     pt = Powertrain(load_vehicle(FUEL_VEHICLE), "cvt-tc")
     ideal = {}
     for c in CYCLES:

@@ -49,6 +49,9 @@ ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
 def _algo_class(algo: str) -> Any:
+    from .evaluation import require_sb3
+
+    require_sb3(f"{algo} (training and its configs)")
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
@@ -321,6 +324,9 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     A new run refuses an ``out`` that already holds a run unless ``force`` (which deletes it
     first), so two runs never mix in one directory. Ctrl-C (``KeyboardInterrupt``) saves a
     checkpoint at the current step before it propagates, so ``resume`` goes on from there."""
+    from .evaluation import require_sb3
+
+    require_sb3("training")
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure

@@ -49,6 +49,7 @@ policy can.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -96,10 +97,11 @@ def action_levels(n_actions: int, lock: bool) -> Array:
 
 
 def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
-                  band_penalty_g: float = 5.0, lag_g_per_j: float | None = None, **env_kwargs: Any) -> OptimumResult:
+                  band_penalty_g: float = 5.0, lag_g_per_j: float | None = None,
+                  progress: Callable[[int, int], None] | None = None, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
     ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
-    (the cheapest ``beam`` children)."""
+    (the cheapest ``beam`` children). ``progress(stage, stages)`` is called after every stage."""
     if n_bins < 10:
         raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
     if n_actions < 3 or n_actions % 2 == 0:
@@ -168,6 +170,8 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
                                "whatever the ratio does)")
         kept_slots.append(kept)
         kept_ratio.append(r[kept])
+        if progress is not None:
+            progress(k + 1, steps)
         if bool(res["truncated"][kept].any()):
             steps = k + 1
             break

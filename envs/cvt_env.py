@@ -113,8 +113,8 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Vector version
     ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` runs N cars
-    natively batched over the same core (:class:`cvtgym.envs.vector.CvtRatioVectorEnv`; same-step
-    autoreset by default); for SB3 use :func:`cvtgym.envs.sb3_vec.make_sb3_vec_env`. Slot ``i`` seeded
+    natively batched over the same core (:class:`cvtgym.envs.vector.CvtRatioVectorEnv`; next-step
+    autoreset by default, Gymnasium's); for SB3 use :func:`cvtgym.envs.sb3_vec.make_sb3_vec_env`. Slot ``i`` seeded
     ``s`` equals this env seeded ``s``.
 
     ## Version history

@@ -45,8 +45,10 @@ def render_frame(pt: Powertrain, history: list[tuple[float, float, float, float,
     return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
 
-def draw_bsfc_map(ax: Any, pt: Powertrain) -> None:
-    """BSFC contours (g/kWh), WOT curve and economy OOL of the powertrain's engine."""
+def draw_bsfc_map(ax: Any, pt: Powertrain, colorbar: bool = False) -> None:
+    """BSFC contours labelled in g/kWh (filled, light to dark as consumption rises, with a colour
+    bar labelled ``BSFC (g/kWh)`` when ``colorbar``), the WOT curve and the economy OOL of the
+    powertrain's engine."""
     eng = pt.engine
     w = np.linspace(eng.speed_grid_radps[0], eng.max_speed_radps, 120)
     t_wot = eng.wot_torque_nm(w)
@@ -55,8 +57,12 @@ def draw_bsfc_map(ax: Any, pt: Powertrain) -> None:
     bsfc = eng.bsfc_g_per_kwh(ww, tt)
     bsfc = np.where(tt <= eng.wot_torque_nm(ww), bsfc, np.nan)
     levels = [240, 250, 260, 280, 300, 330, 370, 420, 500, 600]
-    cs = ax.contour(ww * RADPS_TO_RPM, tt, bsfc, levels=levels, colors="0.6", linewidths=0.7)
-    ax.clabel(cs, fmt="%d", fontsize=7)
+    filled = ax.contourf(ww * RADPS_TO_RPM, tt, bsfc, levels=[*levels, 10_000], cmap="Greys", alpha=0.35)
+    cs = ax.contour(ww * RADPS_TO_RPM, tt, bsfc, levels=levels, colors="0.45", linewidths=0.7)
+    ax.clabel(cs, fmt="%d g/kWh", fontsize=6)
+    if colorbar:
+        bar = ax.figure.colorbar(filled, ax=ax, ticks=levels, pad=0.02)
+        bar.set_label("BSFC (g/kWh)")
     ax.plot(w * RADPS_TO_RPM, t_wot, "k-", lw=1.5, label="WOT")
     line = eng.economy_line
     ax.plot(line["speed_radps"] * RADPS_TO_RPM, line["torque_nm"], "g--", lw=1.5, label="economy OOL")

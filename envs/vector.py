@@ -5,11 +5,13 @@ runs N cars in one compiled batch: no subprocesses, no second copy of any equati
 reset with seed ``s`` (``reset(seed=[...])``; an int seed ``s`` gives slot ``i`` the seed
 ``s + i``, as Gymnasium's sync vector env does) reproduces the single env seeded ``s``.
 
-Autoreset: ``AutoresetMode.SAME_STEP`` by default (SB3's order): a slot whose episode ends is
-reset in the same ``step``; the returned observation is the new episode's first, the last one
-is in ``info["final_obs"]`` and the last info in ``info["final_info"]`` (with ``_final_obs``
-/ ``_final_info`` masks). ``autoreset_mode=AutoresetMode.NEXT_STEP``: the ended slot is reset
-by the next ``step`` call, whose action for it is ignored (reward 0, both flags False).
+Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium's default, and what its stateful
+vector wrappers such as ``NormalizeObservation`` require): the ended slot is reset by the next
+``step`` call, whose action for it is ignored (reward 0, both flags False).
+``autoreset_mode=AutoresetMode.SAME_STEP`` (SB3's order): a slot whose episode ends is reset in
+the same ``step``; the returned observation is the new episode's first, the last one is in
+``info["final_obs"]`` and the last info in ``info["final_info"]`` (with ``_final_obs`` /
+``_final_info`` masks). SB3 itself trains on :mod:`cvtgym.envs.sb3_vec`, not on this face.
 Infos are dicts of arrays, each key with its ``_key`` mask. Every return is a fresh array.
 """
 
@@ -60,14 +62,18 @@ class CvtRatioVectorEnv(VectorEnv):
     """N cars of one cvtgym id in one batch (see module doc; the MDP is
     :class:`cvtgym.envs.cvt_env.CvtRatioEnv`'s)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, transmission: str = "cvt-tc", task: str = "cycle", config: str = "default",
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, max_episode_steps: int | None = None,
                  render_mode: str | None = None, **overrides: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: the vector env does not render; valid: None")
-        mode = AutoresetMode(autoreset_mode)
+        try:  # an AutoresetMode, its value ("NextStep") or its name ("NEXT_STEP")
+            mode = (AutoresetMode[autoreset_mode] if autoreset_mode in AutoresetMode.__members__
+                    else AutoresetMode(autoreset_mode))
+        except ValueError:
+            raise ValueError(f"autoreset_mode = {autoreset_mode!r}; valid: NEXT_STEP, SAME_STEP") from None
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode DISABLED is not supported; valid: SAME_STEP, NEXT_STEP")
         self.runner = SlotRunner(num_envs, transmission, task, config, max_episode_steps, **overrides)

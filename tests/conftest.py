@@ -7,15 +7,15 @@ import tempfile
 
 import pytest
 
+from cvtgym.envs.config import load_vehicle
+from cvtgym.envs.physics import Powertrain
+
 # the optimum's disk cache: one fresh folder per test session (subprocesses inherit it), so a
 # user's cache is never read or written by the tests
 _CACHE = tempfile.mkdtemp(prefix="cvtgym-test-cache-")
 os.environ["CVTGYM_CACHE_DIR"] = _CACHE
 os.environ.pop("CVTGYM_NO_CACHE", None)
 atexit.register(shutil.rmtree, _CACHE, True)
-
-from cvtgym.envs.config import load_vehicle
-from cvtgym.envs.physics import Powertrain
 
 
 @pytest.fixture(scope="session")

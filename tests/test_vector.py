@@ -24,7 +24,8 @@ def _actions(n, k, rng):
 def test_vector_slot_equals_single_env_over_a_whole_episode(env_id, cycle):
     opts = {"cycle": cycle} if cycle else None
     n, seeds = 3, [11, 22, 33]
-    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", randomize=True)
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", randomize=True,
+                       autoreset_mode=AutoresetMode.SAME_STEP)
     obs, _ = vec.reset(seed=seeds, options=opts)
     singles = [gym.make(env_id, randomize=True) for _ in range(n)]
     s_obs = [e.reset(seed=s, options=opts)[0] for e, s in zip(singles, seeds, strict=True)]
@@ -74,7 +75,8 @@ def test_sb3_adapter_equals_single_env():
 
 
 def test_same_step_autoreset_contract():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point",
+                       autoreset_mode="SAME_STEP")
     assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     vec.reset(seed=0)
     a = np.ones((2, 1), dtype=np.float32)
@@ -88,9 +90,8 @@ def test_same_step_autoreset_contract():
     assert not (te2 | tr2).any() and np.all(r2 > 0)
 
 
-def test_next_step_autoreset_contract():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point",
-                       autoreset_mode=AutoresetMode.NEXT_STEP)
+def test_next_step_autoreset_contract_is_the_default():
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point")
     assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     vec.reset(seed=0)
     a = np.ones((2, 1), dtype=np.float32)
@@ -162,3 +163,20 @@ def test_sb3_ppo_learns_a_few_steps_on_the_native_vec_env():
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(128)
     assert model.num_timesteps >= 128
+
+
+def test_gymnasium_vector_wrappers_accept_the_default_vector_env():
+    """Gymnasium's stateful vector wrappers refuse anything but NEXT_STEP autoreset; ours is the
+    default. Episodes end and restart through the wrappers (a 20 s launch: 20 steps, then the
+    reset step)."""
+    from gymnasium.wrappers.vector import NormalizeObservation, NormalizeReward, RecordEpisodeStatistics
+
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    env = RecordEpisodeStatistics(NormalizeReward(NormalizeObservation(vec)))
+    obs, _ = env.reset(seed=0)
+    ends = 0
+    for _ in range(450):
+        obs, r, te, tr, info = env.step(np.ones((2, 1), dtype=np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(r).all()
+        ends += int((te | tr).sum())
+    assert ends == 2 * (450 // 21) and len(env.return_queue) == ends
