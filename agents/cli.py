@@ -33,7 +33,7 @@ def writable_dir(path: str | Path, flag: str) -> Path:
     writing a probe file before any work starts; one line naming the flag and the reason."""
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise OutputError(f"{flag} {str(p)!r}: is a file, not a directory")
+        raise OutputError(f"{flag} {str(p)!r}: cannot write there (Not a directory: it is a file)")
     try:
         p.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=p, prefix=".cvtgym-probe.")
@@ -222,10 +222,36 @@ def cmd_ship(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    res = run_sweep(args.algo, args.env, args.study, storage_url=args.storage, n_trials=args.n_trials,
+                    n_timesteps=args.n_timesteps, timeout_s=args.timeout, space_path=args.space, config=args.config,
+                    enqueue=args.enqueue, pruner=args.pruner, seed=args.seed, heartbeat_s=args.heartbeat_interval,
+                    grace_s=args.grace_period, torch_threads=args.torch_threads)
+    print(json.dumps(_jsonable(res), indent=2))
+    return 0
+
+
+def cmd_sweep_report(args: argparse.Namespace) -> int:
+    from .sweep import sweep_report
+
+    writable_dir(args.out, "--out")
+    res = sweep_report(args.study, args.storage, args.out)
+    print(json.dumps(_jsonable(res), indent=2, default=str))
+    return 0
+
+
 def cmd_seed_table(args: argparse.Namespace) -> int:
     from .io import atomic_write_text
     from .results import seed_table, seed_table_markdown
 
+    if args.study:
+        from .sweep import study_run_dirs
+
+        args.runs = [*args.runs, *study_run_dirs(args.study, args.storage)]
+    if not args.runs:
+        raise ValueError("seed-table needs RUN_DIR arguments or --study NAME (with its COMPLETE trials)")
     cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
     if not cycles:
         raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
@@ -399,10 +425,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.yml", help="output file")
     p.set_defaults(func=cmd_export_zoo)
 
+    p = sub.add_parser("sweep", help="hyperparameter sweep or many-seed run: one worker of an Optuna study",
+                       description="Each trial is one `cvtgym train` run (runs/sweeps/STUDY/trial_N, resumable) with "
+                       "hyperparameters sampled from a YAML search space; the objective is the validation cycles' fuel "
+                       "gap to the optimum, reported during training to the pruner. Start the same command on as many "
+                       "processes and machines as you like: they share the study. A worker killed mid-trial leaves its "
+                       "trial failed by heartbeat and re-queued.", epilog=EPILOG)
+    p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
+    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1, cvtgym/CVPST-v1 or cvtgym/CVT-TC-LockUp-v1")
+    p.add_argument("--study", required=True, help="study name (shared by every worker)")
+    p.add_argument("--storage", default=None, metavar="URL", help="postgresql+psycopg://USER@HOST/DB for many "
+                   "machines (default: the journal file runs/sweeps/STUDY.journal, many processes on one machine)")
+    p.add_argument("--n-trials", type=int, default=None, help="finished trials the study needs, counted over all "
+                   "workers (default 20; a seed sweep: its seeds)")
+    p.add_argument("--n-timesteps", type=int, default=None, help="cap each trial's training steps")
+    p.add_argument("--timeout", type=float, default=None, metavar="S", help="this worker starts no trial after S s")
+    p.add_argument("--space", default=None, metavar="FILE.yaml", help="search space (default configs/sweeps/ALGO.yaml)")
+    p.add_argument("--config", default=None, help="agent config merged over the shipped one (as for train)")
+    p.add_argument("--enqueue", default=None, metavar="seeds=A-B", help="a seed sweep: one fixed trial per seed "
+                   "(the config as is), shared by the workers")
+    p.add_argument("--pruner", default="median", choices=("median", "halving", "none"), help="default median")
+    p.add_argument("--seed", type=int, default=0, help="training seed of a search's trials (default 0)")
+    p.add_argument("--heartbeat-interval", type=float, default=10.0, metavar="S", help="default 10 s")
+    p.add_argument("--grace-period", type=float, default=60.0, metavar="S",
+                   help="a running trial whose heartbeat is older than this is failed and re-queued (default 60 s)")
+    p.add_argument("--torch-threads", type=int, default=None, metavar="N", help="as for train")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("sweep-report", help="a sweep's best config, trial table and Optuna figures", epilog=EPILOG)
+    p.add_argument("--study", required=True, help="study name")
+    p.add_argument("--storage", default=None, metavar="URL", help="as for sweep (default: its journal file)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.set_defaults(func=cmd_sweep_report)
+
     p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
                        description="Score each run's best model (grouped by env, algorithm and action mode; mean "
                        "and std over the seeds) beside every baseline of the env and the optimum.", epilog=EPILOG)
-    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="training run directories (one per seed)")
+    p.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories (one per seed)")
+    p.add_argument("--study", default=None, help="also every COMPLETE trial of this sweep study (a seed sweep)")
+    p.add_argument("--storage", default=None, metavar="URL", help="the study's storage (default: its journal file)")
     p.add_argument("--cycles", default=",".join(REPORT_CYCLES_DEFAULT),
                    help=f"comma-separated cycles (default {','.join(REPORT_CYCLES_DEFAULT)})")
     p.add_argument("--out", default=None, metavar="FILE.md", help="also write Markdown (and FILE.json)")
@@ -415,8 +476,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     dt = getattr(args, "dt", None)
     if dt is not None and not (MIN_DT_S <= dt <= MAX_DT_S):
-        parser.error(f"--dt = {dt}: must be in [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by "
-                     "under 0.1 % and only run longer)")
+        print(f"cvtgym: error: --dt = {dt}: must be in [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by "
+              "under 0.1 % and only run longer)", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly

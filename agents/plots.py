@@ -43,7 +43,7 @@ def plot_acceleration(hist: History, title: str, path: Path) -> None:
 
 
 def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path, stride: int = 5,
-                          label: str = "operating points", overlays: list[tuple[str, History]] | None = None) -> None:
+                          label: str = "operating points", overlays: list[tuple[str, History]] | None = None) -> Any:
     """Engine operating points of a run (every ``stride``-th sample) over the BSFC map with the OOL;
     ``overlays``: other runs' points on the same map, each with its label."""
     fig, ax = plt.subplots(figsize=(8.5, 5.5))
@@ -61,6 +61,7 @@ def plot_operating_points(pt: Powertrain, hist: History, title: str, path: Path,
     fig.tight_layout()
     atomic_save_figure(fig, path)
     plt.close(fig)
+    return fig
 
 
 def plot_cycle(hist: History, title: str, path: Path) -> None:

@@ -24,6 +24,7 @@ from .evaluation import (
     check_env_id,
     evaluate,
     make_policy,
+    make_policy_env,
     optimum_solution,
     run_episode,
 )
@@ -107,7 +108,7 @@ def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Pat
 
     from cvtgym.envs.physics.simulate import History
 
-    from .evaluation import make_policy_env, unwrap_cvt_env
+    from .evaluation import unwrap_cvt_env
     from .plots import plot_operating_points
 
     run = Path(run_dir)
@@ -139,7 +140,14 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
         meta = _run_meta(run)
         groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
+    from .evaluation import SavedAgent
     from .progress import Progress
+
+    for by_label in groups.values():  # every model is checked against its env before any work
+        for runs in by_label.values():
+            for r, meta in runs:
+                model = str(r / "best" / "model.zip")
+                SavedAgent(model, make_policy_env(meta["env_id"], model))
 
     # per env: every seed, every baseline, the optimum and the OOL through the agents' servo
     n_runs = sum(sum(map(len, g.values())) + len(baselines_for(e)) + 2 for e, g in groups.items())

@@ -30,6 +30,7 @@ import platform
 import re
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -216,7 +217,10 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
                 load_cycle(c)
             except ValueError as exc:
                 raise ConfigError(f"{where}: validation_cycles: {exc}") from None
-    _validation_cycles(cfg, env_cfg)
+    try:
+        _validation_cycles(cfg, env_cfg)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def _float_or_none(text: str) -> float | None:
@@ -318,12 +322,15 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
 
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
-          command: str = "", torch_threads: int | None = None, force: bool = False) -> dict[str, Any]:
+          command: str = "", torch_threads: int | None = None, force: bool = False,
+          on_evaluate: Callable[[int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Train (or resume) one agent; returns a summary with the final step count and paths.
 
     A new run refuses an ``out`` that already holds a run unless ``force`` (which deletes it
     first), so two runs never mix in one directory. Ctrl-C (``KeyboardInterrupt``) saves a
-    checkpoint at the current step before it propagates, so ``resume`` goes on from there."""
+    checkpoint at the current step before it propagates, so ``resume`` goes on from there.
+    ``on_evaluate(steps, metrics)`` is called after every validation (a sweep reports it to its
+    pruner; an exception it raises ends the run)."""
     from .evaluation import require_sb3
 
     require_sb3("training")
@@ -435,6 +442,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             if tracked and fuel < self.best:
                 self.best = fuel
                 save_bundle(run_dir / "best", metrics)
+            if on_evaluate is not None:
+                on_evaluate(int(model.num_timesteps), metrics)
             return metrics
 
     cb = RunCallback()

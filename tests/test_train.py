@@ -66,8 +66,9 @@ def test_saved_agent_round_trip_and_recorded_metrics(tmp_path):
     # evaluating the saved bundle reproduces the metrics recorded at save time
     res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_optimum=False)
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
-    # the normalisation statistics are applied on load
-    env = gym.make("cvtgym/CVT-TC-v1")
+    # the normalisation statistics are applied on load (in the env the run trained in: the smoke
+    # config's env settings are merged over ppo.yaml's, whose action mode is ool_residual)
+    env = gym.make("cvtgym/CVT-TC-v1", **meta["env_kwargs"])
     agent = SavedAgent(final / "model.zip", env)
     assert agent.obs_rms is not None and np.any(agent.obs_rms.var != 1.0)
     obs, _ = env.reset(seed=0, options={"cycle": "ECE"})

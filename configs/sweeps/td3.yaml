@@ -1,0 +1,7 @@
+# TD3 search space for `cvtgym sweep --algo td3` (format: configs/sweeps/ppo.yaml).
+learning_rate: {type: float, low: 5.0e-5, high: 1.0e-3, log: true}
+gamma: {type: float, low: 0.8, high: 0.97}
+tau: {type: float, low: 0.002, high: 0.02, log: true}
+batch_size: {type: categorical, choices: [128, 256, 512]}
+action_noise.sigma: {type: float, low: 0.02, high: 0.3, log: true}
+policy_kwargs.net_arch: {type: categorical, choices: [[64, 64], [128, 128], [256, 256]]}
