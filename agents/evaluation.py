@@ -72,7 +72,7 @@ def _default_config(env_id: str) -> Any:
 
 
 # the solver's settings (solve_optimum's defaults; part of the disk cache's key)
-OPTIMUM_GRID = {"n_bins": 120, "n_actions": 17, "beam": 1, "band_penalty_g": 5.0, "lag_g_per_j": None}
+OPTIMUM_GRID: dict[str, Any] = {"n_bins": 120, "n_actions": 17, "beam": 1, "band_penalty_g": 5.0, "lag_g_per_j": None}
 
 
 def _optimum_key(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...]) -> str:
@@ -269,9 +269,9 @@ class SavedAgent:
             if type(mine) is not type(theirs) or getattr(mine, "shape", None) != getattr(theirs, "shape", None):
                 raise ValueError(f"model {str(path)!r} has {what} {_space_text(mine)}; the env's are "
                                  f"{_space_text(theirs)}")
-        box = self.model.action_space
-        if isinstance(box, gym.spaces.Box) and not (np.array_equal(box.low, env.action_space.low)
-                                                    and np.array_equal(box.high, env.action_space.high)):
+        box, theirs_box = self.model.action_space, env.action_space
+        if isinstance(box, gym.spaces.Box) and isinstance(theirs_box, gym.spaces.Box) and not (
+                np.array_equal(box.low, theirs_box.low) and np.array_equal(box.high, theirs_box.high)):
             raise ValueError(f"model {str(path)!r} acts in [{box.low.tolist()}, {box.high.tolist()}]; the env's "
                              f"action bounds differ")
 

@@ -499,15 +499,15 @@ def _report(study: Any, study_name: str, out: Path) -> dict[str, Any]:
             written.append("best.yaml")
     import matplotlib.pyplot as plt
 
-    figures = [("history.png", ovm.plot_optimization_history)]
+    figures: list[tuple[str, Any]] = [("history.png", ovm.plot_optimization_history)]
     with_params = [t for t in complete if t.params]
     if len(with_params) >= 2 and len({json.dumps(t.params, sort_keys=True) for t in with_params}) >= 2:
         figures += [("importances.png", ovm.plot_param_importances), ("parallel.png", ovm.plot_parallel_coordinate)]
     for name, fn in figures:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # Optuna marks its matplotlib plots experimental
-            ax = fn(study)
-        fig = ax.figure if hasattr(ax, "figure") else ax[0].figure
+            ax: Any = fn(study)
+        fig: Any = ax.figure if hasattr(ax, "figure") else ax[0].figure
         fig.set_size_inches(8, 5)
         fig.tight_layout()
         atomic_save_figure(fig, out / name)

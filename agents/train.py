@@ -391,7 +391,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         run_dir.mkdir(parents=True, exist_ok=True)
         venv_n = VecNormalize(venv, gamma=float(cfg.get("gamma", 0.99)), **norm)
         model = cls(env=venv_n, seed=seed, device="cpu", verbose=0,
-                    **_sb3_kwargs(cfg, int(np.prod(venv.action_space.shape))))
+                    **_sb3_kwargs(cfg, int(np.prod(venv.action_space.shape or (1,)))))
         atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
         atomic_write_text(run_dir / "command.txt", (command or " ".join(sys.argv)) + "\n")
         env_cfg = venv.get_attr("cfg")[0]

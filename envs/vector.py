@@ -70,8 +70,8 @@ class CvtRatioVectorEnv(VectorEnv):
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: the vector env does not render; valid: None")
         try:  # an AutoresetMode, its value ("NextStep") or its name ("NEXT_STEP")
-            mode = (AutoresetMode[autoreset_mode] if autoreset_mode in AutoresetMode.__members__
-                    else AutoresetMode(autoreset_mode))
+            mode = (AutoresetMode[autoreset_mode] if isinstance(autoreset_mode, str)
+                    and autoreset_mode in AutoresetMode.__members__ else AutoresetMode(autoreset_mode))
         except ValueError:
             raise ValueError(f"autoreset_mode = {autoreset_mode!r}; valid: NEXT_STEP, SAME_STEP") from None
         if mode == AutoresetMode.DISABLED:
