@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import sys
 import time
@@ -33,6 +34,7 @@ from cvtgym.envs.physics.units import litres_per_100km
 from .evaluation import (
     TRANSMISSION_OF,
     cycle_specific,
+    gap_to_optimum,
     have_sb3,
     make_policy,
     make_policy_env,
@@ -113,7 +115,7 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
                 name = f"ops_{drv.replace(' ', '-')}_{label.replace(':', '_')}_{cycle}.png"
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}", Path(out_dir) / name, stride=1)
             row = {"driveline": drv, "env_id": env_id, "policy": label, "cycle": cycle, **m,
-                   "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": m["fuel_g"] / opt.fuel_g - 1.0}
+                   "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": gap_to_optimum(m, opt.fuel_g)}
             if label == "optimum":
                 row["solve_time_s"] = opt.solve_time_s
             rows.append(row)
@@ -177,13 +179,24 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
         bar.update(2 * len(cycles))
     result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
               "wall_time_s": time.perf_counter() - t0}
-    atomic_write_text(out / "results.json", json.dumps(result, indent=2, allow_nan=False))
+    atomic_write_text(out / "results.json", json.dumps(_finite_or_none(result), indent=2, allow_nan=False))
     atomic_write_text(out / "scoreboard.csv", _csv(rows))
     atomic_write_text(out / "scoreboard.md", _markdown(result))
     from .plots import plot_scoreboard
 
     plot_scoreboard(rows, list(cycles), out / "scoreboard.png")
     return result
+
+
+def _finite_or_none(x: Any) -> Any:
+    """NaN (the gap of a run that ended early) as JSON null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    return x
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
@@ -222,7 +235,9 @@ def _markdown(result: dict[str, Any]) -> str:
             if pol == "optimum":
                 cells.append(f"**{r['fuel_l_per_100km']:.2f}**")
             else:
-                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * r['gap_to_optimum_frac']:+.1f} %)")
+                gap = r["gap_to_optimum_frac"]
+                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.1f} %)" if math.isfinite(gap)
+                             else f"{r['fuel_l_per_100km']:.2f} (trace lost: no gap)")
             within.append(r["within_2kmh_frac"])
         lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     lines += _headroom(rows, cycles)

@@ -88,6 +88,8 @@ def _jsonable(x: Any) -> Any:
         return None
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
     return x
 
 
@@ -269,7 +271,7 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
         firsts: dict[tuple[str, str], str] = {}
         for r in args.runs:
             meta = json.loads((Path(r) / "best" / "meta.json").read_text())
-            firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode"))), r)
+            firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"))), r)
         for (env_id, mode), r in firsts.items():
             name = f"{out.stem}_ops_{env_id.split('/')[-1]}_{mode}_{cycles[0]}.png"
             plot_agent_operating_points(r, cycles[0], out.parent / name)

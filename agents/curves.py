@@ -20,7 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .evaluation import SavedAgent, optimum_solution, run_episode, unwrap_cvt_env
+from .evaluation import SavedAgent, finished_and_tracked, optimum_solution, run_episode, unwrap_cvt_env
 
 TARGETS = (0.02, 0.01)  # the gaps time to solution is measured to
 
@@ -63,7 +63,7 @@ def learning_curve(run_dir: str | Path, cycles: list[str] | None = None) -> dict
         agent = SavedAgent(model, env, stats_path=model.parent / f"vecnormalize_{t}.pkl", meta_path=meta_file)
         ms = {c: run_episode(env, agent, c) for c in cycles}
         gap = float(np.mean([ms[c]["fuel_g"] / opt[c] - 1.0 for c in cycles]))
-        tracked = all(m["within_2kmh_frac"] >= 0.99 and not m["terminated"] for m in ms.values())
+        tracked = all(finished_and_tracked(m) for m in ms.values())
         wall = float(np.interp(t, steps_log, wall_log)) if steps_log else float("nan")
         points.append({"steps": t, "wall_s": wall, "gap": gap, "tracked": tracked})
     return {"run": run.name, "env_id": env_id, "algo": meta.get("algo", "ppo"), "seed": meta.get("seed"),

@@ -32,6 +32,22 @@ ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "acti
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst", "cvtgym/CVT-TC-LockUp-v1": "cvt-tc"}
 
 
+TRACKING_FLOOR = 0.99  # share of 1 Hz samples within 2 km/h that a scored run must keep
+
+
+def finished_and_tracked(m: dict[str, Any]) -> bool:
+    """Whether a run's fuel can be compared: it drove the whole trace (not ``terminated``: trace
+    lost or engine stalled) within 2 km/h at least :data:`TRACKING_FLOOR` of the time."""
+    return (not m["terminated"]) and m["within_2kmh_frac"] >= TRACKING_FLOOR
+
+
+def gap_to_optimum(m: dict[str, Any], optimum_fuel_g: float) -> float:
+    """``fuel / optimum - 1`` of a run that drove the whole trace; NaN for one that ended early
+    (``terminated``): its fuel covers only the part it drove, and a gap would read as a run below
+    the optimum (a SAC seed that lost US06 read -93 %)."""
+    return float("nan") if m["terminated"] else m["fuel_g"] / optimum_fuel_g - 1.0
+
+
 def have_sb3() -> bool:
     """Whether the ``train`` extra (stable-baselines3, torch) is installed."""
     import importlib.util
@@ -356,8 +372,9 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
              env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, dict[str, Any]]:
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
-    scored in). ``env_kwargs``: env settings on top of the id's (a model without ``meta.json``
-    needs them, see :func:`agent_env_kwargs`)."""
+    scored in; NaN for a run that ended early, :func:`gap_to_optimum`). ``env_kwargs``: env
+    settings on top of the id's (a model without ``meta.json`` needs them, see
+    :func:`agent_env_kwargs`)."""
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec, env_kwargs)
@@ -375,7 +392,7 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
             if with_optimum:
                 opt = optimum_solution(env_id, cycle, env, progress)
                 m["optimum_fuel_g"] = opt.fuel_g
-                m["gap_to_optimum_frac"] = m["fuel_g"] / opt.fuel_g - 1.0
+                m["gap_to_optimum_frac"] = gap_to_optimum(m, opt.fuel_g)
             results[load_cycle(cycle).name] = m
             bar.update()
     return results

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -23,6 +24,7 @@ from .evaluation import (
     agent_env_kwargs,
     check_env_id,
     evaluate,
+    gap_to_optimum,
     make_policy,
     make_policy_env,
     optimum_solution,
@@ -175,9 +177,11 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
             for c in cycles:
                 fuels = [per_seed[s][c]["fuel_l_per_100km"] for s in per_seed]
                 within = [per_seed[s][c]["within_2kmh_frac"] for s in per_seed]
-                gaps = [per_seed[s][c]["fuel_g"] / opt[c].fuel_g - 1.0 for s in per_seed]
+                gaps = [gap_to_optimum(per_seed[s][c], opt[c].fuel_g) for s in per_seed]
+                done = [g for g in gaps if np.isfinite(g)]  # a seed that lost the trace has no gap
                 entry["agents"][label][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
-                                             "gap_to_optimum_frac": _stats(gaps), "per_seed_fuel": fuels}
+                                             "gap_to_optimum_frac": _stats(done) if done else (math.nan, math.nan),
+                                             "lost_seeds": len(gaps) - len(done), "per_seed_fuel": fuels}
         for name in baselines_for(env_id):
             res = scored(f"baseline:{name}", env_id)
             entry["baselines"][name] = {c: {k: res[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",
@@ -188,7 +192,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
             for c in cycles:
                 m = run_episode(env, make_policy("baseline:ool-economy", env, env_id, c), c)
                 row[c] = {"fuel_l_per_100km": m["fuel_l_per_100km"], "within_2kmh_frac": m["within_2kmh_frac"],
-                          "gap_to_optimum_frac": m["fuel_g"] / opt[c].fuel_g - 1.0}
+                          "gap_to_optimum_frac": gap_to_optimum(m, opt[c].fuel_g)}
             entry["baselines"][SERVO_LABEL] = row
         bar.update(len(cycles))
         entry["baselines"]["optimum"] = {c: {"fuel_l_per_100km": opt[c].fuel_l_per_100km,
@@ -202,13 +206,18 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
 def _cell(v: Any, pct: bool = False, digits: int = 2) -> str:
     if isinstance(v, (list, tuple)):
         mean, std = v
+        if not math.isfinite(mean):
+            return "no gap"
         return f"{100 * mean:+.1f} ± {100 * std:.1f} %" if pct else f"{mean:.{digits}f} ± {std:.{digits}f}"
+    if not math.isfinite(v):
+        return "no gap"
     return f"{100 * v:+.1f} %" if pct else f"{v:.{digits}f}"
 
 
 def seed_table_markdown(table: dict[str, Any]) -> str:
     """One row per agent group (mean ± std of its seeds) and per baseline; each cycle's cell is
-    the fuel with the gap to the optimum in brackets; the last column the least share within 2 km/h."""
+    the fuel with the gap to the optimum in brackets (over the seeds that drove the whole trace;
+    the others are counted as having lost it); the last column the least share within 2 km/h."""
     cycles = table["cycles"]
     lines = ["| env | policy | " + " | ".join(cycles) + " | min within 2 km/h |", "|" + "---|" * (len(cycles) + 3)]
     for env_id, entry in table["envs"].items():
@@ -221,7 +230,9 @@ def seed_table_markdown(table: dict[str, Any]) -> str:
                 if label == "optimum":
                     cells.append(f"**{x['fuel_l_per_100km']:.2f}**")
                 else:
-                    cells.append(f"{_cell(x['fuel_l_per_100km'])} ({_cell(x['gap_to_optimum_frac'], pct=True)})")
+                    lost = x.get("lost_seeds", 0)
+                    note = f"; {lost} seed{'s' if lost > 1 else ''} lost the trace" if lost else ""
+                    cells.append(f"{_cell(x['fuel_l_per_100km'])} ({_cell(x['gap_to_optimum_frac'], pct=True)}{note})")
                 within.append(x["within_2kmh_frac"][0] if is_agent else x["within_2kmh_frac"])
             lines.append(f"| {env_id} | {label} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     return "\n".join(lines) + "\n"

@@ -274,9 +274,15 @@ def _pruner(name: str) -> Any:
 
 
 def _gap(metrics: dict[str, Any], optimum_g: dict[str, float]) -> tuple[float, bool]:
-    gaps = [m["fuel_g"] / optimum_g[c] - 1.0 for c, m in metrics.items()]
-    tracked = all(m["within_2kmh_frac"] >= 0.99 for m in metrics.values())
-    return float(sum(gaps) / len(gaps)), tracked
+    """The mean gap over the validation cycles, and whether every one was driven to its end and
+    tracked (an early end has no gap: :func:`cvtgym.agents.evaluation.gap_to_optimum`)."""
+    from .evaluation import finished_and_tracked, gap_to_optimum
+
+    tracked = all(finished_and_tracked(m) for m in metrics.values())
+    if not tracked:
+        return math.nan, False
+    gaps = [gap_to_optimum(m, optimum_g[c]) for c, m in metrics.items()]
+    return float(sum(gaps) / len(gaps)), True
 
 
 def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | None = None, n_trials: int | None = None,

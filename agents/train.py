@@ -341,7 +341,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
 
     from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-    from .evaluation import check_env_id
+    from .evaluation import check_env_id, finished_and_tracked
 
     run_dir = Path(out)
     t_start = time.perf_counter()
@@ -438,7 +438,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
                 self.logger.record(f"eval/fuel_l_per_100km_{c}", m["fuel_l_per_100km"])
                 self.logger.record(f"eval/within_2kmh_frac_{c}", m["within_2kmh_frac"])
             fuel = float(np.mean([m["fuel_l_per_100km"] for m in metrics.values()]))
-            tracked = all(m["within_2kmh_frac"] >= 0.99 for m in metrics.values())
+            tracked = all(finished_and_tracked(m) for m in metrics.values())  # an early end burns less
             if tracked and fuel < self.best:
                 self.best = fuel
                 save_bundle(run_dir / "best", metrics)

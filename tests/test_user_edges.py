@@ -532,3 +532,35 @@ def test_scoreboard_chart_shows_gaps_per_cycle_and_the_bsfc_map_has_a_colour_bar
     bars = [ax for ax in fig.axes if ax.get_ylabel() == "BSFC (g/kWh)"]
     assert len(bars) == 1
     assert any(t.get_text().endswith("g/kWh") for t in fig.axes[0].texts)
+
+
+# ----------------------------------------------------------------------------- quitting is never scored
+def test_a_run_that_ends_early_has_no_gap_and_never_selects_a_checkpoint():
+    """Regression: a SAC seed on the CVPST lost the trace on US06 (terminated) and seed-table read
+    its fuel, burnt over the part it drove, as -93 % to the optimum. A run that ends early has no
+    gap, does not count as tracked (train's best checkpoint, the sweep's objective), and the tables
+    say it lost the trace."""
+    import math
+
+    from cvtgym.agents.evaluation import finished_and_tracked, gap_to_optimum, run_episode
+    from cvtgym.agents.results import seed_table_markdown
+    from cvtgym.agents.sweep import _gap
+
+    env = gym.make("cvtgym/CVT-TC-v1", control="ratio+throttle")
+
+    class Coast:  # hold the ratio, no throttle: the car falls behind the trace
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.array([0.0, 0.0], dtype=np.float32), state
+
+    m = run_episode(env, Coast(), "EUDC")
+    assert m["terminated"] and m["trace_lost"]
+    opt = evaluation.optimum_solution("cvtgym/CVT-TC-v1", "EUDC")
+    assert m["fuel_g"] < opt.fuel_g  # what a plain fuel ratio would have scored below the optimum
+    assert math.isnan(gap_to_optimum(m, opt.fuel_g)) and not finished_and_tracked(m)
+    within_but_quit = {**m, "within_2kmh_frac": 1.0}  # even a run that stalls while on the trace
+    assert not finished_and_tracked(within_but_quit)
+    assert _gap({"EUDC": within_but_quit}, {"EUDC": opt.fuel_g})[1] is False
+    table = {"cycles": ["EUDC"], "envs": {"cvtgym/CVT-TC-v1": {"seeds": {"SAC": [0, 1]}, "agents": {"SAC": {"EUDC": {
+        "fuel_l_per_100km": (6.5, 0.1), "within_2kmh_frac": (0.9, 0.1), "gap_to_optimum_frac": (0.02, 0.0),
+        "lost_seeds": 1}}}, "baselines": {}}}}
+    assert "(+2.0 ± 0.0 %; 1 seed lost the trace)" in seed_table_markdown(table)

@@ -1,0 +1,25 @@
+# PPO from scratch (action_mode ratio_rate), tuned by `cvtgym sweep` on the CVT-TC: study
+# tc-ppo-scratch, 10 trials of 3M steps over configs/sweeps/ppo.yaml with ppo_scratch.yaml as the
+# base (docs/results/sweep_tc-ppo-scratch/: trial 2 won, validation gap +0.80 % at 2.25M steps
+# against +1.2-1.6 % for the hand-tuned recipe). Its parameters, rounded, with 6M steps.
+default:
+  n_envs: 256
+  total_timesteps: 6000000
+  policy: MlpPolicy
+  learning_rate: 3.5e-4
+  n_steps: 32
+  batch_size: 2048
+  n_epochs: 4
+  gamma: 0.834
+  gae_lambda: 0.813
+  clip_range: 0.272
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, log_std_init: -1.61}
+  normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  checkpoint_every: 500000
+  eval_every: 500000
+  env: {randomize: true, action_mode: ratio_rate}
+cvtgym/CVT-TC-v1: {}
+cvtgym/CVPST-v1: {}
+cvtgym/CVT-TC-LockUp-v1: {}
