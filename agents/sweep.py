@@ -321,6 +321,11 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
             raise ValueError(f"study {study_name!r} is a {study.user_attrs.get('mode')} sweep of "
                              f"{study.user_attrs.get('algo')} on {study.user_attrs.get('env_id')}; this worker asked "
                              f"for a {mode} sweep of {algo} on {env_id}")
+    if "uid" not in study.user_attrs:  # tells this study's run dirs from an earlier study of the same name
+        import uuid
+
+        study.set_user_attr("uid", uuid.uuid4().hex)
+    uid = str(study.user_attrs["uid"])
     if seeds:
         for s in seeds:
             study.enqueue_trial({"seed": s}, skip_if_exists=True)
@@ -378,12 +383,20 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
         from .io import atomic_write_text
 
         atomic_write_text(cfg_file, yaml.safe_dump({"default": cfg}, sort_keys=False))
-        resume = (run_dir / "config.yaml").is_file() and any((run_dir / "checkpoints").glob("model_*.zip"))
+        # resume only this study's own run of this trial (a retry); anything else in the folder is replaced
+        marker = run_dir / "sweep_trial.json"
+        mine = marker.is_file() and json.loads(marker.read_text()) == {"study_uid": uid, "trial": root}
+        resume = mine and (run_dir / "config.yaml").is_file() and any((run_dir / "checkpoints").glob("model_*.zip"))
+        if not resume:
+            import shutil
+
+            shutil.rmtree(run_dir, ignore_errors=True)
+            atomic_write_text(marker, json.dumps({"study_uid": uid, "trial": root}))
         with heartbeat(storage, trial._trial_id, heartbeat_s):
             try:
                 train(algo, env_id, run_dir, seed=trial_seed, config=None if resume else cfg_file, resume=resume,
                       progress_bar=False, command=f"cvtgym sweep --study {study_name} (trial {trial.number})",
-                      torch_threads=torch_threads, force=not resume, on_evaluate=on_evaluate)
+                      torch_threads=torch_threads, on_evaluate=on_evaluate, allow_files=("sweep_trial.json",))
             except TrialFailure as exc:
                 trial.set_user_attr("fail_reason", str(exc))
                 raise

@@ -323,14 +323,16 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
           command: str = "", torch_threads: int | None = None, force: bool = False,
-          on_evaluate: Callable[[int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
+          on_evaluate: Callable[[int, dict[str, Any]], None] | None = None,
+          allow_files: tuple[str, ...] = ()) -> dict[str, Any]:
     """Train (or resume) one agent; returns a summary with the final step count and paths.
 
     A new run refuses an ``out`` that already holds a run unless ``force`` (which deletes it
     first), so two runs never mix in one directory. Ctrl-C (``KeyboardInterrupt``) saves a
     checkpoint at the current step before it propagates, so ``resume`` goes on from there.
     ``on_evaluate(steps, metrics)`` is called after every validation (a sweep reports it to its
-    pruner; an exception it raises ends the run)."""
+    pruner; an exception it raises ends the run); ``allow_files``: names a new run's directory may
+    already hold (a sweep's trial marker)."""
     from .evaluation import require_sb3
 
     require_sb3("training")
@@ -365,7 +367,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             cfg["total_timesteps"] = int(total_timesteps)
         if run_dir.exists() and not run_dir.is_dir():
             raise ValueError(f"--out {str(run_dir)!r}: is a file, not a directory")
-        if run_dir.is_dir() and any(run_dir.iterdir()):
+        if run_dir.is_dir() and any(p.name not in allow_files for p in run_dir.iterdir()):
             if not force:
                 raise ValueError(f"--out {str(run_dir)!r} is not empty (a run is there): continue it with --resume "
                                  f"{str(run_dir)!r}, or replace it with --force")

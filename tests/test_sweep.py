@@ -248,3 +248,20 @@ def test_sweep_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, needle)
         os.chdir(cwd)
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+
+
+def test_a_new_study_of_the_same_name_never_resumes_the_old_runs(tmp_path):
+    """Regression: trial run dirs are named by trial number, so a study deleted and started again
+    under the same name met the old trial_0 with its checkpoints and "resumed" a finished run."""
+    study = "again"
+    [(code, _, err)] = _wait([_worker(tmp_path, study, None, 1, "--pruner", "none")])
+    assert code == 0, err[-2000:]
+    marker = tmp_path / "runs" / "sweeps" / study / "trial_0" / "sweep_trial.json"
+    first = json.loads(marker.read_text())
+    (tmp_path / "runs" / "sweeps" / f"{study}.journal").unlink()
+    [(code, _, err)] = _wait([_worker(tmp_path, study, None, 1, "--pruner", "none")])
+    assert code == 0, err[-2000:]
+    second = json.loads(marker.read_text())
+    assert first["trial"] == second["trial"] == 0 and first["study_uid"] != second["study_uid"]
+    meta = json.loads((tmp_path / "runs" / "sweeps" / study / "trial_0" / "final" / "meta.json").read_text())
+    assert meta["resumed_from"] is None and meta["num_timesteps"] >= 1024
