@@ -42,7 +42,7 @@ from .evaluation import (
     run_episode,
     unwrap_cvt_env,
 )
-from .io import atomic_write_text
+from .io import atomic_write_text, jsonable
 from .progress import Progress
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
@@ -179,24 +179,13 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
         bar.update(2 * len(cycles))
     result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
               "wall_time_s": time.perf_counter() - t0}
-    atomic_write_text(out / "results.json", json.dumps(_finite_or_none(result), indent=2, allow_nan=False))
+    atomic_write_text(out / "results.json", json.dumps(jsonable(result), indent=2, allow_nan=False))
     atomic_write_text(out / "scoreboard.csv", _csv(rows))
     atomic_write_text(out / "scoreboard.md", _markdown(result))
     from .plots import plot_scoreboard
 
     plot_scoreboard(rows, list(cycles), out / "scoreboard.png")
     return result
-
-
-def _finite_or_none(x: Any) -> Any:
-    """NaN (the gap of a run that ended early) as JSON null."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite_or_none(v) for v in x]
-    return x
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:

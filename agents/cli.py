@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import tempfile
@@ -16,8 +15,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cvtgym.envs.physics.driveline import MAX_DT_S, MIN_DT_S, TRANSMISSIONS
-from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S
+from cvtgym.envs.physics.driveline import TRANSMISSIONS
+from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH, check_dt
+
+from .io import jsonable
 
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
 
@@ -69,8 +70,8 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any] | None:
 
 def _warn_trace_lost(cycle: str, m: dict[str, Any]) -> None:
     if m.get("trace_lost"):
-        print(f"cvtgym: warning: {cycle}: the car lost the trace (more than 25 km/h off it; within 2 km/h "
-              f"{100 * float(m.get('within_2kmh_frac', 0.0)):.0f} % of the time): its fuel is not comparable",
+        print(f"cvtgym: warning: {cycle}: the car lost the trace (more than {TRACE_LOST_KMH:g} km/h off it; within "
+              f"2 km/h {100 * float(m.get('within_2kmh_frac', 0.0)):.0f} % of the time): its fuel is not comparable",
               file=sys.stderr)
 
 
@@ -83,19 +84,9 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    return x
-
-
 def _emit(result: dict[str, Any], as_json: bool) -> None:
     if as_json:
-        print(json.dumps(_jsonable(result), indent=2))
+        print(json.dumps(jsonable(result), indent=2))
         return
     width = max(len(k) for k in result)
     for k, v in result.items():
@@ -175,7 +166,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     for cycle, m in res.items():
         _warn_trace_lost(cycle, m)
     if args.json:
-        print(json.dumps(_jsonable(res), indent=2))
+        print(json.dumps(jsonable(res), indent=2))
     else:
         for cycle, m in res.items():
             print(f"[{cycle}]")
@@ -208,19 +199,20 @@ def cmd_train(args: argparse.Namespace) -> int:
                 total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
                 progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
                 torch_threads=args.torch_threads, force=args.force)
-    print(json.dumps(_jsonable(res), indent=2))
+    print(json.dumps(jsonable(res), indent=2))
     return 0
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
     from .benchmark import PRETRAINED_DIR
-    from .results import check_ship_name, ship_agent
+    from .io import check_folder_name
+    from .results import ship_agent
 
     dest = Path(args.dest or PRETRAINED_DIR)
-    check_ship_name(args.name)
+    check_folder_name(args.name, "--name")
     writable_dir(dest, "--dest")
     meta = ship_agent(args.run, args.name, dest, force=args.force)
-    print(json.dumps(_jsonable(meta["scored"]), indent=2))
+    print(json.dumps(jsonable(meta["scored"]), indent=2))
     return 0
 
 
@@ -231,7 +223,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                     n_timesteps=args.n_timesteps, timeout_s=args.timeout, space_path=args.space, config=args.config,
                     enqueue=args.enqueue, pruner=args.pruner, seed=args.seed, heartbeat_s=args.heartbeat_interval,
                     grace_s=args.grace_period, torch_threads=args.torch_threads)
-    print(json.dumps(_jsonable(res), indent=2))
+    print(json.dumps(jsonable(res), indent=2))
     return 0
 
 
@@ -240,7 +232,7 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
 
     writable_dir(args.out, "--out")
     res = sweep_report(args.study, args.storage, args.out)
-    print(json.dumps(_jsonable(res), indent=2, default=str))
+    print(json.dumps(jsonable(res), indent=2, default=str))
     return 0
 
 
@@ -264,7 +256,7 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
         atomic_write_text(out, md)
-        atomic_write_text(out.with_suffix(".json"), json.dumps(_jsonable(table), indent=2))
+        atomic_write_text(out.with_suffix(".json"), json.dumps(jsonable(table), indent=2))
         from .results import plot_agent_operating_points
 
         # the first run of each env and agent group, on the table's first cycle, beside the OOL and the optimum
@@ -315,10 +307,9 @@ def cmd_list(args: argparse.Namespace) -> int:
         for env_id, kw in ENV_IDS.items():
             print(f"{env_id:<26} {', '.join(f'{k}={v}' for k, v in kw.items())}")
     else:
-        from cvtgym.envs.paths import configs_dir
+        from cvtgym.envs.config import vehicle_names
 
-        for f in sorted((configs_dir() / "vehicles").glob("*.yaml")):
-            print(f.stem)
+        print("\n".join(vehicle_names()))
     return 0
 
 
@@ -476,12 +467,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    dt = getattr(args, "dt", None)
-    if dt is not None and not (MIN_DT_S <= dt <= MAX_DT_S):
-        print(f"cvtgym: error: --dt = {dt}: must be in [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by "
-              "under 0.1 % and only run longer)", file=sys.stderr)
-        return 2
     try:
+        dt = getattr(args, "dt", None)
+        if dt is not None:
+            check_dt(dt, "--dt")
         return int(args.func(args))
     except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -490,15 +479,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         detail = f": {exc}" if str(exc) else ""
         print(f"cvtgym: interrupted{detail}", file=sys.stderr)
         return 130
-    except OSError as exc:  # unwritable, missing, full disk, permission: one line
-        if exc.filename is not None and exc.strerror:
+    except (OSError, ValueError) as exc:  # bad input; unwritable, missing, full disk, permission
+        if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
             msg = f"{exc.filename}: {exc.strerror}"
         else:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"cvtgym: error: {msg}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"cvtgym: error: {msg}", file=sys.stderr)
         return 2
 

@@ -115,9 +115,7 @@ def _load_cached(file: Path) -> OptimumResult | None:
         with np.load(file, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             return OptimumResult(actions=z["actions"].copy(), ratio=z["ratio"].copy(), **meta)
-    except FileNotFoundError:
-        return None
-    except Exception:  # a corrupt or foreign cache file: solve again and overwrite it
+    except Exception:  # none yet, or a corrupt or foreign cache file: solve again and overwrite it
         return None
 
 
@@ -147,11 +145,11 @@ def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ..
     if memo_key in _memo:
         return _memo[memo_key]
     use_disk = os.environ.get("CVTGYM_NO_CACHE", "") in ("", "0")
-    file = cache_dir() / "optimum" / f"{_optimum_key(env_id, load_cycle(cycle), settings)}.npz"
+    cyc = load_cycle(cycle)
+    file = cache_dir() / "optimum" / f"{_optimum_key(env_id, cyc, settings)}.npz"
     hit = _load_cached(file) if use_disk else None
     if hit is None:
-        with Progress(1, f"optimum {load_cycle(cycle).name} on {env_id}", "stages", enabled=None if progress
-                      else False) as bar:
+        with Progress(1, f"optimum {cyc.name} on {env_id}", "stages", enabled=progress) as bar:
 
             def tick(stage: int, stages: int) -> None:
                 bar.set_total(stages)
@@ -173,8 +171,8 @@ def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None, progre
     default = _default_config(check_env_id(env_id))
     cfg = default if env is None else unwrap_cvt_env(env).cfg
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
-    cyc = load_cycle(cycle)
-    name = cyc.name if Path(cycle).suffix.lower() != ".csv" else str(Path(cycle).resolve())
+    # a user file by its absolute path (its base name may not resolve from elsewhere), a registry cycle by name
+    name = str(Path(cycle).resolve()) if Path(cycle).suffix.lower() == ".csv" else load_cycle(cycle).name
     return _optimum_cached(env_id, name, settings, progress)
 
 
@@ -292,16 +290,14 @@ class SavedAgent:
                              f"action bounds differ")
 
     def _check_env_settings(self, path: Path, env: gym.Env) -> None:
-        from cvtgym.envs import ENV_IDS, id_settings
-        from cvtgym.envs.env_config import env_config_from_mapping
+        from cvtgym.envs.env_config import env_config_for
 
         env_id = str(self.meta.get("env_id", ""))
         asked = env.spec.id if env.spec is not None else None
         if env_id and asked is not None and env_id != asked:
             raise ValueError(f"model {str(path)!r} was trained on {env_id}, not {asked} (meta.json env_id)")
         kwargs = _env_kwargs_of(self.meta, Path(self.meta_file))
-        fixed = id_settings(env_id) if env_id in ENV_IDS else {}  # what the id itself sets
-        want = dataclasses.asdict(env_config_from_mapping({**fixed, **kwargs}))
+        want = dataclasses.asdict(env_config_for(env_id, kwargs))
         have = dataclasses.asdict(unwrap_cvt_env(env).cfg)
         diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in ACTING_KEYS if want[k] != have[k]]
         if diff:
@@ -378,14 +374,13 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
     check_env_id(env_id)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec, env_kwargs)
-    for cycle in cycles:
-        load_cycle(cycle)  # validate every name before any work
+    names = [load_cycle(cycle).name for cycle in cycles]  # every name validated before any work
     policy = None
     from .progress import Progress
 
-    with Progress(len(cycles), f"evaluate {spec}", "cycles", enabled=None if progress else False) as bar:
-        for cycle in cycles:
-            bar.set_note(load_cycle(cycle).name)
+    with Progress(len(cycles), f"evaluate {spec}", "cycles", enabled=progress) as bar:
+        for cycle, name in zip(cycles, names, strict=True):
+            bar.set_note(name)
             if policy is None or cycle_specific(spec):
                 policy = make_policy(spec, env, env_id, cycle)
             m = run_episode(env, policy, cycle)
@@ -393,6 +388,6 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
                 opt = optimum_solution(env_id, cycle, env, progress)
                 m["optimum_fuel_g"] = opt.fuel_g
                 m["gap_to_optimum_frac"] = gap_to_optimum(m, opt.fuel_g)
-            results[load_cycle(cycle).name] = m
+            results[name] = m
             bar.update()
     return results

@@ -6,6 +6,7 @@ temporary); the renamed file gets the permissions the user's umask gives a new f
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -35,6 +36,29 @@ def atomic_target(path: str | Path) -> Iterator[str]:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def check_folder_name(name: str, flag: str) -> str:
+    """``name`` as one path component of letters, digits, ``.``, ``_``, ``-`` (a shipped agent, a
+    study); one line naming ``flag`` otherwise."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name or ""):
+        raise ValueError(f"{flag} {name!r}: need a folder name of letters, digits, '.', '_' or '-' "
+                         "(not empty, no '/', not starting with '.' or '-')")
+    return name
+
+
+def jsonable(x: Any) -> Any:
+    """``x`` with every non-finite float (a run that ended early has no gap) as ``None``, JSON's
+    null, through dicts, lists and tuples."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    return x
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

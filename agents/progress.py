@@ -3,7 +3,8 @@
 On a terminal the line is redrawn in place (``\\r``) with the count, elapsed time and an
 estimate of the time left; into a file or a pipe (a log) one line is written each time another
 tenth of the work is done, so a log shows that a long run is alive without filling up. Always
-on stderr: stdout stays the command's result. ``CVTGYM_PROGRESS=0`` silences it.
+on stderr: stdout stays the command's result. ``CVTGYM_PROGRESS=0`` silences it, as does
+``enabled=False`` (a caller inside another bar).
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ from types import TracebackType
 class Progress:
     """Count ``total`` units of work (``update(n)``); ``note`` names the unit in hand."""
 
-    def __init__(self, total: int, desc: str, unit: str = "runs", enabled: bool | None = None) -> None:
+    def __init__(self, total: int, desc: str, unit: str = "runs", enabled: bool = True) -> None:
         self.total, self.desc, self.unit = max(int(total), 1), desc, unit
         self.done, self.note = 0, ""
         self.t0 = time.perf_counter()
         self.tty = sys.stderr.isatty()
-        self.enabled = (os.environ.get("CVTGYM_PROGRESS", "1") != "0") if enabled is None else enabled
+        self.enabled = enabled and os.environ.get("CVTGYM_PROGRESS", "1") != "0"
         self._tenth = 0
         self._last_draw = 0.0
         if self.enabled and self.tty:

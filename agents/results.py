@@ -30,7 +30,7 @@ from .evaluation import (
     optimum_solution,
     run_episode,
 )
-from .io import atomic_write_text
+from .io import atomic_write_text, check_folder_name
 
 REPORT_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC")
 BUNDLE_FILES = ("model.zip", "vecnormalize.pkl", "meta.json")
@@ -48,23 +48,13 @@ def _run_meta(run_dir: Path) -> dict[str, Any]:
     return data
 
 
-def check_ship_name(name: str) -> str:
-    """A shipped agent's folder name: one path component of letters, digits, ``.``, ``_``, ``-``."""
-    import re
-
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name or ""):
-        raise ValueError(f"--name {name!r}: need a folder name of letters, digits, '.', '_' or '-' "
-                         "(not empty, no '/', not starting with '.' or '-')")
-    return name
-
-
 def ship_agent(run_dir: str | Path, name: str, dest_root: str | Path,
                cycles: tuple[str, ...] = REPORT_CYCLES, force: bool = False) -> dict[str, Any]:
     """Copy ``run_dir/best`` to ``dest_root/name`` (atomically: a temporary folder, then
     rename) with the scored metrics added to its ``meta.json``. An existing ``name`` is refused
     unless ``force`` (then replaced)."""
     run = Path(run_dir)
-    dest = Path(dest_root) / check_ship_name(name)
+    dest = Path(dest_root) / check_folder_name(name, "--name")
     if dest.exists() and not force:
         raise ValueError(f"{str(dest)!r} exists: pick another --name or replace it with --force")
     meta = _run_meta(run)

@@ -45,6 +45,7 @@ from cvtgym.envs.config import ConfigError
 from cvtgym.envs.paths import configs_dir
 
 from .exploit import OPTIMUM_TOLERANCE
+from .io import atomic_save_figure, atomic_write_text, check_folder_name
 
 SWEEPS_DIR = Path("runs") / "sweeps"
 PRUNERS = ("median", "halving", "none")
@@ -303,8 +304,7 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
             raise ValueError(f"{name} = {value}: must be at least 1")
     if not (0 < heartbeat_s < grace_s):
         raise ValueError(f"heartbeat {heartbeat_s} s and grace {grace_s} s: need 0 < heartbeat < grace")
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", study_name):
-        raise ValueError(f"--study {study_name!r}: letters, digits, '.', '_' or '-'")
+    check_folder_name(study_name, "--study")  # it names the journal file and the run folders
     base = load_agent_config(algo, env_id, config)
     seeds = parse_seeds(enqueue) if enqueue else None
     space = None if seeds else load_space(algo, env_id, space_path, base)
@@ -331,11 +331,9 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
             study.enqueue_trial({"seed": s}, skip_if_exists=True)
         n_trials = n_trials or len(seeds)
     n_trials = n_trials or 20
-    from cvtgym.envs import ENV_IDS, id_settings
-    from cvtgym.envs.env_config import env_config_from_mapping
+    from cvtgym.envs.env_config import env_config_for
 
-    env_cfg = env_config_from_mapping({**(id_settings(env_id) if env_id in ENV_IDS else {}), **(base.get("env") or {})})
-    val_cycles = _validation_cycles(base, env_cfg)
+    val_cycles = _validation_cycles(base, env_config_for(env_id, base.get("env") or {}))
     optimum_g = {c: optimum_solution(env_id, c).fuel_g for c in val_cycles}  # solved (or read) once per worker
     root_dir = SWEEPS_DIR / study_name
     ran: list[int] = []
@@ -380,8 +378,6 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
                 raise optuna.TrialPruned(f"pruned at {steps} steps (gap {100 * gap:+.2f} %)")
 
         cfg_file = root_dir / f"trial_{root}.yaml"
-        from .io import atomic_write_text
-
         atomic_write_text(cfg_file, yaml.safe_dump({"default": cfg}, sort_keys=False))
         # resume only this study's own run of this trial (a retry); anything else in the folder is replaced
         marker = run_dir / "sweep_trial.json"
@@ -493,8 +489,6 @@ def sweep_report(study_name: str, storage_url: str | None, out_dir: str | Path) 
 
 def _report(study: Any, study_name: str, out: Path) -> dict[str, Any]:
     from optuna.visualization import matplotlib as ovm
-
-    from .io import atomic_save_figure, atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     rows = trial_rows(study)

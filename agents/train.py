@@ -21,7 +21,6 @@ from there (a SIGKILL loses at most one checkpoint interval).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
 import json
 import os
@@ -37,7 +36,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cvtgym.envs.config import ConfigError
+from cvtgym.envs.config import ConfigError, suggest
 from cvtgym.envs.paths import configs_dir
 
 from .io import atomic_target, atomic_write_text
@@ -148,9 +147,7 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
         if key in FORBIDDEN_KEYS:
             raise ConfigError(f"{where}: {key} cannot be set from a config file (the trainer sets it)")
         if key not in valid:
-            close = difflib.get_close_matches(key, valid, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"{where}: unknown key {key!r} for {algo}{hint}")
+            raise ConfigError(f"{where}: unknown key {key!r} for {algo}{suggest(key, valid)}")
     for key in ("n_envs", "total_timesteps", "policy"):
         if key not in cfg:
             raise ConfigError(f"{where}: {key} is missing")
@@ -189,9 +186,8 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
         raise ConfigError(f"{where}: normalize = {norm!r}; expected a mapping ({', '.join(NORMALIZE_KEYS)})")
     for k, v in norm.items():
         if k not in NORMALIZE_KEYS:
-            close = difflib.get_close_matches(k, list(NORMALIZE_KEYS), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"{where}: unknown key normalize.{k}{hint}; valid: {', '.join(NORMALIZE_KEYS)}")
+            raise ConfigError(f"{where}: unknown key normalize.{k}{suggest(k, list(NORMALIZE_KEYS))}; valid: "
+                              f"{', '.join(NORMALIZE_KEYS)}")
         if NORMALIZE_KEYS[k] is bool and not isinstance(v, bool):
             raise ConfigError(f"{where}: normalize.{k} = {v!r}; expected true or false")
         if NORMALIZE_KEYS[k] is float and not (_is_number(v) and v > 0):
@@ -199,11 +195,10 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
     env = cfg.get("env") or {}
     if not isinstance(env, dict):
         raise ConfigError(f"{where}: env = {env!r}; expected a mapping of env settings")
-    from cvtgym.envs import ENV_IDS, id_settings
-    from cvtgym.envs.env_config import env_config_from_mapping
+    from cvtgym.envs.env_config import env_config_for
 
     try:
-        env_cfg = env_config_from_mapping({**(id_settings(env_id) if env_id in ENV_IDS else {}), **env})
+        env_cfg = env_config_for(env_id, env)
     except ValueError as exc:
         raise ConfigError(f"{where}: env: {exc}") from None
     val = cfg.get("validation_cycles")
@@ -244,9 +239,7 @@ def _check_policy_kwargs(pk: Any, where: str) -> None:
         raise ConfigError(f"{where}: policy_kwargs = {pk!r}; expected a mapping")
     for k in pk:
         if k not in POLICY_KWARGS:
-            close = difflib.get_close_matches(k, list(POLICY_KWARGS), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"{where}: unknown key policy_kwargs.{k}{hint}")
+            raise ConfigError(f"{where}: unknown key policy_kwargs.{k}{suggest(k, list(POLICY_KWARGS))}")
     act = pk.get("activation_fn")
     if act is not None and act not in ACTIVATIONS:
         raise ConfigError(f"{where}: policy_kwargs.activation_fn = {act!r}; valid: {', '.join(ACTIVATIONS)}")
@@ -406,6 +399,11 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     every_ckpt = int(cfg.get("checkpoint_every", 100000))
     every_eval = int(cfg.get("eval_every", every_ckpt))
 
+    def save_checkpoint(t: int) -> None:
+        """The model and its statistics at step ``t``, the pair ``latest_checkpoint`` resumes from."""
+        _atomic_save_model(model, run_dir / "checkpoints" / f"model_{t}.zip")
+        _atomic_save_pickle(venv_n, run_dir / "checkpoints" / f"vecnormalize_{t}.pkl")
+
     def save_bundle(folder: Path, metrics: dict[str, Any] | None = None) -> None:
         _atomic_save_model(model, folder / "model.zip")
         _atomic_save_pickle(venv_n, folder / "vecnormalize.pkl")
@@ -426,8 +424,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         def _on_step(self) -> bool:
             t = self.model.num_timesteps
             if t >= self.next_ckpt:
-                _atomic_save_model(self.model, run_dir / "checkpoints" / f"model_{t}.zip")
-                _atomic_save_pickle(venv_n, run_dir / "checkpoints" / f"vecnormalize_{t}.pkl")
+                save_checkpoint(t)
                 self.next_ckpt += every_ckpt
             if t >= self.next_eval:
                 self.evaluate()
@@ -456,8 +453,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
                 model.learn(remaining, callback=cb, reset_num_timesteps=ckpt is None, progress_bar=progress_bar)
             except KeyboardInterrupt:
                 t = int(model.num_timesteps)
-                _atomic_save_model(model, run_dir / "checkpoints" / f"model_{t}.zip")
-                _atomic_save_pickle(venv_n, run_dir / "checkpoints" / f"vecnormalize_{t}.pkl")
+                save_checkpoint(t)
                 raise KeyboardInterrupt(f"checkpoint saved at {t:,} steps; go on with: cvtgym train --resume "
                                         f"{run_dir}") from None
         final_metrics = cb.evaluate()

@@ -120,6 +120,15 @@ _RANGES = {
 }
 
 
+def env_config_for(env_id: str, overrides: dict[str, Any]) -> EnvConfig:
+    """The config ``gym.make(env_id, **overrides)`` builds: what the registered id itself sets
+    (``lockup`` for the lock-up id) with ``overrides`` on top, validated. An unregistered id adds
+    nothing."""
+    from . import ENV_IDS, id_settings
+
+    return env_config_from_mapping({**(id_settings(env_id) if env_id in ENV_IDS else {}), **overrides})
+
+
 def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") -> EnvConfig:
     """Validate a mapping of overrides into an :class:`EnvConfig` (one-line errors)."""
     if not isinstance(data, dict):

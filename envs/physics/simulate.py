@@ -45,10 +45,10 @@ TRACE_LOST_KMH = 25.0
 MIN_MOVING_SPEED_KMH = 1.0
 
 
-def check_dt(dt: float) -> None:
-    """Refuse a step outside [:data:`MIN_DT_S`, :data:`MAX_DT_S`] in one line."""
+def check_dt(dt: float, name: str = "dt") -> None:
+    """Refuse a step outside [:data:`MIN_DT_S`, :data:`MAX_DT_S`] in one line naming it."""
     if not (MIN_DT_S <= dt <= MAX_DT_S):
-        raise ValueError(f"dt = {dt!r} s: allowed [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by under "
+        raise ValueError(f"{name} = {dt!r} s: allowed [{MIN_DT_S}, {MAX_DT_S}] s (finer steps change results by under "
                          "0.1 % and only run longer)")
 
 RatioController = Callable[
