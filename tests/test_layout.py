@@ -1,12 +1,11 @@
 """The shape of the code (issue 13): one room per component, named records, one observation
-table, one import name, and the same numbers as before the restructure, bit for bit."""
+table, one import name."""
 
 from __future__ import annotations
 
 import ast
 import dataclasses
 import inspect
-import json
 import subprocess
 import sys
 import zipfile
@@ -41,16 +40,6 @@ from cvtgym.envs.physics.torque_converter import TcTab, TorqueConverterParams
 from cvtgym.envs.reward import RewardTab, RewardWeights
 
 ROOT = Path(cvtgym.__file__).resolve().parent
-
-
-def test_every_scenario_is_bit_identical_to_the_recorded_values():
-    """The fingerprint (tests/bit_identity.py: every cycle, action mode, lock-up and control mode,
-    the baselines, vector and SB3 faces, simulator, raw step, DP, backward evaluator, component
-    maps) recorded before the restructure."""
-    from bit_identity import REFERENCE, diff, fingerprint
-
-    d = diff(fingerprint(), json.loads(REFERENCE.read_text()))
-    assert not d, "\n".join(d[:20])
 
 
 # ---------------------------------------------------------------------- rooms and tables

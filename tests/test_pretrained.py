@@ -13,12 +13,21 @@ from cvtgym.agents.evaluation import TRANSMISSION_OF, evaluate, run_episode
 from cvtgym.baselines.rule_based import make_baseline
 
 AGENTS = find_agents()
+# The recorded fuel is replayed within this relative tolerance, not bit for bit: the policy network
+# runs in float32 and its matrix kernels differ between CPUs (MKL, oneDNN and ATen pick code paths by
+# instruction set), so an action moves by float32 rounding (~1e-7) from one machine to another.
+# Measured: the shipped agents' ECE and EUDC fuel on an AMD EPYC (AVX2) against the values recorded on
+# the machine that trained them (AVX-512): at most 4.3e-10 relative. An agent that changed (other
+# weights, other statistics, another env) moves it by far more than 1e-6 (the agents' gaps to the
+# optimum are 1e-2).
+AGENT_REL_TOL = 1e-6
 
 
 def test_every_cvt_env_has_a_shipped_agent():
     assert sorted({env_id for _, env_id, _ in AGENTS}) == sorted(TRANSMISSION_OF)
 
 
+@pytest.mark.stored
 @pytest.mark.parametrize(("name", "env_id", "model"), AGENTS, ids=[a[0] for a in AGENTS])
 def test_shipped_agent_reproduces_its_recorded_numbers_and_beats_ool_economy(name, env_id, model):
     meta = json.loads((model.parent / "meta.json").read_text())
@@ -29,7 +38,7 @@ def test_shipped_agent_reproduces_its_recorded_numbers_and_beats_ool_economy(nam
     ool = evaluate("baseline:ool-economy", env_id, cycles, with_optimum=False)
     own = gym.make(env_id, **meta["env_kwargs"])  # ool-economy through the agent's own servo too
     for c in cycles:
-        assert res[c]["fuel_g"] == pytest.approx(meta["scored"][c]["fuel_g"], rel=1e-9), c
+        assert res[c]["fuel_g"] == pytest.approx(meta["scored"][c]["fuel_g"], rel=AGENT_REL_TOL), c
         assert res[c]["within_2kmh_frac"] >= 0.99, c
         names = ["ool-economy"] + (["ool-economy+lockup"] if own.unwrapped.cfg.lockup == "agent" else [])
         best_ool = min([ool[c]["fuel_g"]] + [run_episode(own, make_baseline(n, own), c)["fuel_g"] for n in names])
