@@ -13,10 +13,12 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from typing import Any
 
 import gymnasium as gym
 
 import cvtgym  # noqa: F401
+from cvtgym.agents.evaluation import unwrap_cvt_env
 from cvtgym.baselines.dp import solve_dp
 from cvtgym.baselines.optimum import local_search, solve_optimum
 from cvtgym.envs.physics import load_cycle
@@ -38,7 +40,7 @@ def main() -> None:
         t = time.perf_counter() - t0
         line = f"{env_id:<26} optimum {t:6.2f} s, {r.fuel_l_per_100km:.4f} L/100 km"
         if "LockUp" not in env_id:
-            pt = gym.make(env_id).unwrapped.pt
+            pt = unwrap_cvt_env(gym.make(env_id)).pt
             solve_dp(pt, load_cycle("ECE"))  # warm-up
             t0 = time.perf_counter()
             dp = solve_dp(pt, cycle)
@@ -49,7 +51,9 @@ def main() -> None:
     for env_id in ENVS:
         base = solve_optimum(env_id, args.check_cycle)
         cells = []
-        for label, kw in (("240 bins", {"n_bins": 240}), ("21 rates", {"n_actions": 21}), ("beam 2", {"beam": 2})):
+        variants: tuple[tuple[str, dict[str, Any]], ...] = (
+            ("240 bins", {"n_bins": 240}), ("21 rates", {"n_actions": 21}), ("beam 2", {"beam": 2}))
+        for label, kw in variants:
             cells.append(f"{label} {solve_optimum(env_id, args.check_cycle, **kw).fuel_g / base.fuel_g - 1:+.3%}")
         t0 = time.perf_counter()
         fuel, _ = local_search(base, population=64, iterations=30)

@@ -12,6 +12,7 @@ import argparse
 import os
 import platform
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 import cvtgym
 
 
-def steps_per_second(env_id: str, seconds: float, **kwargs: object) -> float:
+def steps_per_second(env_id: str, seconds: float, **kwargs: Any) -> float:
     env = gym.make(env_id, **kwargs)
     env.action_space.seed(0)
     env.reset(seed=0)

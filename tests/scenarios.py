@@ -43,11 +43,10 @@ ALL_CYCLES = ("ECE", "EUDC", "NEDC", "NEDC-R83-MANUAL", "NEDC-R83-AUTOMATIC", "W
 ENV_IDS = ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1")
 TC_ID = "cvtgym/CVT-TC-v1"
 LAUNCH_IDS = ("cvtgym/CVT-TC-Launch-v1", "cvtgym/CVPST-Launch-v1")
-# Tolerances of the portable comparison. Measured (tests/test_reference_values.py's docstring): the
-# same scenarios with numba compiling for a generic x86-64 CPU and numpy's SIMD dispatch limited to
-# its baseline differ from the host build by at most 2e-12 relative; a real change of the dynamics
-# moves these values by 1e-6 or more. ABS_TOL covers values that are rounding noise by nature (the
-# energy audit's residual, ~1e-14 of the engine's work) and entries that are zero.
+# Tolerances of the portable comparison (tests/test_reference_values.py's docstring gives the
+# measurements: two CPUs, and a build for another target on one machine, differ by at most 3.6e-16
+# relative; 1e-9 of an ECE run's fuel is 0.06 micrograms). ABS_TOL covers values
+# that are rounding noise by nature (the energy audit's residual, ~1e-14 of the engine's work).
 REL_TOL = 1e-9
 ABS_TOL = 1e-9
 
@@ -66,7 +65,7 @@ def _episode(env_id: str, cycle: str | None, seed: int, policy: str = "random", 
         a = env.action_space.sample() if pol is None else pol.predict(obs)[0]
         obs, r, te, tr, info = env.step(a)
         observations.append(obs)
-        rewards.append(r)
+        rewards.append(float(r))
         steps += 1
         if te or tr or (max_steps is not None and steps >= max_steps):
             break

@@ -8,8 +8,8 @@ machine. Measured: the values recorded on the developers' first machine (AVX-512
 build for another target (``NUMBA_CPU_NAME=generic``, numpy's dispatch limited to its X86_V2
 baseline, OpenBLAS forced to an old core, glibc's FMA and AVX2 variants off: ``.ci/run``'s second
 pass) differ in 8 scenarios' bits and by at most 3.4e-16 relative. ``REL_TOL = 1e-9`` leaves a
-margin of a million for amplification along an episode and is still far below what any change of
-the dynamics moves (1e-6 and more). ``ABS_TOL = 1e-9`` covers values that are rounding noise by
+margin of a million for amplification along an episode, and is 0.06 micrograms of an ECE run's 60 g
+of fuel. ``ABS_TOL = 1e-9`` covers values that are rounding noise by
 nature (the energy audit's residual, about 1e-14 of the engine's work).
 
 The exact fingerprint (tests/bit_identity.py) stays a tool for a refactor on one machine.
