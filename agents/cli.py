@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import tempfile
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -464,9 +465,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                      file: Any = None, line: str | None = None) -> None:
+    """Python warnings as the CLI prints its own: one line, ``cvtgym: warning: ...``."""
+    text = str(message).splitlines()[0] if str(message) else category.__name__
+    print(f"cvtgym: warning: {text}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning
     try:
         dt = getattr(args, "dt", None)
         if dt is not None:
@@ -486,6 +496,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"cvtgym: error: {msg}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -93,7 +93,8 @@ OPTIMUM_GRID: dict[str, Any] = {"n_bins": 120, "n_actions": 17, "beam": 1, "band
 
 def _optimum_key(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...]) -> str:
     """The disk cache's key: the physics' fingerprint, the id, every env setting that differs from
-    its defaults, the vehicle file's content, the cycle's samples and the solver's grid."""
+    its defaults, the vehicle file's content, the cycle's samples (speed and grade) and the solver's
+    grid."""
     import hashlib
 
     from cvtgym.envs.config import read_yaml_config
@@ -107,6 +108,8 @@ def _optimum_key(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...])
         h.update(b"\0")
     h.update(np.ascontiguousarray(cycle.time_s).tobytes())
     h.update(np.ascontiguousarray(cycle.speed_mps).tobytes())
+    if cycle.has_grade:
+        h.update(np.ascontiguousarray(cycle.grade_pct).tobytes())
     return h.hexdigest()[:24]
 
 

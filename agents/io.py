@@ -73,15 +73,15 @@ def atomic_save_figure(fig: Any, path: str | Path, dpi: int = 110) -> None:
         fig.savefig(tmp, dpi=dpi)
 
 
-TRACE_COLUMNS = ("t_s", "v_mps", "v_ref_mps", "accel_mps2", "engine_speed_radps", "engine_torque_nm", "gear",
-                 "shifting", "ratio", "variator_ratio", "speed_ratio", "locked", "throttle", "fuel_rate_gps")
+TRACE_COLUMNS = ("t_s", "v_mps", "v_ref_mps", "grade_pct", "accel_mps2", "engine_speed_radps", "engine_torque_nm",
+                 "gear", "shifting", "ratio", "variator_ratio", "speed_ratio", "locked", "throttle", "fuel_rate_gps")
 
 
 def write_trace(hist: Any, path: str | Path) -> None:
     """A run's history as CSV, one row per integration step (atomically): time, vehicle and
-    reference speed, acceleration, engine speed and torque, gear or step-up stage (0-based) and the
-    shifting flag, overall and variator ratio, coupling speed ratio and lock state, throttle, fuel
-    rate, then the running energy terms ``energy_<term>_j`` of the audit."""
+    reference speed, road grade (percent), acceleration, engine speed and torque, gear or step-up
+    stage (0-based) and the shifting flag, overall and variator ratio, coupling speed ratio and lock
+    state, throttle, fuel rate, then the running energy terms ``energy_<term>_j`` of the audit."""
     import csv
     import io
 

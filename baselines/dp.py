@@ -231,6 +231,10 @@ def solve_dp(pt: Powertrain, cycle: Cycle, n_grid: int = 200, dt_s: float = 1.0,
     """
     if pt.transmission == "automatic":
         raise ValueError("dp-optimal needs a CVT (cvt-tc or cvpst)")
+    if cycle.has_grade:
+        raise ValueError(f"{cycle.name}: the backward DP models a road of constant grade and this cycle has a grade "
+                         "column; use the optimum (cvtgym.baselines.optimum.solve_optimum), which runs the env's own "
+                         "dynamics on the cycle's grade")
     if n_grid < 20:
         raise ValueError(f"n_grid = {n_grid}: need at least 20 ratio points")
     if not (np.isfinite(move_cost_g_per_ratio) and move_cost_g_per_ratio >= 0.0):

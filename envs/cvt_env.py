@@ -50,7 +50,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ## Observation space
     ``Box(low, high, (H + 13,), float32)`` with the preview horizon ``H = preview_s`` (default 5,
     so 18 entries). Each entry is divided by a fixed physical scale and clipped to its bounds;
-    NaN never appears. Names: ``env.unwrapped.observation_names``.
+    NaN never appears. Names: ``env.unwrapped.observation_names``. The road grade is the one under
+    the car now, as a controller knows it from its inclinometer: the car's own grade (the
+    vehicle's ``grade_pct`` or the randomised draw) plus the cycle's grade column at this time, if
+    the cycle has one (``cvtgym.envs.physics.cycles``); the grade ahead is not observed.
 
     | index | meaning | scaling | unit | min | max |
     |---|---|---|---|---|---|
@@ -65,7 +68,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | H+8 | effective throttle | 1 | - | 0 | 1 |
     | H+9 | engine torque / WOT torque at that speed | 1 | - | -2 | 2 |
     | H+10 | fuel rate | / 10 | g/s | 0 | 1.5 |
-    | H+11 | road grade | / 25 | percent | -1 | 1 |
+    | H+11 | road grade now (the car's own plus the cycle's) | / 25 | percent | -1 | 1 |
     | H+12 | tracking error v - v_ref | / 10 | m/s | -5 | 5 |
 
     ## Rewards
@@ -84,8 +87,10 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Starting state
     At rest, engine idling (750 rpm), ratio at its low limit, step-up stage 1, coupling open.
-    The cycle is ``options["cycle"]`` or sampled from ``train_cycles`` with the env's
-    generator (``"synthetic"`` draws a generated cycle). With ``randomize`` the mass, grade,
+    The cycle is ``options["cycle"]`` (a name, a CSV path or a ``Cycle``) or sampled from
+    ``train_cycles`` with the env's generator (``"synthetic"`` and ``"synthetic-hilly"``, the same
+    trace on a rolling road of up to +-5 %, draw a generated cycle). A cycle with a grade column is
+    driven on its grade (it changes every substep, linear between the samples). With ``randomize`` the mass, grade,
     headwind and drag coefficient are drawn uniformly inside declared bounds.
 
     ## Episode end

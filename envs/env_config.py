@@ -17,7 +17,7 @@ Keys (all SI):
 ``reward.{fuel,tracking,ratio_rate,protection,progress}``  reward weights (>= 0)
 ``tracking_band_kmh``           the tracking band the squared error is scaled by (2 km/h)
 ``max_tracking_error_kmh``      trace lost -> terminated
-``train_cycles``                cycle names sampled on reset (``synthetic`` = generated)
+``train_cycles``                cycle names sampled on reset (``synthetic``, ``synthetic-hilly``: generated)
 ``validation_cycles``           cycles training scores checkpoints on (the best is kept by them)
 ``test_cycles``                 held-out cycles no agent sees in training or selection; the three
                                 sets must be disjoint in content (an NEDC is made of ECE and EUDC,
@@ -41,7 +41,7 @@ from typing import Any
 
 from .config import ConfigError, read_yaml_config, suggest
 from .paths import configs_dir
-from .physics.cycles import CYCLE_FILES, _key, cycle_content
+from .physics.cycles import CYCLE_FILES, SYNTHETIC, _key, cycle_content
 from .physics.driveline import MAX_DT_S, MIN_DT_S
 from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH
 from .physics.units import RPM_TO_RADPS
@@ -160,8 +160,9 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
             names = []
             known = {_key(k) for k in CYCLE_FILES}
             for c in value:
-                if c != "synthetic" and _key(str(c)) not in known and not str(c).endswith(".csv"):
-                    raise ConfigError(f"{where}: unknown cycle {c!r}; valid: {', '.join(CYCLE_FILES)}, synthetic")
+                if c not in SYNTHETIC and _key(str(c)) not in known and not str(c).endswith(".csv"):
+                    raise ConfigError(f"{where}: unknown cycle {c!r}; valid: {', '.join((*CYCLE_FILES, *SYNTHETIC))} "
+                                      "or a .csv path")
                 names.append(str(c))
             kw[key] = tuple(names)
         elif key == "randomize":

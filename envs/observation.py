@@ -65,7 +65,7 @@ OBSERVATION: tuple[ObsEntry, ...] = (
     ObsEntry("throttle", "effective throttle", "-", 1.0, 0.0, 1.0),
     ObsEntry("engine_torque_frac", "engine torque / WOT torque at that speed", "-", 1.0, -2.0, 2.0),
     ObsEntry("fuel_rate", "fuel rate", "g/s", 10.0, 0.0, 1.5),
-    ObsEntry("grade", "road grade", "percent", 25.0, -1.0, 1.0),
+    ObsEntry("grade", "road grade now (the car's own plus the cycle's)", "percent", 25.0, -1.0, 1.0),
     ObsEntry("tracking_error", "tracking error v - v_ref", "m/s", 10.0, -5.0, 5.0),
 )
 ENTRY = {e.name: e for e in OBSERVATION}

@@ -29,7 +29,7 @@ from .physics.ratio_control import ool_target
 from .physics.road import effective_mass, road_of
 from .physics.tables import Record, record_dtype
 from .physics.units import KMH_TO_MPS, MPS_TO_KMH, litres_per_100km
-from .reference import ref_speed
+from .reference import ref_speed, row_at
 from .reward import RewardTab, reward_terms, terminal_penalty
 
 Array = NDArray[np.float64]
@@ -46,6 +46,8 @@ SLOT_DTYPE = record_dtype((
     ("fuel_g", _F),  # ... fuel and distance of the episode
     ("distance_m", _F),
     ("lock_cmd", _B),  # the agent's lock-up command
+    ("base_grade_pct", _F),  # the car's own grade (the vehicle's or the randomised draw) ...
+    ("hilly", _B),  # ... to which the cycle's grade row adds, where it has one
 ))
 METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
 FLAG_KEYS = ("terminated", "truncated", "trace_lost", "engine_stalled")
@@ -85,8 +87,22 @@ class TaskTab(NamedTuple):
 
 
 @njit(**JIT)
+def set_grade(sl: Record, s: Record, grade_row: Array) -> bool:
+    """Put the road grade at the car's time into its state (``s.grade_pct``: the car's own grade
+    plus the cycle's grade row, linear between its 1 Hz samples); whether it changed."""
+    if not sl.hilly:
+        return False
+    g = sl.base_grade_pct + row_at(grade_row, sl.ref_len, s.t_s)
+    if g == s.grade_pct:
+        return False
+    s.grade_pct = g
+    return True
+
+
+@njit(**JIT)
 def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led: Record, o: Record,
-                 has_last: bool, sl: Record, ref_row: Array, actions: Array, r: Record, i: int) -> None:
+                 has_last: bool, sl: Record, ref_row: Array, grade_row: Array, actions: Array, r: Record,
+                 i: int) -> None:
     """:func:`period` for slot ``i``."""
     k_sub = tk.substeps
     lim = p.unit.ratio_rate_limit_ps
@@ -110,6 +126,8 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
     brake_max = p.vehicle.brake_max_decel_mps2 * effective_mass(p.vehicle, s.mass_kg)
     hl = has_last
     for _ in range(k_sub):
+        if set_grade(sl, s, grade_row):  # a hilly cycle: the road at this substep's start
+            road = road_of(s.mass_kg, s.grade_pct, s.wind_mps, s.drag_coeff)
         if tk.launch:
             pedal, brake = 1.0, 0.0
         else:
@@ -129,6 +147,7 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
         overrides += overridden or refused
         if not tk.launch:
             err_sq += ((s.v_mps - ref_speed(tk.launch, ref_row, n_ref, s.t_s)) / tk.tracking_band_mps) ** 2
+    set_grade(sl, s, grade_row)  # the grade the observation reports: the road now
     sl.steps += 1
     fuel_step = s.fuel_g - fuel0
     dist_step = s.x_m - x0
@@ -178,16 +197,18 @@ def slot_metrics(sl: Record, density_gpl: float, r: Record) -> None:
 @njit(**JIT_NO_NRT)
 def period(tab: NDArray[np.void], lines_tab: NDArray[np.void], task: NDArray[np.void], state: NDArray[np.void],
            ledger: NDArray[np.void], last: NDArray[np.void], has_last: bool, slots: NDArray[np.void], ref: Array,
-           actions: Array, results: NDArray[np.void], obs_columns: Array, obs: NDArray[np.float32]) -> None:
+           grade: Array, actions: Array, results: NDArray[np.void], obs_columns: Array,
+           obs: NDArray[np.float32]) -> None:
     """One control period for every slot: the state, ledger, last outputs and slot records are
     updated in place; the step's results go to ``results`` and the new observations to ``obs``
-    (n, D). ``task``: :class:`TaskTab` as a record; ``obs_columns``: the observation's
+    (n, D). ``ref``, ``grade``: each slot's 1 Hz reference speed and road grade rows;
+    ``task``: :class:`TaskTab` as a record; ``obs_columns``: the observation's
     ``observation_columns``."""
     for i in prange(actions.shape[0]):  # slots are independent; prange is range unless compiled parallel
         # (the records are read inside the loop: numba's parallel loops cannot capture them)
         p, tk = tab[0], task[0]
-        _period_slot(p, lines_tab[0], tk, state[i], ledger[i], last[i], has_last, slots[i], ref[i], actions,
-                     results[i], i)
+        _period_slot(p, lines_tab[0], tk, state[i], ledger[i], last[i], has_last, slots[i], ref[i], grade[i],
+                     actions, results[i], i)
         slot_metrics(slots[i], tk.fuel_density_gpl, results[i])
         observe_slot(p, tk.launch, tk.obs, obs_columns, state[i], last[i], True, ref[i], slots[i].ref_len, obs, i)
 

@@ -1,8 +1,10 @@
-"""The reference trace each car follows: its cycle resampled at 1 Hz, one row per slot.
+"""The reference trace each car follows: its cycle resampled at 1 Hz, one row per slot, and the
+road grade of the cycle at the same samples.
 
 A slot's reference at time ``t`` is linear between the 1 Hz samples and holds the last sample
-after the end (:func:`ref_speed`); launch tasks have no trace (reference 0). Rows are padded
-to the longest cycle in the batch; ``ref_len`` says how many samples a row holds.
+after the end (:func:`ref_speed`); launch tasks have no trace (reference 0). The cycle's grade is
+read the same way (:func:`row_at`). Rows are padded to the longest cycle in the batch; ``ref_len``
+says how many samples a row holds.
 """
 
 from __future__ import annotations
@@ -20,8 +22,25 @@ Array = NDArray[np.float64]
 
 def to_1hz(cycle: Cycle) -> Array:
     """The cycle's speed (m/s) at whole seconds from 0 to its end."""
-    t = np.arange(0.0, np.floor(cycle.duration_s) + 1.0)
-    return cycle.speed_at(t)
+    return cycle.speed_at(_seconds(cycle))
+
+
+def grade_1hz(cycle: Cycle) -> Array:
+    """The cycle's road grade (percent) at whole seconds from 0 to its end (zeros: flat)."""
+    return cycle.grade_at(_seconds(cycle))
+
+
+def _seconds(cycle: Cycle) -> Array:
+    return np.arange(0.0, np.floor(cycle.duration_s) + 1.0)
+
+
+@njit(**JIT)
+def row_at(row: Array, n: int, t: float) -> float:
+    """A row of ``n`` 1 Hz samples at time ``t``: linear between them, the ends held."""
+    tc = clampf(t, 0.0, n - 1.0)
+    k = min(int(np.floor(tc)), n - 2)
+    f = tc - k
+    return row[k] * (1.0 - f) + row[k + 1] * f
 
 
 @njit(**JIT)
@@ -29,10 +48,7 @@ def ref_speed(launch: bool, row: Array, n: int, t: float) -> float:
     """The reference (m/s) at time ``t`` of a row of ``n`` 1 Hz samples; 0 for launches."""
     if launch:
         return 0.0
-    tc = clampf(t, 0.0, n - 1.0)
-    k = min(int(np.floor(tc)), n - 2)
-    f = tc - k
-    return row[k] * (1.0 - f) + row[k + 1] * f
+    return row_at(row, n, t)
 
 
 @njit(**JIT)

@@ -33,7 +33,7 @@ from .env_config import EnvConfig
 from .observation import observation_bounds, observation_columns, observation_layout, observe
 from .period import METRIC_KEYS, PARALLEL_MIN_SLOTS, RESULT_DTYPE, SLOT_DTYPE, TaskTab, episode_metrics, period
 from .period import period_parallel as _period_parallel
-from .physics import Cycle, DrivelineState, Powertrain, StepOutputs, load_cycle, synthetic_cycle
+from .physics import SYNTHETIC, Cycle, DrivelineState, Powertrain, StepOutputs, generated_cycle, load_cycle
 from .physics.data import check_fuel_map
 from .physics.driver import DriverParams
 from .physics.jit import bind
@@ -41,7 +41,7 @@ from .physics.protection import protection_table
 from .physics.ratio_control import RatioControlParams
 from .physics.tables import as_f64, as_record
 from .physics.units import KMH_TO_MPS
-from .reference import ref_speed_rows, to_1hz
+from .reference import grade_1hz, ref_speed_rows, to_1hz
 from .reward import REWARD_TERMS
 
 Array = NDArray[np.float64]
@@ -97,8 +97,8 @@ def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generat
                options: dict[str, Any] | None) -> SlotSetup:
     """Cycle and randomised parameters for one episode, all drawn from ``rng``.
 
-    ``options``: ``{"cycle": NAME | PATH | Cycle}`` picks the cycle (``"synthetic"`` draws a
-    generated one); otherwise a training cycle is sampled uniformly from
+    ``options``: ``{"cycle": NAME | PATH | Cycle}`` picks the cycle (``"synthetic"`` and
+    ``"synthetic-hilly"`` draw a generated one); otherwise a training cycle is sampled uniformly from
     ``cfg.train_cycles``. ``{"randomize": bool}`` overrides ``cfg.randomize``.
     """
     options = dict(options or {})
@@ -112,8 +112,8 @@ def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generat
             choice = cfg.train_cycles[int(rng.integers(len(cfg.train_cycles)))]
         if isinstance(choice, Cycle):
             cycle = choice
-        elif str(choice).lower() == "synthetic":
-            cycle = synthetic_cycle(rng, cfg.synthetic_duration_s)
+        elif str(choice).lower() in SYNTHETIC:
+            cycle = generated_cycle(str(choice).lower(), rng, cfg.synthetic_duration_s)
         else:
             cycle = load_cycle(str(choice))
     vp = pt.params.vehicle
@@ -158,6 +158,7 @@ class TaskCore:
         self._results = np.zeros(n, dtype=RESULT_DTYPE)  # written by every period (allocating one costs 0.8 us)
         self.slots["ref_len"] = 2
         self.ref = np.zeros((n, 2))
+        self.grade = np.zeros((n, 2))  # each slot's cycle grade at 1 Hz (percent; zeros: flat)
         # fixed per car and config; read every substep by the speed action modes
         self._speed_span = (float(cfg.protection_low_speed_radps),
                             float(pt.engine.max_power_speed_radps(np.ones(1))[0]))
@@ -209,25 +210,35 @@ class TaskCore:
             st.wind_mps[i], st.drag_coeff[i] = s.wind_mps, s.drag_coeff
         st.ledger.data[mask] = np.zeros((), dtype=st.ledger.DTYPE)
         ref_len = self.slots["ref_len"][mask]
+        hilly = np.zeros(idx.size, dtype=bool)
         if self.task == "cycle":
-            traces = []
+            traces, grades = [], []
             for s in setups:
                 assert s.cycle is not None
                 traces.append(to_1hz(s.cycle))
+                grades.append(grade_1hz(s.cycle) if s.cycle.has_grade else None)
             width = max(int(self.ref.shape[1]), *(c.size for c in traces))
             if width > self.ref.shape[1]:
                 self.ref = np.pad(self.ref, ((0, 0), (0, width - self.ref.shape[1])))
-            for i, c in zip(idx, traces, strict=True):
+                self.grade = np.pad(self.grade, ((0, 0), (0, width - self.grade.shape[1])))
+            for j, (i, c, g) in enumerate(zip(idx, traces, grades, strict=True)):
                 self.ref[i, :] = 0.0
                 self.ref[i, : c.size] = c
+                self.grade[i, :] = 0.0
+                if g is not None:
+                    self.grade[i, : g.size] = g
+                    hilly[j] = True
+                    st.grade_pct[i] += g[0]  # the road at the start
             ref_len = np.array([c.size for c in traces], dtype=np.int64)
         self.slots[mask] = np.zeros((), dtype=SLOT_DTYPE)  # integrator, lock command, metrics, steps
         self.slots["ref_len"][mask] = ref_len
+        self.slots["base_grade_pct"][mask] = [s.grade_pct for s in setups]
+        self.slots["hilly"][mask] = hilly
         self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
 
     def gather(self, idx: NDArray[np.int64], ref: bool = True) -> None:
         """Make slot ``i`` a copy of slot ``idx[i]`` for ``i < len(idx)``: state, ledger, last
-        outputs, bookkeeping and (``ref``) reference trace. A search over the env's own dynamics
+        outputs, bookkeeping and (``ref``) reference trace and grade. A search over the env's own dynamics
         branches from chosen slots this way (with ``ref=False`` when every slot drives one trace)."""
         idx = np.asarray(idx, dtype=np.int64)
         m = idx.size
@@ -239,6 +250,7 @@ class TaskCore:
         self.slots[:m] = self.slots[idx]
         if ref:
             self.ref[:m] = self.ref[idx]
+            self.grade[:m] = self.grade[idx]
 
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
@@ -285,7 +297,7 @@ class TaskCore:
         res = self._results[:m]
         obs = np.empty((m, self.obs_low.size), dtype=np.float32)
         args = (self.pt.tab, self.pt.engine.lines, self._task, self.state.data[:m], self.state.ledger.data[:m],
-                self._last.data[:m], self._has_last, self.slots[:m], self.ref[:m],
+                self._last.data[:m], self._has_last, self.slots[:m], self.ref[:m], self.grade[:m],
                 np.ascontiguousarray(actions, dtype=np.float64).reshape(m, self.action_dim), res,
                 self._obs_columns, obs)
         if self._period is None:

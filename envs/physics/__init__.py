@@ -7,7 +7,7 @@ step with its records and energy audit in driveline.py. Batch-first: one record 
 field an array of shape (n,).
 """
 
-from .cycles import Cycle, cycle_names, load_cycle, synthetic_cycle
+from .cycles import SYNTHETIC, Cycle, cycle_names, generated_cycle, load_cycle, synthetic_cycle
 from .driveline import (
     LOSS_TERMS,
     TRANSMISSIONS,
@@ -20,6 +20,6 @@ from .driveline import (
 from .params import PowertrainParams
 
 __all__ = [
-    "LOSS_TERMS", "TRANSMISSIONS", "Cycle", "DrivelineState", "Powertrain", "PowertrainParams",
-    "StepInputs", "StepOutputs", "cycle_names", "energy_balance", "load_cycle", "synthetic_cycle",
+    "LOSS_TERMS", "SYNTHETIC", "TRANSMISSIONS", "Cycle", "DrivelineState", "Powertrain", "PowertrainParams",
+    "StepInputs", "StepOutputs", "cycle_names", "energy_balance", "generated_cycle", "load_cycle", "synthetic_cycle",
 ]

@@ -289,11 +289,12 @@ def launch_intervals(v_mps: Array) -> NDArray[np.bool_]:
     return out
 
 
-def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array) -> float:
+def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array, grade_pct: Array | None = None) -> float:
     """The thesis' ideal car: infinite ratio span, no losses, engine at the least fuel for the
     wheel power asked (economy OOL), no fuel when no power is asked.
 
-    Uses the same road load and effective mass as the real drivelines, trapezoidal intervals.
+    Uses the same road load and effective mass as the real drivelines, trapezoidal intervals;
+    ``grade_pct``: the road grade at the samples, added to the vehicle's (a cycle's grade column).
     """
     vp = pt.params.vehicle
     t = np.asarray(time_s, dtype=np.float64)
@@ -301,6 +302,7 @@ def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array) -> float:
     dt = np.diff(t)
     v_mid = 0.5 * (v[:-1] + v[1:])
     a = np.diff(v) / dt
-    aero, rolling, grade = road_forces_n(v_mid, vp)
+    g = None if grade_pct is None else vp.grade_pct + 0.5 * (grade_pct[:-1] + grade_pct[1:])
+    aero, rolling, grade = road_forces_n(v_mid, vp, grade_pct=g)
     p_w = (effective_mass_kg(vp) * a + aero + rolling + grade) * v_mid
     return float(np.sum(pt.engine.min_fuel_rate_gps(p_w) * dt))

@@ -3,9 +3,15 @@
 Cycles are speed traces (km/h in the files, m/s inside). Provenance of every shipped file:
 envs/data/SOURCES.md. Names are case-insensitive; ``-``, ``_`` and spaces are ignored.
 
-User CSV files (``time_s,speed_kmh``): any sampling interval, even or uneven, is accepted; the
-trace is kept as given and every consumer reads it by linear interpolation (the tasks resample it
-to whole seconds, :func:`cvtgym.envs.reference.to_1hz`, the simulator at each integration step).
+User CSV files (``time_s,speed_kmh``, and optionally the road grade as ``grade_pct`` (percent) or
+``grade_frac`` (rise over run, FASTSim's and ADVISOR's convention), within +-22 %): any sampling
+interval, even or uneven, is accepted; the trace is kept as given and every consumer reads it by
+linear interpolation (the tasks resample it to whole seconds, :func:`cvtgym.envs.reference.to_1hz`,
+the simulator at each integration step). The grade is a function of the cycle's time, as the speed
+is (FASTSim's cycle grade): a car that falls behind its trace climbs the hill the trace is on. It
+adds to the vehicle's own ``grade_pct`` (0 by default, or the randomised draw). A column the loader
+does not read is named in an :class:`UnusedColumnWarning` (one line; the CLI prints it as
+``cvtgym: warning: ...``), never dropped silently.
 UTF-8 with or without a byte-order mark (Excel's "CSV UTF-8") and CRLF or LF line ends are
 accepted; anything that does not decode as text is refused naming the file. A cycle may last at
 most :data:`MAX_CYCLE_DURATION_S` (6 h, four times the longest legislative cycle family's day
@@ -18,6 +24,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import warnings
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -48,6 +55,8 @@ CYCLE_FILES: dict[str, str] = {
     "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
 }
 MAX_SPEED_KMH = 250.0
+MAX_GRADE_PCT = 22.0  # SPEC 1.1: grades up to 22 % (the vehicle's grade_pct has the same bound)
+GRADE_COLUMNS = {"grade_pct": 1.0, "grade_frac": 100.0}  # column -> factor to percent
 MAX_CYCLE_DURATION_S = 6 * 3600.0
 MAX_CYCLE_ROWS = int(MAX_CYCLE_DURATION_S * 100)
 # what each registered cycle is made of, where it repeats another (envs/data/SOURCES.md): every
@@ -77,13 +86,30 @@ def _key(name: str) -> str:
 _BY_KEY = {_key(k): k for k in CYCLE_FILES}
 
 
+class UnusedColumnWarning(UserWarning):
+    """A cycle file has columns the loader does not read (named in the message)."""
+
+
 @dataclass(frozen=True)
 class Cycle:
-    """A speed trace sampled at ``time_s`` (strictly increasing, starting at 0)."""
+    """A speed trace sampled at ``time_s`` (strictly increasing, starting at 0), with the road
+    grade (percent, uphill positive) at the same samples, or ``None`` for a flat road."""
 
     name: str
     time_s: Array
     speed_mps: Array
+    grade_pct: Array | None = None
+
+    @property
+    def has_grade(self) -> bool:
+        """Whether the road is anywhere not flat."""
+        return self.grade_pct is not None and bool(np.any(self.grade_pct != 0.0))
+
+    def grade_at(self, t_s: Array | float) -> Array:
+        """Road grade (percent) at time(s) ``t_s``, linear, the last sample held; 0 on a flat road."""
+        if self.grade_pct is None:
+            return np.zeros(np.shape(t_s))
+        return np.asarray(np.interp(t_s, self.time_s, self.grade_pct), dtype=np.float64)
 
     @property
     def duration_s(self) -> float:
@@ -108,7 +134,9 @@ def _fail(where: str, msg: str) -> ValueError:
 
 
 def parse_cycle_csv(text: str, name: str) -> Cycle:
-    """Parse and validate a cycle CSV with columns ``time_s,speed_kmh`` (extra columns ignored).
+    """Parse and validate a cycle CSV with columns ``time_s,speed_kmh`` and optionally one grade
+    column, ``grade_pct`` or ``grade_frac`` (module doc); any other column is named in an
+    :class:`UnusedColumnWarning`.
 
     Raises:
         ValueError: one line naming the file, row, field, value and what is allowed.
@@ -118,16 +146,25 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     if "\x00" in text:
         raise _fail(name, "is a binary file, not a CSV text file with columns time_s,speed_kmh")
     reader = csv.DictReader(io.StringIO(text, newline=None))
-    cols = reader.fieldnames or []
+    cols = list(reader.fieldnames or [])
     for col in ("time_s", "speed_kmh"):
         if col not in cols:
             raise _fail(name, f"missing column {col!r} (found {cols}); need time_s,speed_kmh")
-    t: list[float] = []
-    v: list[float] = []
+    grade_cols = [c for c in GRADE_COLUMNS if c in cols]
+    if len(grade_cols) > 1:
+        raise _fail(name, "has both grade_pct and grade_frac columns; give the road grade once")
+    unused = [c for c in cols if c not in ("time_s", "speed_kmh", *grade_cols)]
+    if unused:
+        warnings.warn(UnusedColumnWarning(
+            f"{name}: column(s) {', '.join(repr(c) for c in unused)} not used (the loader reads time_s, speed_kmh "
+            "and one of grade_pct, grade_frac)"), stacklevel=2)
+    wanted = ("time_s", "speed_kmh", *grade_cols)
+    values: dict[str, list[float]] = {c: [] for c in wanted}
+    t, v = values["time_s"], values["speed_kmh"]
     for row_no, row in enumerate(reader, start=2):
         if row_no - 1 > MAX_CYCLE_ROWS:
             raise _fail(name, f"more than {MAX_CYCLE_ROWS:,} samples (the cap: 6 h at 100 Hz)")
-        for col, store in (("time_s", t), ("speed_kmh", v)):
+        for col in wanted:
             raw = row.get(col)
             try:
                 val = float(raw) if raw is not None else math.nan
@@ -135,9 +172,14 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
                 raise _fail(name, f"row {row_no}: {col} = {raw!r} is not a number") from None
             if not math.isfinite(val):
                 raise _fail(name, f"row {row_no}: {col} = {raw!r} is not finite")
-            store.append(val)
+            values[col].append(val)
         if v[-1] < 0.0 or v[-1] > MAX_SPEED_KMH:
             raise _fail(name, f"row {row_no}: speed_kmh = {v[-1]} outside [0, {MAX_SPEED_KMH}]")
+        for col in grade_cols:
+            limit = MAX_GRADE_PCT / GRADE_COLUMNS[col]
+            if abs(values[col][-1]) > limit:
+                raise _fail(name, f"row {row_no}: {col} = {values[col][-1]} outside [-{limit:g}, {limit:g}] "
+                            f"(+-{MAX_GRADE_PCT:g} %)")
         if len(t) > 1 and t[-1] <= t[-2]:
             raise _fail(name, f"row {row_no}: time_s = {t[-1]} not after {t[-2]} (must increase)")
         if t[-1] - t[0] > MAX_CYCLE_DURATION_S:
@@ -146,7 +188,8 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     if len(t) < 2:
         raise _fail(name, f"needs at least 2 rows, found {len(t)}")
     time = np.asarray(t) - t[0]
-    return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS)
+    grade = np.asarray(values[grade_cols[0]]) * GRADE_COLUMNS[grade_cols[0]] if grade_cols else None
+    return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS, grade_pct=grade)
 
 
 @cache
@@ -226,3 +269,41 @@ def synthetic_cycle(rng: np.random.Generator, duration_s: float = 600.0,
     # End at rest: cap the speed by a 1 m/s^2 deceleration envelope to the last sample.
     trace = np.minimum(trace, (n - np.arange(n + 1)) * 1.0)
     return Cycle(name=name, time_s=np.arange(n + 1, dtype=np.float64), speed_mps=trace)
+
+
+SYNTHETIC = ("synthetic", "synthetic-hilly")  # generated cycles, drawn from the env's generator on reset
+HILLY_MAX_GRADE_PCT = 5.0  # the synthetic hilly road: grades within +-5 % (a real trip in NREL's TSDC: 4-5 %)
+
+
+def synthetic_hilly_cycle(rng: np.random.Generator, duration_s: float = 600.0, max_speed_kmh: float = 120.0,
+                          max_grade_pct: float = HILLY_MAX_GRADE_PCT, name: str = "synthetic-hilly") -> Cycle:
+    """:func:`synthetic_cycle`'s trace (the same draws) on a random rolling road: the grade is a
+    function of the distance driven along the trace, ``G(x) = sum_k a_k sin(2 pi x / L_k + phi_k)``
+    over three components with wavelengths ``L_k`` of 300-3000 m (hills a few hundred metres to
+    kilometres long), random phases and weights, scaled so that ``|G| <= max_grade_pct``; it is
+    sampled at the trace's times (a car on the trace sees that road).
+
+    Args:
+        rng: generator (the env's ``np_random``), the only source of randomness.
+        duration_s: total length; the trace ends at rest.
+        max_speed_kmh: cruise speed ceiling.
+        max_grade_pct: the steepest grade, percent.
+    """
+    trace = synthetic_cycle(rng, duration_s, max_speed_kmh, name)
+    x_m = np.concatenate([[0.0], np.cumsum(0.5 * (trace.speed_mps[1:] + trace.speed_mps[:-1])
+                                            * np.diff(trace.time_s))])
+    wavelength_m = rng.uniform(300.0, 3000.0, 3)
+    phase = rng.uniform(0.0, 2.0 * np.pi, 3)
+    weight = rng.uniform(0.3, 1.0, 3)
+    parts = [w * np.sin(2.0 * np.pi * x_m / lam + ph) for w, lam, ph in zip(weight, wavelength_m, phase, strict=True)]
+    grade = (parts[0] + parts[1] + parts[2]) * (max_grade_pct / weight.sum())
+    return Cycle(name=name, time_s=trace.time_s, speed_mps=trace.speed_mps, grade_pct=grade)
+
+
+def generated_cycle(kind: str, rng: np.random.Generator, duration_s: float) -> Cycle:
+    """A generated cycle of ``kind`` (one of :data:`SYNTHETIC`)."""
+    if kind == "synthetic":
+        return synthetic_cycle(rng, duration_s)
+    if kind == "synthetic-hilly":
+        return synthetic_hilly_cycle(rng, duration_s)
+    raise ValueError(f"unknown generated cycle {kind!r}; valid: {', '.join(SYNTHETIC)}")

@@ -1,6 +1,7 @@
 """Forward simulator (fixed-step integrator with substeps) over :meth:`Powertrain.step`.
 
-* :func:`simulate_cycle` follows a drive cycle with the driver model and a ratio controller.
+* :func:`simulate_cycle` follows a drive cycle with the driver model and a ratio controller, on the
+  cycle's road grade where it has one (added to the vehicle's ``grade_pct``).
 * :func:`acceleration_test` runs the thesis' wide-open-throttle test from rest.
 
 Both record a history at every substep and compute the user-facing metrics
@@ -103,7 +104,7 @@ class History:
 def _record(hist: History, s: DrivelineState, out: StepOutputs, pt: Powertrain, v_ref: float) -> None:
     hist.add(
         t_s=s.t_s[0], v_mps=s.v_mps[0], x_m=s.x_m[0], v_ref_mps=v_ref,
-        engine_speed_radps=s.engine_speed_radps[0], engine_torque_nm=out.engine_torque_nm[0],
+        grade_pct=s.grade_pct[0], engine_speed_radps=s.engine_speed_radps[0], engine_torque_nm=out.engine_torque_nm[0],
         fuel_rate_gps=out.fuel_rate_gps[0], accel_mps2=out.accel_mps2[0],
         ratio=float(pt.unit.overall_ratio(s.variator_ratio, s.gear)[0]),
         variator_ratio=s.variator_ratio[0], gear=float(s.gear[0]), speed_ratio=out.speed_ratio[0],
@@ -143,8 +144,11 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
     hist = History()
     last: StepOutputs | None = None
     n_steps = int(round(cycle.duration_s / dt))
+    base_grade_pct = pt.params.vehicle.grade_pct
     for k in range(n_steps):
         t = k * dt
+        if cycle.grade_pct is not None:  # the road under the car at this step's start (cycles.py)
+            s.grade_pct = base_grade_pct + cycle.grade_at(np.array([t]))
         v_ref = cycle.speed_at(np.array([t]))
         v_ahead = cycle.speed_at(np.array([t + drv.params.preview_s]))
         pedal, brake, f_dem = drv.act(s, v_ref, v_ahead, dt, last)
