@@ -23,7 +23,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from cvtgym.baselines.rule_based import RULE_BASED
+from cvtgym.baselines.rule_based import baseline_names
 from cvtgym.envs.config import load_vehicle
 from cvtgym.envs.physics import Powertrain, load_cycle
 from cvtgym.envs.physics.backward import ideal_fuel_g
@@ -70,7 +70,7 @@ def baselines_for(env_id: str) -> list[str]:
     act on; there, the economy OOL with the clutch open and with it scheduled."""
     if env_id == LOCKUP_ID:
         return ["ool-economy", "ool-economy+lockup"]
-    return [n for n in RULE_BASED if n != "ool-economy+lockup"]
+    return list(baseline_names("never"))
 
 
 def driveline_label(env_id: str) -> str:

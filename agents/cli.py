@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +30,15 @@ EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _k
 
 class OutputError(ValueError):
     """An output place that cannot be written (checked before the work starts)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what ``kill`` and batch schedulers send before SIGKILL), handled as Ctrl-C is:
+    ``train`` and sweep workers save a checkpoint first; one line, exit code 143 (128 + 15)."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated()
 
 
 def writable_dir(path: str | Path, flag: str) -> Path:
@@ -69,7 +80,13 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any] | None:
     return data
 
 
-def _warn_trace_lost(cycle: str, m: dict[str, Any]) -> None:
+def _warn_run(cycle: str, m: dict[str, Any]) -> None:
+    """One warning line for a run whose fuel figures do not compare: it lost the trace, or it never
+    moved (no L/100 km; ``fuel_l_per_100km`` is null)."""
+    dist = m.get("distance_m")
+    if dist is not None and float(dist) <= 0.0:
+        print(f"cvtgym: warning: {cycle}: the car drove 0 m, so there is no L/100 km (fuel_l_per_100km is null; "
+              f"fuel_g {float(m.get('fuel_g', 0.0)):.3g} g is what the engine burnt standing)", file=sys.stderr)
     if m.get("trace_lost"):
         print(f"cvtgym: warning: {cycle}: the car lost the trace (more than {TRACE_LOST_KMH:g} km/h off it; within "
               f"2 km/h {100 * float(m.get('within_2kmh_frac', 0.0)):.0f} % of the time): its fuel is not comparable",
@@ -142,7 +159,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .plots import plot_cycle
 
         plot_cycle(res.history, f"{args.transmission} on {cycle.name} ({controller})", Path(args.plot))
-    _warn_trace_lost(cycle.name, metrics)
+    _warn_run(cycle.name, metrics)
     _emit(metrics, args.json)
     return 0
 
@@ -165,7 +182,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     res = evaluate(args.policy, args.env, cycles, with_optimum=not args.no_optimum,
                    env_kwargs=parse_env_kwargs(args.env_kwargs))
     for cycle, m in res.items():
-        _warn_trace_lost(cycle, m)
+        _warn_run(cycle, m)
     if args.json:
         print(json.dumps(jsonable(res), indent=2))
     else:
@@ -477,6 +494,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
+    on_term = threading.current_thread() is threading.main_thread()  # (signal handlers: main thread only)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if on_term else None
     try:
         dt = getattr(args, "dt", None)
         if dt is not None:
@@ -487,6 +506,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     except KeyboardInterrupt as exc:
         detail = f": {exc}" if str(exc) else ""
+        if isinstance(exc, Terminated):
+            print(f"cvtgym: terminated (SIGTERM){detail}", file=sys.stderr)
+            return 143
         print(f"cvtgym: interrupted{detail}", file=sys.stderr)
         return 130
     except (OSError, ValueError) as exc:  # bad input; unwritable, missing, full disk, permission
@@ -498,6 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     finally:
         warnings.showwarning = shown
+        if on_term:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

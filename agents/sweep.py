@@ -218,8 +218,10 @@ def _states(study: Any) -> dict[str, list[Any]]:
 
 
 def _finished(states: dict[str, list[Any]]) -> int:
-    stale = sum(1 for t in states.get("FAIL", []) if t.user_attrs.get("fail_reason") == "stale")
-    return sum(len(states.get(s, [])) for s in FINAL_STATES) - stale
+    """Trials that count toward the budget: every finished one but those failed to be run again (a
+    stale heartbeat, an interrupted worker), whose retry is queued."""
+    retried = sum(1 for t in states.get("FAIL", []) if t.user_attrs.get("fail_reason") in ("stale", "interrupted"))
+    return sum(len(states.get(s, [])) for s in FINAL_STATES) - retried
 
 
 def requeue_stale(study: Any, storage: Any, grace_s: float) -> list[int]:
@@ -395,6 +397,10 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
                       torch_threads=torch_threads, on_evaluate=on_evaluate, allow_files=("sweep_trial.json",))
             except TrialFailure as exc:
                 trial.set_user_attr("fail_reason", str(exc))
+                raise
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: train saved a checkpoint; a worker resumes it in place
+                trial.set_user_attr("fail_reason", "interrupted")
+                study.enqueue_trial(trial.params, user_attrs={"retry_of": root})
                 raise
         ran.append(trial.number)
         if not math.isfinite(best["gap"]):

@@ -101,6 +101,13 @@ def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
         raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{file.name}: top level must be a mapping of env ids (default:, cvtgym/...-v1:)")
+    from cvtgym.envs import ENV_IDS
+
+    tops = ["default", *ENV_IDS]
+    for key in data:
+        if key not in tops:
+            raise ConfigError(f"{file.name}: unknown top-level key {key!r}{suggest(str(key), tops)}; valid: "
+                              f"{', '.join(tops)}")
     for key in ("default", env_id):
         if not isinstance(data.get(key) or {}, dict):
             raise ConfigError(f"{file.name}: {key}: must be a mapping of hyperparameters, found {data[key]!r}")
@@ -343,6 +350,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     if torch_threads is not None and torch_threads < 1:
         raise ValueError(f"torch_threads = {torch_threads}: must be at least 1")
     torch.set_num_threads(torch_threads or max(1, min(2, os.cpu_count() or 1)))
+    if total_timesteps is not None and total_timesteps < 1:
+        raise ValueError(f"--total-timesteps = {total_timesteps}: must be at least 1")
     if resume:
         resolved_path = run_dir / "config.yaml"
         if not resolved_path.is_file():
@@ -350,7 +359,13 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         cfg = yaml.safe_load(resolved_path.read_text())
         meta = json.loads((run_dir / "versions.json").read_text())
         algo, env_id, seed = meta["algo"], meta["env_id"], int(meta["seed"])
-        if total_timesteps is not None:  # extend (or shorten) a resumed run
+        if total_timesteps is not None:  # extend a resumed run (checked before the run's config changes)
+            newest = latest_checkpoint(run_dir)
+            done = newest[2] if newest is not None else 0
+            if total_timesteps < done:
+                raise ValueError(f"--total-timesteps {total_timesteps:,} is below the {done:,} steps {str(run_dir)!r} "
+                                 f"has done (its newest checkpoint): give at least {done:,}, or leave it out to "
+                                 f"train to the run's own total of {int(cfg['total_timesteps']):,}")
             cfg["total_timesteps"] = int(total_timesteps)
             atomic_write_text(resolved_path, yaml.safe_dump(cfg, sort_keys=False))
     else:
@@ -367,8 +382,6 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             import shutil
 
             shutil.rmtree(run_dir)
-    if total_timesteps is not None and total_timesteps < 1:
-        raise ValueError(f"--total-timesteps = {total_timesteps}: must be at least 1")
     total = int(cfg["total_timesteps"])
     env_over = dict(cfg.get("env") or {})
     venv = make_sb3_vec_env(env_id, int(cfg["n_envs"]), seed=seed, **env_over)
@@ -446,16 +459,17 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             return metrics
 
     cb = RunCallback()
+    cb.init_callback(model)  # (learn does it too; a run with no steps left validates without learning)
     remaining = max(0, total - int(model.num_timesteps))
     try:
         if remaining:
             try:
                 model.learn(remaining, callback=cb, reset_num_timesteps=ckpt is None, progress_bar=progress_bar)
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (the CLI raises a subclass)
                 t = int(model.num_timesteps)
                 save_checkpoint(t)
-                raise KeyboardInterrupt(f"checkpoint saved at {t:,} steps; go on with: cvtgym train --resume "
-                                        f"{run_dir}") from None
+                raise type(exc)(f"checkpoint saved at {t:,} steps; go on with: cvtgym train --resume "
+                                f"{run_dir}") from None
         final_metrics = cb.evaluate()
         save_bundle(run_dir / "final", final_metrics)
     finally:

@@ -24,8 +24,8 @@ Controllers:
   (torque_converter.py): close when the converter's speed ratio (input shaft over engine speed,
   from the observation) reaches ``lockup_speed_ratio`` (0.85) with the car above
   ``lockup_min_speed_mps`` (30 km/h); stay closed down to ``lockup_release_speed_frac`` (0.8) of
-  that speed. It needs ``lockup="agent"`` (``cvtgym/CVT-TC-LockUp-v1``); elsewhere it is the
-  economy OOL with the clutch open. The command is held for the control period, where the
+  that speed. It needs ``lockup="agent"`` (``cvtgym/CVT-TC-LockUp-v1``), where the lock-up clutch
+  is an action, and is refused elsewhere. The command is held for the control period, where the
   physics' own schedule decides every substep.
 """
 
@@ -50,6 +50,12 @@ from cvtgym.envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup")
+
+
+def baseline_names(lockup: str) -> tuple[str, ...]:
+    """The rule-based baselines an env with lock-up mode ``lockup`` can run: all of them where the
+    lock-up clutch is an action (``"agent"``), all but ``ool-economy+lockup`` elsewhere."""
+    return RULE_BASED if lockup == "agent" else tuple(n for n in RULE_BASED if n != "ool-economy+lockup")
 ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
 
 
@@ -151,6 +157,9 @@ def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
     cfg = base.cfg
     if cfg.control != "ratio":
         raise ValueError(f"baseline {name!r} needs control='ratio' (the driver model works the pedals)")
+    if name == "ool-economy+lockup" and cfg.lockup != "agent":
+        raise ValueError(f"baseline 'ool-economy+lockup' commands the lock-up clutch, which is an action only with "
+                         f"lockup='agent' (cvtgym/CVT-TC-LockUp-v1); this env has lockup={cfg.lockup!r}")
     core = base.core
     return RuleBasedPolicy(name, base.pt, cfg.preview_s, core.action_dim, cfg.action_mode,
                            engine_speed_span=core.engine_speed_span(), nominal_eff=core.driver_params.nominal_eff,

@@ -185,9 +185,10 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
 
 @njit(**JIT)
 def slot_metrics(sl: Record, density_gpl: float, r: Record) -> None:
-    """Episode-so-far metrics (the ``simulate`` keys; errors at control steps) into ``r``."""
+    """Episode-so-far metrics (the ``simulate`` keys; errors at control steps) into ``r``;
+    ``fuel_l_per_100km`` is NaN while the car has not moved (fuel per distance has no value)."""
     f, dist, samples = sl.fuel_g, sl.distance_m, sl.samples
-    r.fuel_l_per_100km = _l100(f, dist, density_gpl) if dist > 0 else 0.0
+    r.fuel_l_per_100km = _l100(f, dist, density_gpl) if dist > 0 else np.nan  # per distance: none over 0 m
     r.fuel_g = f
     r.distance_m = dist
     r.trace_rmse_kmh = np.sqrt(sl.err_sq_sum_m2ps2 / max(samples, 1.0)) * MPS_TO_KMH

@@ -76,7 +76,11 @@ def _top_speed_mps(pt: Powertrain) -> float:
 
 
 def make_powertrain(cfg: EnvConfig, transmission: str) -> Powertrain:
-    """The env's powertrain: the configured vehicle with the env's lock-up mode applied."""
+    """The env's powertrain: the configured vehicle with the env's lock-up mode applied (refused on
+    the CVPST, which has no torque converter)."""
+    if transmission == "cvpst" and cfg.lockup != "never":
+        raise ValueError(f"lockup = {cfg.lockup!r}: the CVPST has no torque converter to lock up (its launch clutch "
+                         "closes by itself); valid for the CVPST: never")
     params = load_vehicle(cfg.vehicle)
     tc = dataclasses.replace(params.torque_converter, lockup=cfg.lockup)
     return Powertrain(dataclasses.replace(params, torque_converter=tc), transmission)

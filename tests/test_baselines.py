@@ -9,14 +9,14 @@ import pytest
 import cvtgym  # noqa: F401
 from cvtgym.agents.evaluation import run_episode
 from cvtgym.baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
-from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.baselines.rule_based import baseline_names, make_baseline
 from cvtgym.envs.physics import load_cycle
 
 ENV_IDS = ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"]
 
 
-@pytest.mark.parametrize("name", RULE_BASED)
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(("env_id", "name"), [(e, n) for e in (*ENV_IDS, "cvtgym/CVT-TC-LockUp-v1")
+                                              for n in baseline_names("agent" if "LockUp" in e else "never")])
 def test_predict_shapes_and_bounds(env_id, name):
     env = gym.make(env_id)
     pol = make_baseline(name, env)
@@ -114,7 +114,7 @@ def dp_runs():
         for cycle in ("ECE", "EUDC"):
             res = solve_dp(u.pt, load_cycle(cycle))
             replay = run_episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
-            base = {name: run_episode(env, make_baseline(name, env), cycle) for name in RULE_BASED}
+            base = {name: run_episode(env, make_baseline(name, env), cycle) for name in baseline_names(u.cfg.lockup)}
             out[(env_id, cycle)] = (res, replay, base)
     return out
 
@@ -141,7 +141,7 @@ def test_dp_replay_on_the_longer_cycles(key):
     u = env.unwrapped
     res = solve_dp(u.pt, load_cycle(cycle))
     replay = run_episode(env, DpReplayPolicy(res, u.pt, u.cfg.preview_s, u.core.action_dim), cycle)
-    for name in RULE_BASED:
+    for name in baseline_names(u.cfg.lockup):
         assert res.fuel_g <= run_episode(env, make_baseline(name, env), cycle)["fuel_g"], (key, name)
     assert replay["fuel_g"] == pytest.approx(res.fuel_g, rel=0.02), key
 
@@ -225,7 +225,7 @@ def test_us06_backward_floor_is_banded_and_below_every_baseline(env_id):
     assert not np.isfinite(solve_dp(env.unwrapped.pt, load_cycle("US06")).fuel_g)  # no exact-following path
     res = solve_dp(env.unwrapped.pt, load_cycle("US06"), band_kmh=2.0)
     assert res.band_kmh > 0.0 and np.isfinite(res.fuel_g)
-    for name in RULE_BASED:
+    for name in baseline_names(env.unwrapped.cfg.lockup):
         m = run_episode(env, make_baseline(name, env), "US06")
         assert res.fuel_g <= m["fuel_g"] and res.fuel_l_per_100km <= m["fuel_l_per_100km"], (env_id, name)
 

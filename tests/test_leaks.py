@@ -12,7 +12,8 @@ import pytest
 
 import cvtgym  # noqa: F401
 from cvtgym.agents import exploit
-from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.agents.benchmark import baselines_for
+from cvtgym.baselines.rule_based import make_baseline
 from cvtgym.envs.physics import Powertrain, StepInputs, energy_balance, load_cycle
 from cvtgym.envs.physics.simulate import acceleration_test, simulate_cycle
 
@@ -125,7 +126,7 @@ def worst_baseline_return():
         env = gym.make(env_id)
         for cycle in ("ECE", "EUDC"):
             returns = []
-            for name in RULE_BASED:
+            for name in baselines_for(env_id):  # every rule-based row this env has
                 policy = make_baseline(name, env)
                 returns.append(_episode(env, lambda o, k, p=policy: p.predict(o)[0], cycle)[0])
             out[env_id, cycle] = min(returns)

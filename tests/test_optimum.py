@@ -17,7 +17,7 @@ from cvtgym.agents.evaluation import make_policy, make_policy_env, optimum_solut
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
 from cvtgym.baselines.dp import DpReplayPolicy, solve_dp
 from cvtgym.baselines.optimum import OptimumReplayPolicy, action_levels, local_search, solve_optimum
-from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
+from cvtgym.baselines.rule_based import baseline_names, make_baseline
 from cvtgym.envs.physics import load_cycle
 
 ENVS = ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1"]
@@ -64,7 +64,8 @@ def test_nothing_on_the_board_lands_below_the_optimum(env_id, cycle):
     floor = opt.fuel_g * (1.0 - OPTIMUM_TOLERANCE)
     env = gym.make(env_id)
     servo = gym.make(env_id, action_mode="engine_speed")
-    rivals = {name: run_episode(env, make_baseline(name, env), cycle) for name in RULE_BASED}
+    names = baseline_names(env.unwrapped.cfg.lockup)
+    rivals = {name: run_episode(env, make_baseline(name, env), cycle) for name in names}
     rivals["ool-economy (servo)"] = run_episode(servo, make_baseline("ool-economy", servo), cycle)
     u = env.unwrapped
     dp = solve_dp(u.pt, load_cycle(cycle), workers=1)

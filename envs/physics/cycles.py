@@ -55,6 +55,7 @@ CYCLE_FILES: dict[str, str] = {
     "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
 }
 MAX_SPEED_KMH = 250.0
+REGISTRY_LABELS = ("phase", "segment")  # descriptive columns of the shipped files (the cycle's named parts)
 MAX_GRADE_PCT = 22.0  # SPEC 1.1: grades up to 22 % (the vehicle's grade_pct has the same bound)
 GRADE_COLUMNS = {"grade_pct": 1.0, "grade_frac": 100.0}  # column -> factor to percent
 MAX_CYCLE_DURATION_S = 6 * 3600.0
@@ -133,10 +134,11 @@ def _fail(where: str, msg: str) -> ValueError:
     return ValueError(f"{where}: {msg}")
 
 
-def parse_cycle_csv(text: str, name: str) -> Cycle:
+def parse_cycle_csv(text: str, name: str, labels: tuple[str, ...] = ()) -> Cycle:
     """Parse and validate a cycle CSV with columns ``time_s,speed_kmh`` and optionally one grade
     column, ``grade_pct`` or ``grade_frac`` (module doc); any other column is named in an
-    :class:`UnusedColumnWarning`.
+    :class:`UnusedColumnWarning`, except the ``labels`` a caller knows to be descriptive (the
+    shipped files' ``phase`` and ``segment``, which name the parts of a cycle).
 
     Raises:
         ValueError: one line naming the file, row, field, value and what is allowed.
@@ -153,7 +155,7 @@ def parse_cycle_csv(text: str, name: str) -> Cycle:
     grade_cols = [c for c in GRADE_COLUMNS if c in cols]
     if len(grade_cols) > 1:
         raise _fail(name, "has both grade_pct and grade_frac columns; give the road grade once")
-    unused = [c for c in cols if c not in ("time_s", "speed_kmh", *grade_cols)]
+    unused = [c for c in cols if c not in ("time_s", "speed_kmh", *grade_cols, *labels)]
     if unused:
         warnings.warn(UnusedColumnWarning(
             f"{name}: column(s) {', '.join(repr(c) for c in unused)} not used (the loader reads time_s, speed_kmh "
@@ -197,7 +199,7 @@ def _registry_cycle(canonical: str) -> Cycle:
     """A shipped cycle, parsed once per process (every env reset asks for one). Its arrays are
     read-only, since every caller shares them."""
     src = data_file(CYCLE_FILES[canonical])
-    cyc = parse_cycle_csv(src.read_text(encoding="utf-8"), canonical)
+    cyc = parse_cycle_csv(src.read_text(encoding="utf-8"), canonical, labels=REGISTRY_LABELS)
     cyc.time_s.setflags(write=False)
     cyc.speed_mps.setflags(write=False)
     return cyc

@@ -51,13 +51,24 @@ def process_pool(max_workers: int, initializer: Any = None) -> Any:
     not exist in the child, and hang: the DP's pool did, inside the benchmark, after the
     pretrained agents were scored in the same process. Workers load the compiled kernels from
     the on-disk cache. On Ctrl-C a worker exits at once without a traceback (the parent reports
-    the interruption), so the pool shuts down without finishing its queue."""
+    the interruption); when the block that uses the pool ends in an exception (an interruption
+    or SIGTERM, which reaches the parent alone), its workers are stopped and its queue dropped
+    instead of waiting for the work to finish."""
     import functools
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=max_workers, initializer=functools.partial(_worker_start, initializer),
-                               mp_context=multiprocessing.get_context("forkserver"))
+    class Pool(ProcessPoolExecutor):
+        def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> Any:
+            if exc_type is None:
+                return super().__exit__(exc_type, exc, tb)
+            for proc in list((getattr(self, "_processes", None) or {}).values()):
+                proc.terminate()
+            self.shutdown(wait=False, cancel_futures=True)
+            return False
+
+    return Pool(max_workers=max_workers, initializer=functools.partial(_worker_start, initializer),
+                mp_context=multiprocessing.get_context("forkserver"))
 
 
 def _quit_on_interrupt(signum: int, frame: Any) -> None:
