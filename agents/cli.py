@@ -44,6 +44,8 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 def writable_dir(path: str | Path, flag: str) -> Path:
     """``path`` as a directory the work can write into (created with its parents), checked by
     writing a probe file before any work starts; one line naming the flag and the reason."""
+    if not str(path).strip():
+        raise OutputError(f"{flag} {str(path)!r}: empty; give a directory")
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputError(f"{flag} {str(p)!r}: cannot write there (Not a directory: it is a file)")
@@ -59,11 +61,31 @@ def writable_dir(path: str | Path, flag: str) -> Path:
 
 def writable_file(path: str | Path, flag: str) -> Path:
     """``path`` as a file the work can write (its directory checked by :func:`writable_dir`)."""
+    if not str(path).strip():
+        raise OutputError(f"{flag} {str(path)!r}: empty; give a file name")
     p = Path(path)
     if p.is_dir():
         raise OutputError(f"{flag} {str(p)!r}: is a directory, not a file")
     writable_dir(p.parent if str(p.parent) else ".", flag)
     return p
+
+
+def check_figure_name(path: str | Path, flag: str) -> None:
+    """A figure's file name must end in a format matplotlib writes (checked before the work)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = sorted(FigureCanvasBase.get_supported_filetypes())
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in formats:
+        raise OutputError(f"{flag} {str(path)!r}: {('.' + suffix) if suffix else 'no'} file type; a figure is one of "
+                          f"{', '.join('.' + f for f in formats)}")
+
+
+def check_workers(workers: int | None) -> int | None:
+    """``--workers``: None (up to 2) or a whole number of processes >= 1."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers {workers}: need at least 1 process (or leave it out: up to 2)")
+    return workers
 
 
 def parse_env_kwargs(text: str | None) -> dict[str, Any] | None:
@@ -123,11 +145,11 @@ def cmd_accel(args: argparse.Namespace) -> int:
     from cvtgym.envs.physics import Powertrain
     from cvtgym.envs.physics.simulate import acceleration_test
 
-    if args.trace:
+    if args.trace is not None:
         writable_file(args.trace, "--trace")
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     res = acceleration_test(pt, dt=args.dt)
-    if args.trace:
+    if args.trace is not None:
         from .io import write_trace
 
         write_trace(res.history, Path(args.trace))
@@ -144,18 +166,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     controller = args.controller or default_controller(args.transmission)
     check_controller(controller, args.transmission)
+    if args.plot is not None:
+        check_figure_name(args.plot, "--plot")
     for flag, value in (("--trace", args.trace), ("--plot", args.plot)):
-        if value:
+        if value is not None:
             writable_file(value, flag)
     pt = Powertrain(load_vehicle(args.vehicle), args.transmission)
     cycle = load_cycle(args.cycle)
     res = simulate_cycle(pt, cycle, controller, dt=args.dt)
     metrics = res.metrics
-    if args.trace:
+    if args.trace is not None:
         from .io import write_trace
 
         write_trace(res.history, Path(args.trace))
-    if args.plot:
+    if args.plot is not None:
         from .plots import plot_cycle
 
         plot_cycle(res.history, f"{args.transmission} on {cycle.name} ({controller})", Path(args.plot))
@@ -167,8 +191,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_thesis(args: argparse.Namespace) -> int:
     from .thesis import run_thesis
 
+    workers = check_workers(args.workers)
     writable_dir(args.out, "--out")
-    res = run_thesis(args.out, workers=args.workers)
+    res = run_thesis(args.out, workers=workers)
     print(f"report written to {Path(args.out) / 'report.md'} in {res['wall_time_s']:.1f} s")
     return 0
 
@@ -195,8 +220,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from .benchmark import run_benchmark
 
+    workers = check_workers(args.workers)
     writable_dir(args.out, "--out")
-    res = run_benchmark(args.out, quick=args.quick, workers=args.workers)
+    res = run_benchmark(args.out, quick=args.quick, workers=workers)
     print((Path(args.out) / "scoreboard.md").read_text())
     print(f"scoreboard written to {Path(args.out) / 'scoreboard.md'} in {res['wall_time_s']:.1f} s")
     return 0
@@ -236,6 +262,9 @@ def cmd_ship(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
+
+    if args.timeout is not None and not args.timeout > 0:
+        raise ValueError(f"--timeout {args.timeout:g}: need a number of seconds > 0 (or leave it out: no limit)")
 
     res = run_sweep(args.algo, args.env, args.study, storage_url=args.storage, n_trials=args.n_trials,
                     n_timesteps=args.n_timesteps, timeout_s=args.timeout, space_path=args.space, config=args.config,
@@ -494,8 +523,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
+    for key, value in vars(args).items():  # an empty string is never a name, a path or a list
+        if isinstance(value, str) and not value.strip() and key not in ("func", "command"):
+            print(f"cvtgym: error: --{key.replace('_', '-')} {value!r}: empty; give a value", file=sys.stderr)
+            return 2
     on_term = threading.current_thread() is threading.main_thread()  # (signal handlers: main thread only)
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if on_term else None
+    from .progress import CompileNotice
+
+    notice = CompileNotice()
+    notice.__enter__()
     try:
         dt = getattr(args, "dt", None)
         if dt is not None:
@@ -519,6 +556,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"cvtgym: error: {msg}", file=sys.stderr)
         return 2
     finally:
+        notice.__exit__()
         warnings.showwarning = shown
         if on_term:
             signal.signal(signal.SIGTERM, previous)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import warnings
 import zipfile
 from functools import lru_cache
 from pathlib import Path
@@ -20,12 +21,16 @@ import gymnasium as gym
 import numpy as np
 
 import cvtgym  # noqa: F401  (registers the ids)
-from cvtgym.baselines.optimum import OptimumReplayPolicy, OptimumResult, solve_optimum
+from cvtgym.baselines.optimum import OptimumInfeasible, OptimumReplayPolicy, OptimumResult, solve_optimum
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv
 from cvtgym.envs.physics import load_cycle
 
 BASELINES = (*RULE_BASED, "optimum")
+
+
+class NoOptimumWarning(UserWarning):
+    """A run has no optimum to be measured against (its cycle or car is beyond the powertrain)."""
 # env settings that change what an observation or an action means (a saved agent must match them)
 ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
                "protection_low_speed_radps")
@@ -257,6 +262,8 @@ class SavedAgent:
         meta = read_meta(meta_path)
         self.meta: dict[str, Any] = meta or {}
         algo = str(self.meta.get("algo", "ppo")).lower()
+        if meta is not None:  # before torch loads (seconds): a model of another env is refused at once
+            self._check_env_settings(path, env)
         require_sb3("loading a saved agent")
         from stable_baselines3 import PPO, SAC, TD3
 
@@ -279,8 +286,6 @@ class SavedAgent:
                 self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
             except Exception as exc:
                 raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
-        if meta is not None:
-            self._check_env_settings(path, env)
         for what, mine, theirs in (("actions", self.model.action_space, env.action_space),
                                    ("observations", self.model.observation_space, env.observation_space)):
             if type(mine) is not type(theirs) or getattr(mine, "shape", None) != getattr(theirs, "shape", None):
@@ -371,7 +376,8 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
              env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, dict[str, Any]]:
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
-    scored in; NaN for a run that ended early, :func:`gap_to_optimum`). ``env_kwargs``: env
+    scored in; NaN for a run that ended early, :func:`gap_to_optimum`; both ``None``, with a
+    :class:`NoOptimumWarning`, where no action sequence finishes the cycle). ``env_kwargs``: env
     settings on top of the id's (a model without ``meta.json`` needs them, see
     :func:`agent_env_kwargs`)."""
     check_env_id(env_id)
@@ -388,9 +394,13 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
                 policy = make_policy(spec, env, env_id, cycle)
             m = run_episode(env, policy, cycle)
             if with_optimum:
-                opt = optimum_solution(env_id, cycle, env, progress)
-                m["optimum_fuel_g"] = opt.fuel_g
-                m["gap_to_optimum_frac"] = gap_to_optimum(m, opt.fuel_g)
+                try:
+                    opt_fuel: float | None = optimum_solution(env_id, cycle, env, progress).fuel_g
+                except OptimumInfeasible as exc:  # the policy's own result stands; there is nothing to compare with
+                    warnings.warn(NoOptimumWarning(f"{exc}: gap_to_optimum_frac is null"), stacklevel=2)
+                    opt_fuel = None
+                m["optimum_fuel_g"] = opt_fuel
+                m["gap_to_optimum_frac"] = None if opt_fuel is None else gap_to_optimum(m, opt_fuel)
             results[name] = m
             bar.update()
     return results

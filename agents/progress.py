@@ -13,6 +13,7 @@ import os
 import sys
 import time
 from types import TracebackType
+from typing import Any
 
 
 class Progress:
@@ -76,3 +77,42 @@ class Progress:
             sys.stderr.write("\n")  # the error line starts on a line of its own
             self.enabled = False
         self.close()
+
+
+COMPILE_NOTICE = ("cvtgym: compiling the physics core for this machine (once per machine and version, up to about 2 "
+                  "minutes on 2 cores; later runs load it from numba's cache)")
+
+
+class CompileNotice:
+    """While installed (a context manager), the first compilation of compiled code in this process
+    prints one line, :data:`COMPILE_NOTICE`, on stderr: a fresh install spends its first minute or
+    two compiling, silently otherwise. Loading from the on-disk cache compiles nothing and prints
+    nothing. ``CVTGYM_PROGRESS=0`` silences it too."""
+
+    def __init__(self) -> None:
+        from numba.core import event
+
+        notice = self
+
+        class _Listener(event.Listener):  # type: ignore[misc]
+            def on_start(self, ev: Any) -> None:
+                notice.started()
+
+            def on_end(self, ev: Any) -> None:
+                pass
+
+        self._event, self._listener = event, _Listener()
+        self.shown = False
+        self.enabled = os.environ.get("CVTGYM_PROGRESS", "1") != "0"
+
+    def started(self) -> None:
+        if self.enabled and not self.shown:
+            self.shown = True
+            print(COMPILE_NOTICE, file=sys.stderr, flush=True)
+
+    def __enter__(self) -> CompileNotice:
+        self._event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._event.unregister("numba:compile", self._listener)

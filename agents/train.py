@@ -21,7 +21,6 @@ from there (a SIGKILL loses at most one checkpoint interval).
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import json
 import os
 import pickle
@@ -57,6 +56,29 @@ def _algo_class(algo: str) -> Any:
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
 
 
+# The constructor parameters of SB3 2.9's algorithms (and which take true/false), so that a config is
+# checked, and exported for rl-zoo3, without SB3 and torch installed (`pip install cvtgym`);
+# tests/test_train.py checks them against SB3's own signatures wherever SB3 is installed.
+SB3_PARAMS: dict[str, tuple[str, ...]] = {
+    "ppo": ("policy", "env", "learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+            "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
+            "sde_sample_freq", "rollout_buffer_class", "rollout_buffer_kwargs", "target_kl", "stats_window_size",
+            "tensorboard_log", "policy_kwargs", "verbose", "seed", "device", "_init_setup_model"),
+    "sac": ("policy", "env", "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
+            "train_freq", "gradient_steps", "action_noise", "replay_buffer_class", "replay_buffer_kwargs",
+            "optimize_memory_usage", "n_steps", "ent_coef", "target_update_interval", "target_entropy", "use_sde",
+            "sde_sample_freq", "use_sde_at_warmup", "stats_window_size", "tensorboard_log", "policy_kwargs", "verbose",
+            "seed", "device", "_init_setup_model"),
+    "td3": ("policy", "env", "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
+            "train_freq", "gradient_steps", "action_noise", "replay_buffer_class", "replay_buffer_kwargs",
+            "optimize_memory_usage", "n_steps", "policy_delay", "target_policy_noise", "target_noise_clip",
+            "stats_window_size", "tensorboard_log", "policy_kwargs", "verbose", "seed", "device", "_init_setup_model"),
+}
+SB3_BOOL_PARAMS: dict[str, tuple[str, ...]] = {
+    "ppo": ("normalize_advantage", "use_sde", "_init_setup_model"),
+    "sac": ("optimize_memory_usage", "use_sde", "use_sde_at_warmup", "_init_setup_model"),
+    "td3": ("optimize_memory_usage", "_init_setup_model"),
+}
 # parameters a YAML file cannot carry (Python objects) or that the trainer sets itself
 FORBIDDEN_KEYS = ("rollout_buffer_class", "rollout_buffer_kwargs", "replay_buffer_class", "replay_buffer_kwargs",
                   "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
@@ -148,7 +170,7 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
     """Every key and value of a resolved agent config, one line for the first bad one: known
     keys (with a suggestion), numeric ranges, schedules, policy names and kwargs, noise,
     normalisation, env settings (the env's own validator) and validation cycles (loaded)."""
-    params = inspect.signature(_algo_class(algo).__init__).parameters
+    params = SB3_PARAMS[algo]
     valid = [p for p in params if p not in ("self", "env", *FORBIDDEN_KEYS)] + list(EXTRA_KEYS)
     for key in cfg:
         if key in FORBIDDEN_KEYS:
@@ -173,8 +195,7 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
             raise ConfigError(f"{where}: gradient_steps = {v!r}; expected an integer >= 1, or -1")
         elif key not in EXTRA_KEYS and key not in ("learning_rate", "policy", "policy_kwargs", "action_noise",
                                                    "target_entropy", "clip_range_vf", "gradient_steps"):
-            default = params[key].default
-            if isinstance(default, bool) and not isinstance(v, bool):
+            if key in SB3_BOOL_PARAMS[algo] and not isinstance(v, bool):
                 raise ConfigError(f"{where}: {key} = {v!r}; expected true or false")
     lr = cfg.get("learning_rate", 3e-4)
     if isinstance(lr, dict):

@@ -65,6 +65,11 @@ from cvtgym.envs.task import TaskCore, draw_setup
 Array = NDArray[np.float64]
 
 
+class OptimumInfeasible(RuntimeError):
+    """No action sequence finishes the cycle: every branch lost the trace or stalled (a trace or a
+    load beyond the car). There is no optimum to measure a policy against."""
+
+
 @dataclass
 class OptimumResult:
     env_id: str
@@ -166,8 +171,8 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         rank = np.arange(active) - np.repeat(group_start, np.diff(np.r_[group_start, active]))
         kept = order[(rank < beam) & np.isfinite(cost[order])]
         if kept.size == 0:
-            raise RuntimeError(f"optimum on {cycle}: every branch ended at step {k + 1} (the trace is lost "
-                               "whatever the ratio does)")
+            raise OptimumInfeasible(f"optimum on {load_cycle(cycle).name}: every branch ended at step {k + 1} (the "
+                                    "trace is lost or the engine stalls whatever the ratio does)")
         kept_slots.append(kept)
         kept_ratio.append(r[kept])
         if progress is not None:

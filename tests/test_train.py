@@ -185,3 +185,18 @@ def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
     assert time_to_solution(fake) == {"2%": {"steps": 3, "wall_s": 3.0}, "1%": None}
     plot_learning_curves([curve], tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 5_000
+
+
+def test_the_config_checker_knows_sb3s_own_parameters():
+    """train.SB3_PARAMS lets configs be checked (and exported for rl-zoo3) without SB3 installed; it
+    must be SB3's own constructor signature wherever SB3 is installed."""
+    import inspect
+
+    from stable_baselines3 import PPO, SAC, TD3
+
+    from cvtgym.agents.train import SB3_BOOL_PARAMS, SB3_PARAMS
+
+    for algo, cls in (("ppo", PPO), ("sac", SAC), ("td3", TD3)):
+        params = {k: v for k, v in inspect.signature(cls.__init__).parameters.items() if k != "self"}
+        assert SB3_PARAMS[algo] == tuple(params), algo
+        assert SB3_BOOL_PARAMS[algo] == tuple(k for k, v in params.items() if isinstance(v.default, bool)), algo

@@ -458,6 +458,7 @@ vec.step(np.zeros((3, 1), dtype=np.float32))
 assert main(["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--json"]) == 0
 assert main(["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1", "--cycles", "ECE"]) == 0
 assert main(["list", "envs"]) == 0
+assert main(["export-zoo", "--algo", "sac", "--out", r"{tmp_path / 'sac.yml'}"]) == 0  # a YAML file needs no torch
 assert main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", r"{tmp_path / 'r'}"]) == 2
 assert main(["evaluate", "--policy", r"{AGENT / 'model.zip'}", "--env", "cvtgym/CVT-TC-v1", "--no-optimum"]) == 2
 assert not any(m.split(".")[0] in ("torch", "stable_baselines3") for m in sys.modules)
