@@ -32,6 +32,7 @@ from cvtgym.envs.physics.simulate import History, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
 
 from .evaluation import (
+    PRETRAINED_DIR,
     TRANSMISSION_OF,
     cycle_specific,
     gap_to_optimum,
@@ -47,7 +48,6 @@ from .progress import Progress
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
 QUICK_CYCLES = ("ECE", "EUDC")
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 # ool-economy commanding its speed target through the speed servo of action_mode "engine_speed" /
 # "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
 SERVO_LABEL = "ool-economy (speed servo)"

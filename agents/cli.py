@@ -24,6 +24,15 @@ from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KM
 from .io import jsonable
 
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
+# what --help lists (evaluation.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
+# tests/test_cli.py checks they are the same)
+SCORED_ENV_IDS = ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1")
+BASELINE_NAMES = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup",
+                  "optimum")
+ENV_HELP = f"env id: {', '.join(SCORED_ENV_IDS)}"
+POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v1 only), "
+               "agent:NAME (a shipped agent: cvtgym list agents) or PATH.zip (an SB3 model; vecnormalize.pkl and "
+               "meta.json beside it)")
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
@@ -248,10 +257,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
-    from .benchmark import PRETRAINED_DIR
+    from .evaluation import PRETRAINED_DIR
     from .io import check_folder_name
     from .results import ship_agent
 
+    if args.dest is None and not (PRETRAINED_DIR.parents[1] / "pyproject.toml").is_file():
+        raise ValueError(f"ship writes into a checkout's agents/pretrained; this cvtgym is an installed package "
+                         f"({PRETRAINED_DIR.parents[1]}), which ship does not change: give --dest DIR")
     dest = Path(args.dest or PRETRAINED_DIR)
     check_folder_name(args.name, "--name")
     writable_dir(dest, "--dest")
@@ -330,7 +342,7 @@ def cmd_export_zoo(args: argparse.Namespace) -> int:
     return 0
 
 
-LISTABLE = ("cycles", "baselines", "envs", "vehicles")
+LISTABLE = ("cycles", "baselines", "agents", "envs", "vehicles", "configs")
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -343,11 +355,23 @@ def cmd_list(args: argparse.Namespace) -> int:
             print(f"{name:<22} {c.duration_s:6.0f} s  {c.distance_m / 1000:6.2f} km  "
                   f"max {float(c.speed_mps.max()) * 3.6:5.1f} km/h")
         print("synthetic              random stops, ramps and cruises (training; seeded by the env)")
+        print("synthetic-hilly        the same on a rolling road, grades up to +-5 %")
     elif args.what == "baselines":
         from .evaluation import BASELINES
 
         for name in BASELINES:
             print(f"baseline:{name}")
+    elif args.what == "agents":
+        from .benchmark import find_agents
+
+        for name, env_id, _ in find_agents():
+            print(f"{name:<26} {env_id}")
+    elif args.what == "configs":
+        from cvtgym.envs.paths import configs_dir
+
+        for folder in ("agents", "sweeps", "envs", "vehicles"):
+            names = sorted(p.stem for p in (configs_dir() / folder).glob("*.yaml"))
+            print(f"{folder + ':':<10} {', '.join(names)}")
     elif args.what == "envs":
         from cvtgym.envs import ENV_IDS
 
@@ -369,7 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cvtgym {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("list", help="list the cycles, baselines, env ids or vehicles", epilog=EPILOG)
+    p = sub.add_parser("list", help="list the cycles, baselines, shipped agents, env ids, vehicles or shipped configs",
+                       epilog=EPILOG)
     p.add_argument("what", choices=LISTABLE, help="what to list")
     p.set_defaults(func=cmd_list)
 
@@ -409,10 +434,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run a policy deterministically in a cvtgym env on each cycle and print the "
                        "fuel and tracking metrics plus gap_to_optimum_frac (fuel / the optimum on the env's own "
                        "dynamics - 1).", epilog=EPILOG)
-    p.add_argument("--policy", required=True,
-                   help="baseline:NAME (ool-economy, ool-performance, speed-envelope, off-the-beaten-track, "
-                   "optimum) or PATH.zip (SB3 model; vecnormalize.pkl and meta.json beside it)")
-    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
+    p.add_argument("--policy", required=True, help=POLICY_HELP)
+    p.add_argument("--env", required=True, help=ENV_HELP)
     p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
     p.add_argument("--no-optimum", action="store_true", help="skip the optimum (no gap_to_optimum_frac)")
     p.add_argument("--env-kwargs", default=None, metavar="JSON",
@@ -436,9 +459,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "checkpoint and every new best, validation-cycle evaluation and TensorBoard logs. "
                        "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
     p.add_argument("--algo", choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--env", help="cvtgym/CVT-TC-v1 or cvtgym/CVPST-v1")
+    p.add_argument("--env", help=ENV_HELP)
     p.add_argument("--config", default=None,
-                   help="hyperparameter YAML keyed by env id (default configs/agents/ALGO.yaml)")
+                   help="hyperparameter YAML keyed by env id, or the name of a shipped one (ppo_tuned, ppo_scratch), "
+                   "merged over configs/agents/ALGO.yaml")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--total-timesteps", type=int, default=None, help="override the config's total_timesteps")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory")
@@ -461,7 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Resolve configs/agents/ALGO.yaml (with --config merged over it) for every cycle "
                        "id and write it in rl-zoo3's format, for `python -m rl_zoo3.train --conf-file`.", epilog=EPILOG)
     p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--config", default=None, help="a user YAML merged over the shipped one (as for train)")
+    p.add_argument("--config", default=None,
+                   help="an agent config (a YAML path or a shipped name) merged over the shipped one (as for train)")
     p.add_argument("--out", required=True, metavar="FILE.yml", help="output file")
     p.set_defaults(func=cmd_export_zoo)
 
@@ -472,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "processes and machines as you like: they share the study. A worker killed mid-trial leaves its "
                        "trial failed by heartbeat and re-queued.", epilog=EPILOG)
     p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--env", required=True, help="cvtgym/CVT-TC-v1, cvtgym/CVPST-v1 or cvtgym/CVT-TC-LockUp-v1")
+    p.add_argument("--env", required=True, help=ENV_HELP)
     p.add_argument("--study", required=True, help="study name (shared by every worker)")
     p.add_argument("--storage", default=None, metavar="URL", help="postgresql+psycopg://USER@HOST/DB for many "
                    "machines (default: the journal file runs/sweeps/STUDY.journal, many processes on one machine)")
@@ -480,7 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "workers (default 20; a seed sweep: its seeds)")
     p.add_argument("--n-timesteps", type=int, default=None, help="cap each trial's training steps")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="this worker starts no trial after S s")
-    p.add_argument("--space", default=None, metavar="FILE.yaml", help="search space (default configs/sweeps/ALGO.yaml)")
+    p.add_argument("--space", default=None, metavar="FILE.yaml",
+                   help="search space: a YAML path or a shipped name (default configs/sweeps/ALGO.yaml)")
     p.add_argument("--config", default=None, help="agent config merged over the shipped one (as for train)")
     p.add_argument("--enqueue", default=None, metavar="seeds=A-B", help="a seed sweep: one fixed trial per seed "
                    "(the config as is), shared by the workers")

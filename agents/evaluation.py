@@ -37,6 +37,23 @@ ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "acti
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst", "cvtgym/CVT-TC-LockUp-v1": "cvt-tc"}
 
 
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"  # the shipped agents, NAME/model.zip + meta.json
+
+
+def resolve_policy(spec: str) -> str:
+    """A policy spec as :func:`make_policy` takes it: ``agent:NAME`` (a shipped agent, from any
+    directory) becomes the path of its model; ``baseline:NAME`` and model paths are returned as
+    they are."""
+    if not spec.startswith("agent:"):
+        return spec
+    name = spec.split(":", 1)[1]
+    model = PRETRAINED_DIR / name / "model.zip"
+    if not model.is_file():
+        names = sorted(p.parent.name for p in PRETRAINED_DIR.glob("*/model.zip"))
+        raise ValueError(f"no shipped agent {name!r}; shipped: {', '.join(f'agent:{n}' for n in names) or 'none'}")
+    return str(model)
+
+
 TRACKING_FLOOR = 0.99  # share of 1 Hz samples within 2 km/h that a scored run must keep
 
 
@@ -343,7 +360,8 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         return make_baseline(name, env)
     if spec.endswith(".zip") or Path(spec).exists():
         return SavedAgent(spec, env)
-    raise ValueError(f"policy {spec!r}: expected baseline:NAME ({', '.join(BASELINES)}) or a model .zip path")
+    raise ValueError(f"policy {spec!r}: expected baseline:NAME ({', '.join(BASELINES)}), agent:NAME (a shipped "
+                     "agent) or a model .zip path")
 
 
 def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
@@ -381,6 +399,7 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
     settings on top of the id's (a model without ``meta.json`` needs them, see
     :func:`agent_env_kwargs`)."""
     check_env_id(env_id)
+    spec = resolve_policy(spec)
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec, env_kwargs)
     names = [load_cycle(cycle).name for cycle in cycles]  # every name validated before any work

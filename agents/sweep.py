@@ -41,7 +41,7 @@ from typing import Any
 
 import yaml
 
-from cvtgym.envs.config import ConfigError
+from cvtgym.envs.config import ConfigError, config_file
 from cvtgym.envs.paths import configs_dir
 
 from .exploit import OPTIMUM_TOLERANCE
@@ -125,9 +125,7 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
     own validation before any trial starts."""
     from .train import check_agent_config
 
-    file = Path(path) if path else configs_dir() / "sweeps" / f"{algo}.yaml"
-    if not file.is_file():
-        raise ConfigError(f"search space {str(file)!r} does not exist")
+    file = config_file(path, "search space", "sweeps") if path else configs_dir() / "sweeps" / f"{algo}.yaml"
     try:
         data = yaml.safe_load(file.read_text(encoding="utf-8")) or {}
     except yaml.YAMLError as exc:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cvtgym.envs.config import ConfigError, suggest
+from cvtgym.envs.config import ConfigError, config_file, suggest
 from cvtgym.envs.paths import configs_dir
 
 from .io import atomic_target, atomic_write_text
@@ -138,7 +138,8 @@ def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
 
 def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
     """Hyperparameters for ``env_id``: the shipped ``configs/agents/ALGO.yaml`` (``default``
-    merged with the env's own entry), with a user file ``path`` (same layout) merged over it, every
+    merged with the env's own entry), with ``path`` (a user file of the same layout, or the name of
+    a shipped one: ``ppo_tuned``) merged over it, every
     key and value validated (:func:`check_agent_config`) before any training starts."""
     if algo not in ALGOS:
         raise ConfigError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
@@ -146,8 +147,9 @@ def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) ->
     cfg = _read_agent_yaml(shipped, env_id)
     name = shipped.name
     if path is not None:
-        cfg = _merge(cfg, _read_agent_yaml(Path(path), env_id))
-        name = Path(path).name
+        file = config_file(path, "agent config", "agents")  # a shipped config by name (ppo_tuned), or a path
+        cfg = _merge(cfg, _read_agent_yaml(file, env_id))
+        name = file.name
     check_agent_config(algo, env_id, cfg, name)
     return cfg
 

@@ -123,20 +123,26 @@ def _check_consistency(p: PowertrainParams, origin: str) -> None:
             raise ConfigError(f"{origin}: {where} = {value!r}; valid: {', '.join(sorted(table))}")
 
 
-def read_yaml_config(name_or_path: str | Path, kind: str, folder: str) -> tuple[Any, str]:
-    """Parse ``configs/FOLDER/NAME.yaml`` (or a ``.yaml`` path): (data, origin for messages)."""
+def config_file(name_or_path: str | Path, kind: str, folder: str) -> Path:
+    """``configs/FOLDER/NAME.yaml`` for a name (a shipped config, from any directory), or the
+    ``.yaml`` / ``.yml`` path given; one line when there is no such file or name (``kind`` names
+    what it is: ``vehicle``, ``agent config``)."""
     text = str(name_or_path)
     path = Path(text)
     if path.suffix in (".yaml", ".yml"):
         if not path.is_file():
-            raise ConfigError(f"{kind} config file {text!r} does not exist")
-        origin = path.name
-    else:
-        names = sorted(p.stem for p in (configs_dir() / folder).glob("*.yaml"))
-        if text not in names:
-            raise ConfigError(f"unknown {kind} {text!r}; valid: {', '.join(names)} or a .yaml path")
-        path = configs_dir() / folder / f"{text}.yaml"
-        origin = path.name
+            raise ConfigError(f"{kind.removesuffix(' config')} config file {text!r} does not exist")
+        return path
+    names = sorted(p.stem for p in (configs_dir() / folder).glob("*.yaml"))
+    if text not in names:
+        raise ConfigError(f"unknown {kind} {text!r}{suggest(text, names)}; valid: {', '.join(names)} or a .yaml path")
+    return configs_dir() / folder / f"{text}.yaml"
+
+
+def read_yaml_config(name_or_path: str | Path, kind: str, folder: str) -> tuple[Any, str]:
+    """Parse ``configs/FOLDER/NAME.yaml`` (or a ``.yaml`` path): (data, origin for messages)."""
+    path = config_file(name_or_path, kind, folder)
+    origin = path.name
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8")), origin
     except yaml.YAMLError as exc:

@@ -66,7 +66,8 @@ def test_bad_config_is_refused_with_one_clear_line(mapping, msg):
 
 
 def test_unknown_vehicle_lists_valid_names():
-    with pytest.raises(ConfigError, match=re.escape("unknown vehicle 'thesus'; valid: thesis, thesis_v6")):
+    msg = "unknown vehicle 'thesus' (did you mean 'thesis'?); valid: thesis, thesis_v6"
+    with pytest.raises(ConfigError, match=re.escape(msg)):
         load_vehicle("thesus")
 
 

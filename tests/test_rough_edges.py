@@ -198,3 +198,46 @@ def test_the_first_compilation_says_so_in_one_line(capsys, monkeypatch):
     with CompileNotice():
         njit(fresh)(3.0)
     assert capsys.readouterr().err == ""
+
+
+# ----------------------------------------------------------------------------- any directory, any install
+def test_shipped_agents_and_configs_by_name_from_any_directory(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpst", "--env", "cvtgym/CVPST-v1", "--cycles",
+                         "ECE", "--no-optimum", "--json")
+    assert code == 0, err
+    shipped = json.loads((ROOT / "agents/pretrained/ppo-cvpst/meta.json").read_text())["scored"]["ECE"]["fuel_g"]
+    assert json.loads(out)["ECE"]["fuel_g"] == pytest.approx(shipped, rel=1e-6)
+    code, _, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpts", "--env", "cvtgym/CVPST-v1", "--no-optimum")
+    one_line_error(code, err, "no shipped agent 'ppo-cvpts'; shipped: agent:ppo-cvpst")
+    code, _, err = run(capsys, "export-zoo", "--algo", "ppo", "--config", "ppo_tuned", "--out", tmp_path / "z.yml")
+    assert code == 0 and "ppo_tuned" in (tmp_path / "z.yml").read_text(), err
+    code, _, err = run(capsys, "export-zoo", "--algo", "ppo", "--config", "ppo_tunde", "--out", tmp_path / "y.yml")
+    one_line_error(code, err, "unknown agent config 'ppo_tunde' (did you mean 'ppo_tuned'?)")
+
+
+def test_ship_never_writes_into_an_installed_package(tmp_path, capsys, monkeypatch):
+    from cvtgym.agents import evaluation
+
+    site = tmp_path / "site-packages" / "cvtgym"  # an installed package: no pyproject.toml at its root
+    monkeypatch.setattr(evaluation, "PRETRAINED_DIR", site / "agents" / "pretrained")
+    code, _, err = run(capsys, "ship", tmp_path / "run", "--name", "mine")
+    one_line_error(code, err, "this cvtgym is an installed package", "give --dest DIR")
+    assert not site.exists()
+
+
+def test_every_help_lists_every_id_and_baseline(capsys):
+    from cvtgym.agents import cli
+    from cvtgym.agents.evaluation import BASELINES, TRANSMISSION_OF
+
+    assert cli.SCORED_ENV_IDS == tuple(TRANSMISSION_OF) and cli.BASELINE_NAMES == BASELINES
+    for command in ("evaluate", "train", "sweep"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse wraps at hyphens
+        for env_id in TRANSMISSION_OF:
+            assert env_id in text, (command, env_id)
+        if command == "evaluate":
+            assert all(b in text for b in BASELINES) and "agent:NAME" in text
+    assert main(["list", "agents"]) == 0 and "agent:ppo-cvt-tc " in capsys.readouterr().out
+    assert main(["list", "configs"]) == 0 and "ppo_tuned" in capsys.readouterr().out
