@@ -8,7 +8,10 @@ and the nominal vehicle parameters. Actions come out in the env's normalised spa
 Controllers:
 
 * ``ool-economy`` (thesis, single track): engine speed of least fuel for the power the
-  reference asks for (economy OOL), floored at 1000 rpm.
+  reference asks for (economy OOL), floored at 1000 rpm, set on the input shaft (what a production
+  CVT control unit commands; ratio_control.py, ``economy_feedback``).
+* ``ool-economy-engine``: the same line with the engine itself on it (the thesis' reading); the
+  servo corrects for the converter's slip (``ratio_rate`` action mode only).
 * ``ool-performance`` (thesis acceleration control): ratio at its low limit until the engine
   reaches the speed of maximum power for the current throttle, then held there.
 * ``speed-envelope`` (production CVTs, e.g. Honda): the engine speed is scheduled between a low
@@ -49,7 +52,8 @@ from cvtgym.envs.physics.ratio_control import (
 from cvtgym.envs.physics.units import KMH_TO_MPS, RPM_TO_RADPS
 
 Array = NDArray[np.float64]
-RULE_BASED = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup")
+RULE_BASED = ("ool-economy", "ool-economy-engine", "ool-performance", "speed-envelope", "off-the-beaten-track",
+              "ool-economy+lockup")
 
 
 def baseline_names(lockup: str) -> tuple[str, ...]:
@@ -73,6 +77,10 @@ class RuleBasedPolicy:
         if action_mode not in ACTION_MODES:
             raise ValueError(f"baseline {name!r} drives action_mode {' or '.join(map(repr, ACTION_MODES))}, "
                              f"not {action_mode!r}")
+        if name == "ool-economy-engine" and action_mode != "ratio_rate":
+            raise ValueError("baseline 'ool-economy-engine' servoes the engine speed with its own rate; it drives "
+                             f"action_mode 'ratio_rate', not {action_mode!r} (the env's speed servo reads the input "
+                             "shaft)")
         if action_mode != "ratio_rate" and engine_speed_span is None:
             raise ValueError(f"action_mode {action_mode!r} needs the env's engine_speed_span")
         self.name, self.pt, self.action_dim, self.action_mode = name, pt, action_dim, action_mode
@@ -106,6 +114,8 @@ class RuleBasedPolicy:
         one = np.ones(s.v_mps.shape)
         if self.name in ("ool-economy", "ool-economy+lockup"):
             return [(one, self._economy(s, x), "input")]
+        if self.name == "ool-economy-engine":  # the thesis' reading: the engine on the line
+            return [(one, self._economy(s, x), "engine")]
         if self.name == "ool-performance":
             return [(one, self._performance(s, x), "engine")]
         if self.name == "speed-envelope":

@@ -6,8 +6,9 @@ name: thesis_v6
 source: >-
   METU MSc thesis (2003) "Dynamic simulation and performance optimization of a car with
   continuously variable transmission": vehicle (m = 1300 kg, r = 0.3273 m, i_fd = 4.125,
-  eta_fd = 0.98, A_f = 1.9 m^2, C_D = 0.30, rho = 1.227, f_r = 0.015 + 1.5e-5 V[km/h],
-  5 km/h headwind), CVT span 2.326-0.434, CVPST and automatic ratios. Engine FC_SI95 and
+  eta_fd = 0.98, A_f = 1.9 m^2, C_D = 0.30, rho = 1.227, b = 1.5e-5 h/km of f_r = a + b V (radial
+  tyres), 5 km/h headwind), CVT span 2.326-0.434, CVPST and automatic ratios; the rolling
+  coefficient a = 0.015 is SPEC 1.1's default (the thesis gives no value). Engine FC_SI95 and
   converter TX_AUTO4 from NREL ADVISOR; this file swaps in the 3.0 L V6 FC_SI102_emis map (envs/data/SOURCES.md).
 vehicle:
   mass_kg: 1300.0
@@ -18,12 +19,16 @@ vehicle:
   frontal_area_m2: 1.9
   drag_coeff: 0.30
   air_density_kgpm3: 1.227
-  rolling_coeff_a: 0.015
+  rolling_coeff_a: 0.015           # SPEC 1.1's default (the thesis gives no value)
   rolling_coeff_b_spm: 5.4e-5      # 1.5e-5 h/km
   grade_pct: 0.0
   wind_mps: 1.3888888888888888     # 5 km/h headwind
 engine:
   map: fc_si102_v6
+  # the map's low-speed "full load" comes from transient FTP testing (67.8 N m at 1230 rpm, 31 % of
+  # peak): below its plateau the full-load curve takes the measured Saturn 1.9 L curve's shape
+  # (envs/physics/engine.py, "Full load at low speed")
+  full_load_low_speed: fc_si95_shape
   idle_speed_radps: 78.53981633974483        # 750 rpm
   fuel_cutoff_speed_radps: 125.66370614359172 # 1200 rpm
 torque_converter:

@@ -13,19 +13,36 @@ Every joule is booked: the converter's and the clutch's losses, the turbine's ki
 ``shift_time_s = 0`` is the thesis' instantaneous shift, the turbine joining the new gear as a
 plastic collision (its lost kinetic energy booked as clutch heat).
 
-Shift schedule (:func:`shift_map_gear`): ADVISOR's PTC_CONVAT up and down lines (``envs/data``),
-engine speed against load fraction, read as turbine speed (the gear's ratio times the output
-speed) against the pedal: up N -> N+1 when the turbine turns above the up line, down N -> N-1
-when below the down line. On engine speed, behind a slipping converter that never drops below
-idle, the down lines (555-775 rpm at part load) would never be reached; on turbine speed the
-automatic downshifts as the car slows and is in first gear at rest.
+Shift schedule (:func:`shift_map_gear`, ``shift_logic``): up N -> N+1 when a shift speed is
+above gear N's up line at the line's throttle-like input, down N -> N-1 when below its down line;
+one gear at a time, a shift under way holds. Three readings:
+
+* ``"thesis"`` (default, v2): the thesis' automatic shifts on output-shaft speed and throttle (its
+  1994 Ford Taurus shift logic map, Salaani & Heydinger, SAE 981190, 1998, which is not public).
+  Its full-throttle upshifts are read off the thesis' own acceleration trace of the automatic, the
+  middle of each range where its speed trace changes gear: 41 km/h (38-44), 78.5 km/h (77-80)
+  and 119 km/h (118-120) (:data:`THESIS_WOT_UPSHIFT_KMH`); these are vehicle speeds, so they hold
+  for either engine. Below full throttle the lines are ADVISOR's PTC_CONVAT lines for the thesis'
+  fuel engine (FC_SI95) at throttle 0 and 0.3 and its down lines, turned into output-shaft speed
+  through each line's gear: a schedule of the thesis' form whose part-load points have a source,
+  the only part the thesis does not give.
+* ``"advisor"``: ADVISOR's lines as ADVISOR defines them, on the engine's load fraction (torque
+  over the full-load torque at its speed, of the last step) against the turbine speed (the lines'
+  engine speeds are turbine speeds of a locked converter), for the vehicle's own engine map. At
+  full load ADVISOR upshifts at 98 % of the map's speed range (5890 rpm on the 1.9 L, 4802 rpm on
+  the V6: 52 / 93 / 144 km/h).
+* ``"advisor-pedal"`` (v1): ADVISOR's lines read against the pedal instead of the load.
+
+Read on engine speed behind a slipping converter that never drops below idle, the down lines
+(555-775 rpm at part load) would never be reached; on turbine or output speed the automatic
+downshifts as the car slows and is in first gear at rest.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -37,12 +54,18 @@ from .jit import JIT, drop_stale_caches
 from .lookup import clamp
 from .tables import numpy_face, table_from
 from .unit_face import UnitFace
+from .units import KMH_TO_MPS
 
 if TYPE_CHECKING:
     from .driveline import DrivelineState, Powertrain
 
 Array = NDArray[np.float64]
 _F, _I = np.float64, np.int64
+SHIFT_LOGICS = ("thesis", "advisor", "advisor-pedal")
+# the thesis automatic's full-throttle upshifts 1-2, 2-3, 3-4: the middle of the ranges where its
+# acceleration trace changes gear (38-44, 77-80, 118-120 km/h; module doc)
+THESIS_WOT_UPSHIFT_KMH = (41.0, 78.5, 119.0)
+THESIS_PART_LOAD_ENGINE = "fc_si95"  # the engine whose ADVISOR lines give the thesis schedule's part load
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,6 +78,7 @@ class AutomaticParams:
     shift_min_dwell_s: float = param(
         1.0, 0.0, 10.0, "minimum time in a gear before the next shift (anti-hunting)"
     )
+    shift_logic: str = param("thesis", doc="thesis (v2) | advisor | advisor-pedal (v1): module doc")
     shift_time_s: float = param(
         0.4, 0.0, 2.0,
         "a shift's inertia phase: the oncoming clutch brings the turbine to the new gear's speed in this time "
@@ -144,27 +168,56 @@ class Automatic(UnitFace):
         return float(self.gear_ratios[-1]), float(self.gear_ratios[0])
 
 
-def shift_map_gear(pt: Powertrain, state: DrivelineState, pedal: Array) -> NDArray[np.int64]:
+def shift_lines(pt: Powertrain) -> dict[str, Any]:
+    """The shift lines of ``pt``'s ``shift_logic`` (module doc) as ``{"input": "pedal" | "load",
+    "speed": "output" | "turbine", "up": {gear: (x, w)}, "down": {gear: (x, w)}}`` with 1-based
+    from-gears, ``x`` increasing and ``w`` the shift speed (rad/s) of the named shaft."""
+    a = pt.params.automatic
+    if a.shift_logic not in SHIFT_LOGICS:
+        raise ValueError(f"automatic.shift_logic = {a.shift_logic!r}; valid: {', '.join(SHIFT_LOGICS)}")
+    if a.shift_logic != "thesis":
+        sched = shift_schedule_data(a.shift_schedule, pt.params.engine.map)
+        return {"input": "load" if a.shift_logic == "advisor" else "pedal", "speed": "turbine", **sched}
+    sched = shift_schedule_data(a.shift_schedule, THESIS_PART_LOAD_ENGINE)
+    vp = pt.params.vehicle
+    ratios = a.gear_ratios
+    up, down = {}, {}
+    for g, (x, w) in sched["up"].items():
+        if g not in (1, 2, 3):
+            continue
+        part = x < 1.0
+        w_wot = THESIS_WOT_UPSHIFT_KMH[g - 1] * KMH_TO_MPS * vp.final_drive_ratio / vp.wheel_radius_m
+        up[g] = (np.r_[x[part], 1.0], np.r_[w[part] / ratios[g - 1], w_wot])
+    for g, (x, w) in sched["down"].items():
+        down[g] = (x, w / ratios[g - 1])
+    return {"input": "pedal", "speed": "output", "up": up, "down": down}
+
+
+def shift_map_gear(pt: Powertrain, state: DrivelineState, pedal: Array, load: Array | None = None) -> NDArray[np.int64]:
     """The gear the shift schedule asks for (module doc): one gear at a time from the engaged
-    one, on the turbine speed of the engaged gear and the pedal; a shift under way holds. The
-    step enforces the minimum dwell."""
-    sched = shift_schedule_data(pt.params.automatic.shift_schedule, pt.params.engine.map)
+    one; a shift under way holds. ``load``: the engine's load fraction of the last step, for the
+    ``advisor`` logic (the pedal stands in before the first step). The step enforces the minimum
+    dwell."""
+    lines = shift_lines(pt)
     vp = pt.params.vehicle
     gear = state.gear.copy()
-    w_t = pt.unit.overall_ratio(state.variator_ratio, gear) * vp.final_drive_ratio * state.v_mps / vp.wheel_radius_m
-    load = clamp(np.broadcast_to(np.asarray(pedal, dtype=np.float64), gear.shape), 0.0, 1.0)
+    w = pt.params.vehicle.final_drive_ratio * state.v_mps / vp.wheel_radius_m  # output shaft
+    if lines["speed"] == "turbine":
+        w = pt.unit.overall_ratio(state.variator_ratio, gear) * w
+    x_in = pedal if (lines["input"] == "pedal" or load is None) else load
+    x = clamp(np.broadcast_to(np.asarray(x_in, dtype=np.float64), gear.shape), 0.0, 1.0)
     new = gear.copy()
     for g0 in range(pt.n_gears):
         here = (gear == g0) & ~state.shifting
         if not here.any():
             continue
         g1 = g0 + 1  # schedule gears are 1-based
-        if g1 in sched["up"]:
-            lf, ws = sched["up"][g1]
-            new = np.where(here & (w_t > np.interp(load, lf, ws)), g0 + 1, new)
-        if g1 in sched["down"]:
-            lf, ws = sched["down"][g1]
-            new = np.where(here & (w_t < np.interp(load, lf, ws)), g0 - 1, new)
+        if g1 in lines["up"]:
+            lx, lw = lines["up"][g1]
+            new = np.where(here & (w > np.interp(x, lx, lw)), g0 + 1, new)
+        if g1 in lines["down"]:
+            lx, lw = lines["down"][g1]
+            new = np.where(here & (w < np.interp(x, lx, lw)), g0 - 1, new)
     return new
 
 

@@ -86,20 +86,23 @@ def torque_converter_data(name: str) -> dict[str, Any]:
 
 
 def cvt_efficiency_data(name: str) -> dict[str, np.ndarray]:
-    """Variator efficiency table eff[ratio, speed, torque] (final drive still included)."""
+    """Variator efficiency table eff[ratio, speed, torque] (final drive still included), and
+    ``measured``: where the value is a bench test point (the rest ADVISOR filled in)."""
     rows = load_csv_rows(_choose("CVT efficiency map", CVT_EFF_FILES, name))
     ratio = np.array(sorted({float(r["pulley_ratio"]) for r in rows}))
     speed = np.array(sorted({float(r["input_speed_radps"]) for r in rows}))
     torque = np.array(sorted({float(r["input_torque_Nm"]) for r in rows}))
     eff = np.full((ratio.size, speed.size, torque.size), np.nan)
+    measured = np.zeros(eff.shape, dtype=bool)
     for r in rows:
         i = np.searchsorted(ratio, float(r["pulley_ratio"]))
         j = np.searchsorted(speed, float(r["input_speed_radps"]))
         k = np.searchsorted(torque, float(r["input_torque_Nm"]))
         eff[i, j, k] = float(r["efficiency"])
+        measured[i, j, k] = r.get("measured_point", "1") == "1"
     if np.isnan(eff).any():
         raise ValueError(f"CVT efficiency map {name!r} is not a full grid")
-    return {"ratio": ratio, "speed_radps": speed, "torque_nm": torque, "eff": eff}
+    return {"ratio": ratio, "speed_radps": speed, "torque_nm": torque, "eff": eff, "measured": measured}
 
 
 def shift_schedule_data(name: str, engine_map: str) -> dict[str, Any]:

@@ -5,7 +5,20 @@ Model and data policy (each choice the data did not settle is listed):
 * **Torque**: ``T = T_ct(w) + u * (T_wot(w) - T_ct(w))`` with ``u`` the effective throttle
   (SPEC 1.2). ``T_wot`` is the map's max-torque curve, ``T_ct`` the closed-throttle (motoring)
   curve of the data file (the ADVISOR/JDMA correlation). Both curves are linearly interpolated
-  in speed and **held constant** outside the mapped speed range.
+  in speed and **held constant** outside their speed range.
+* **Full load at low speed** (``full_load_low_speed``): ``"map"`` takes the tabulated curve.
+  The 3.0 L V6 map (ADVISOR FC_SI102_emis) comes from transient FTP testing (envs/data/SOURCES.md):
+  at low speed its "maximum torque" is the most the test cycle asked for, 67.8 N*m at 1230 rpm
+  (31 % of peak), not what the engine gives at full load (a 3.0 L V6 makes well over half of its
+  peak torque at 1000-1200 rpm). ``"fc_si95_shape"`` replaces the curve below its plateau (the
+  lowest mapped speed ``w_p`` where it reaches 98 % of its peak, 2965 rpm on the V6) by the shape
+  of a measured full-load curve, the Saturn 1.9 L's dynamometer curve (SAE 910676, the FC_SI95
+  map): ``T(w) = T(w_p) S(w / w_p)`` with ``S(x) = T_s(x w_s) / T_s(w_s)`` for the Saturn's own
+  plateau speed ``w_s`` (2500 rpm), on the Saturn's speed points scaled by ``w_p / w_s`` (down to
+  0.2 w_p, held below), wherever it lies above the table (everywhere below the V6's plateau:
+  174 N*m at 1186 rpm, 80 % of peak). On the Saturn map itself it reproduces the map. The
+  closed-throttle curve on the added speeds is interpolated linearly toward zero at standstill
+  (the correlation is ``9 x^2 + 14 x`` in ``x = w / w_max``, near linear there).
 * **Fuel rate** ``fuel(w, T)``: bilinear in (speed, torque) on the map inside its torque range.
   Below the lowest mapped torque, a Willans line (fuel rate linear in torque) extends it down
   to ``T_ct``: it passes through the map's value at the lowest mapped torque with the slope of a
@@ -51,6 +64,13 @@ from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F = np.float64
+FULL_LOAD_MODELS = ("map", "fc_si95_shape")
+PLATEAU_FRAC = 0.98  # a full-load curve's plateau starts where it first reaches this share of its peak
+
+
+def _plateau(wot: Array) -> int:
+    """The index of the first speed at which a full-load curve reaches :data:`PLATEAU_FRAC` of its peak."""
+    return int(np.flatnonzero(np.asarray(wot) >= PLATEAU_FRAC * float(np.max(wot)))[0])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,6 +93,8 @@ class EngineParams:
     rev_limiter_band_frac: float = param(
         0.02, 0.001, 0.2, "throttle fades linearly to 0 over this fraction of the rev limit above it"
     )
+    full_load_low_speed: str = param(
+        "map", doc="full-load torque below the curve's plateau: map (as tabulated) | fc_si95_shape (module doc)")
     idle_governor_gain_per_radps: float = param(
         0.2, 0.001, 5.0, "idle governor throttle per rad/s below idle (proportional)"
     )
@@ -84,8 +106,9 @@ class EngineTab(NamedTuple):
     ``*_slopes`` are the per-piece slopes of a curve on the speed grid (:func:`slopes`), which
     :func:`interp_sloped` reads instead of dividing at every lookup."""
 
-    speed_grid_radps: Array
+    speed_grid_radps: Array  # the fuel map's speeds ...
     speed_grid_uniform: bool
+    curve_speed_grid_radps: Array  # ... and the full-load and closed-throttle curves' (the same, or more below)
     torque_grid_nm: Array
     torque_grid_uniform: bool
     fuel_map_gps: Array  # (speed, torque)
@@ -120,7 +143,7 @@ class LinesTab(NamedTuple):
 def torque_curves(e: EngineTab, w: float) -> tuple[float, float]:
     """(closed-throttle, full-load) torque at ``w``, read off their common speed grid with one
     search (:func:`ct_torque` and :func:`wot_torque` are its halves)."""
-    sg = e.speed_grid_radps
+    sg = e.curve_speed_grid_radps
     k = segment(w, sg)
     return (interp_sloped(k, w, sg, e.ct_torque_nm, e.ct_torque_slopes),
             interp_sloped(k, w, sg, e.wot_torque_nm, e.wot_torque_slopes))
@@ -294,16 +317,42 @@ class EngineModel:
     @cached_property
     def table(self) -> EngineTab:
         """The map and parameters as the compiled kernels read them."""
-        d = self._d
         sg, tg, fm = self.speed_grid_radps, self.torque_grid_nm, self.fuel_map_gps
         fm0, willans = np.ascontiguousarray(fm[:, 0]), self._willans_slope_gpspnm
-        wot, ct = np.asarray(d["wot_torque_nm"], dtype=np.float64), np.asarray(d["ct_torque_nm"], dtype=np.float64)
+        cg, wot, ct = self.full_load_curves
         return table_from(
-            EngineTab, self.params, speed_grid_radps=sg, speed_grid_uniform=is_uniform(sg), torque_grid_nm=tg,
-            torque_grid_uniform=is_uniform(tg), fuel_map_gps=np.ascontiguousarray(fm), fuel_at_min_torque_gps=fm0,
-            willans_slope_gpspnm=willans, wot_torque_nm=wot, ct_torque_nm=ct, fuel_at_min_torque_slopes=slopes(sg, fm0),
-            willans_slope_slopes=slopes(sg, willans), wot_torque_slopes=slopes(sg, wot),
-            ct_torque_slopes=slopes(sg, ct), max_speed_radps=self.max_speed_radps)
+            EngineTab, self.params, speed_grid_radps=sg, speed_grid_uniform=is_uniform(sg), curve_speed_grid_radps=cg,
+            torque_grid_nm=tg, torque_grid_uniform=is_uniform(tg), fuel_map_gps=np.ascontiguousarray(fm),
+            fuel_at_min_torque_gps=fm0, willans_slope_gpspnm=willans, wot_torque_nm=wot, ct_torque_nm=ct,
+            fuel_at_min_torque_slopes=slopes(sg, fm0), willans_slope_slopes=slopes(sg, willans),
+            wot_torque_slopes=slopes(cg, wot), ct_torque_slopes=slopes(cg, ct), max_speed_radps=self.max_speed_radps)
+
+    @cached_property
+    def full_load_curves(self) -> tuple[Array, Array, Array]:
+        """(speed grid, full-load torque, closed-throttle torque) of the torque curves, with the
+        full load below the plateau per ``full_load_low_speed`` (module doc)."""
+        d = self._d
+        sg = self.speed_grid_radps
+        wot = np.asarray(d["wot_torque_nm"], dtype=np.float64)
+        ct = np.asarray(d["ct_torque_nm"], dtype=np.float64)
+        mode = self.params.full_load_low_speed
+        if mode not in FULL_LOAD_MODELS:
+            raise ValueError(f"engine.full_load_low_speed = {mode!r}; valid: {', '.join(FULL_LOAD_MODELS)}")
+        if mode == "map":
+            return sg, wot, ct
+        ref = engine_data("fc_si95")
+        ks, kp = _plateau(ref["wot_torque_nm"]), _plateau(wot)
+        w_s, w_p = float(ref["speed_grid_radps"][ks]), float(sg[kp])
+        x = ref["speed_grid_radps"][:ks] / w_s  # the shape's points below its plateau (0.2 ... 0.8)
+        shape = ref["wot_torque_nm"][:ks] / ref["wot_torque_nm"][ks]
+        w_new = x * w_p
+        below = w_new < sg[0]
+        grid = np.concatenate([w_new[below], sg])
+        t_model = np.interp(grid, np.r_[w_new, w_p], np.r_[shape, 1.0] * wot[kp])
+        t_table = np.interp(grid, sg, wot)
+        out = np.where(grid < w_p, np.maximum(t_model, np.where(grid < sg[0], 0.0, t_table)), t_table)
+        ct_out = np.interp(grid, np.r_[0.0, sg], np.r_[0.0, ct])
+        return grid, out, ct_out
 
     @cached_property
     def tab(self) -> NDArray[np.void]:

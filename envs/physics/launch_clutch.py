@@ -3,19 +3,18 @@ CVPST has no launch device in its equations, SPEC 1.5; a car needs one to start 
 
 Automatic engagement. While launching, the capacity is ``c = k T_peak x^2`` with
 
-    x = max(clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1), clip(w_in / w_close(u), 0, 1))
+    x = clip((w_e - w_engage) / (w_full(u) - w_engage), 0, 1)
     w_full(u) = w_full_idle + u (w_full_wot - w_full_idle)
-    w_close(u) = w_engage + u^2 (w_full_wot - w_engage)
 
-(the second term only while the pedal ``u`` is pressed): a harder launch lets the engine rev
-higher before the clutch bites, and the clutch closes as the input shaft comes up to a closing
-speed that rises with the pedal (light launches lock early for economy, full-pedal launches keep
-the engine near its power peak), as production launch control does. ``k`` is
-``clutch_capacity_factor`` and ``T_peak`` the engine's peak full-load torque. Once engaged the
-clutch is held at full capacity ``k T_peak`` while the input shaft turns faster than
-``clutch_release_speed``; below it the launch schedule applies again and the clutch opens as
-the engine nears idle. How a slipping clutch moves the engine and the car, and how it locks and
-opens, is the driveline step's (driveline.py).
+for the pedal ``u``: the capacity rises with the engine speed above the engage speed and is full
+by ``w_full(u)``. By default ``w_full_wot = w_full_idle`` (1000 rpm), so the clutch is fully closed
+by 1000 rpm at any pedal and the launch is torque-limited near idle, as in the thesis (SPEC 1.5); a
+higher ``w_full_wot`` lets the engine rev higher before the clutch bites (the documented flaring
+launch, off by default). ``k`` is ``clutch_capacity_factor`` and ``T_peak`` the engine's peak
+full-load torque. Once engaged the clutch is held at full capacity ``k T_peak`` while the input
+shaft turns faster than ``clutch_release_speed``; below it the launch schedule applies again and
+the clutch opens as the engine nears idle. How a slipping clutch moves the engine and the car, and
+how it locks and opens, is the driveline step's (driveline.py).
 """
 
 from __future__ import annotations

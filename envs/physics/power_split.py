@@ -14,9 +14,13 @@ command asks for more underdrive; never sooner than ``stepup_min_dwell_s`` after
 switch (hysteresis in time). The variator jumps so that ``R_tx`` is continuous (instantaneous
 switch, thesis assumption).
 
-Efficiency: the thesis' polynomial fit in variator ratio, in percent, for the whole split unit,
-clamped to its range 0.5 <= i <= 2; the step-up stage adds ``stepup_eff`` (1.0: the thesis
-lumps the unit). The launch clutch of the CVPST is its own room (launch_clutch.py).
+Efficiency: the thesis' polynomial fit in variator ratio (eq. 3.23), in percent, for the whole
+split unit, defined on 0.5 <= i <= 2 while the variator runs 0.4-2.5. Beyond its range
+(``efficiency_continuation="tangent"``, default, v2) it continues along its tangent at the range's
+end (continuous in value and slope, no curvature the fit was not asked to have): 82.0 % at
+i = 0.4 and 83.8 % at i = 2.5, against 85.4 % and 88.4 % held (``"clamp"``, v1) and 81.6 % and
+82.7 % for the polynomial itself. The step-up stage adds ``stepup_eff`` (1.0: the thesis lumps the
+unit). The launch clutch of the CVPST is its own room (launch_clutch.py).
 """
 
 from __future__ import annotations
@@ -50,6 +54,8 @@ class CvpstParams:
     variator_ratio_max: float = param(2.5, 1.0, 5.0, "variator low limit")
     stepup_ratios: tuple[float, ...] = param((1.108, 0.413), doc="step-up stages 1 and 2")
     stepup_eff: float = param(1.0, 0.8, 1.0, "step-up gear efficiency (thesis lumps the unit)")
+    efficiency_continuation: str = param(
+        "tangent", doc="the efficiency polynomial beyond 0.5 <= i <= 2: tangent (v2) | clamp (v1), module doc")
     overall_ratio_min: float = param(0.69, 0.2, 2.0, "span cap = the automatic's top gear")
     overall_ratio_max: float = param(2.77, 1.0, 6.0, "span cap = the automatic's first gear")
     ratio_rate_limit_ps: float = param(1.0, 0.05, 20.0, "variator |di/dt| limit (assumption)")
@@ -88,13 +94,17 @@ class SplitTab(NamedTuple):
     overall_ratio_max: float
     ratio_rate_limit_ps: float
     stepup_min_dwell_s: float
+    efficiency_tangent: bool  # the polynomial continues along its tangent beyond its range (else clamped)
+
+
+CONTINUATIONS = ("tangent", "clamp")
 
 
 def inert_split_table() -> SplitTab:
     """The table of a driveline without a power split (never read by its step)."""
     return SplitTab(sun_ring_ratio=0.0, countershaft_ratio=1.0, variator_ratio_min=0.0, variator_ratio_max=0.0,
                     stepup_ratios=np.ones(1), stepup_eff=1.0, overall_ratio_min=0.0, overall_ratio_max=0.0,
-                    ratio_rate_limit_ps=0.0, stepup_min_dwell_s=0.0)
+                    ratio_rate_limit_ps=0.0, stepup_min_dwell_s=0.0, efficiency_tangent=False)
 
 
 # ---------------------------------------------------------------------- kernels
@@ -134,11 +144,22 @@ def split_limits(s: SplitTab, gear: int) -> tuple[float, float]:
 
 
 @njit(**JIT)
+def _split_efficiency_pct(i: float) -> tuple[float, float]:
+    """(efficiency in percent, its slope per unit ratio) of the thesis' fit at variator ratio ``i``
+    (eq. 3.23, SPEC 1.5; the two pieces meet at i = 1)."""
+    if i <= 1.0:
+        return -36.091 * i**2 + 69.84 * i + 59.47, -2.0 * 36.091 * i + 69.84
+    return -4.2592 * i**2 + 7.9364 * i + 89.54, -2.0 * 4.2592 * i + 7.9364
+
+
+@njit(**JIT)
 def split_efficiency(s: SplitTab, var: float, gear: int, w_in: float, t_in: float) -> float:
-    """The thesis' efficiency polynomial in variator ratio (module doc), times the step-up's."""
+    """The thesis' efficiency polynomial in variator ratio, continued beyond its range (module
+    doc), times the step-up's."""
     i = clampf(var, 0.5, 2.0)
-    # percent; SPEC 1.5 (thesis' fit, continuous at i = 1)
-    pct = -36.091 * i**2 + 69.84 * i + 59.47 if i <= 1.0 else -4.2592 * i**2 + 7.9364 * i + 89.54
+    pct, slope = _split_efficiency_pct(i)
+    if s.efficiency_tangent:
+        pct = pct + slope * (var - i)
     return pct / 100.0 * s.stepup_eff
 
 
@@ -179,7 +200,11 @@ class PowerSplitCvt(UnitFace):
 
     @cached_property
     def table(self) -> SplitTab:
-        return table_from(SplitTab, self.params, stepup_ratios=np.asarray(self.params.stepup_ratios, dtype=np.float64))
+        if self.params.efficiency_continuation not in CONTINUATIONS:
+            raise ValueError(f"cvpst.efficiency_continuation = {self.params.efficiency_continuation!r}; valid: "
+                             f"{', '.join(CONTINUATIONS)}")
+        return table_from(SplitTab, self.params, stepup_ratios=np.asarray(self.params.stepup_ratios, dtype=np.float64),
+                          efficiency_tangent=self.params.efficiency_continuation == "tangent")
 
     @property
     def stepups(self) -> Array:

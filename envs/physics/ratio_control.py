@@ -20,7 +20,12 @@ observation; the simulator and the env's speed action modes call them directly.
 * **Economy OOL** (thesis, single track): the engine speed of least fuel for the power asked
   (engine.py's economy line), the wheel power divided by the driver's nominal efficiency,
   floored at ``economy_min_speed_radps`` (drivability; below it a non-locked converter slips
-  badly), set on the input shaft (kinematic target), so the coupling's slip adds to it.
+  badly). Where the line's speed is set is a named choice, ``economy_feedback``: ``"input"``
+  (default) puts the transmission input shaft (the turbine, the primary pulley) on it, as a
+  production CVT control unit commands a primary-pulley speed, and the converter's slip adds to
+  the engine's; ``"engine"`` puts the engine itself on the line, as the thesis' OOL does (its
+  controller reads the engine speed), the servo correcting for the slip. They differ only while
+  a coupling slips (the CVT-TC's open converter; the CVPST's launch).
 * **Performance OOL** (thesis acceleration control): ratio at its low limit until the engine
   reaches the speed of maximum power for the pedal, then held there.
 """
@@ -45,6 +50,7 @@ from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F = np.float64
+ECONOMY_FEEDBACKS = ("input", "engine")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,6 +58,11 @@ class RatioControlParams:
     gain_ps: float = 2.0  # ratio servo bandwidth: rate = gain (R* - R) / (dR/di)
     economy_min_speed_radps: float = 1000.0 * RPM_TO_RADPS  # drivability floor of the OOL
     ratio_target_gain_ps: float = 4.0  # the env's ratio_target action: rate = gain (R* - R) / (dR/di)
+    economy_feedback: str = "input"  # the economy OOL's speed on the input shaft (input) or the engine (engine)
+
+    def __post_init__(self) -> None:
+        if self.economy_feedback not in ECONOMY_FEEDBACKS:
+            raise ValueError(f"economy_feedback = {self.economy_feedback!r}; valid: {', '.join(ECONOMY_FEEDBACKS)}")
 
 
 # ---------------------------------------------------------------------- kernels
@@ -146,9 +157,11 @@ def ool_economy_speed_radps(pt: Powertrain, demand_power_w: Array, params: Ratio
 
 def ool_economy_rate(pt: Powertrain, state: DrivelineState, demand_power_w: Array, params: RatioControlParams,
                      nominal_eff: float, accel_mps2: Array | None = None, dt: float = 1.0) -> Array:
-    """Economy OOL (thesis, single track): the servo rate toward :func:`ool_economy_speed_radps`."""
+    """Economy OOL (thesis, single track): the servo rate toward :func:`ool_economy_speed_radps`, on
+    the input shaft or the engine (``params.economy_feedback``, module doc)."""
     w_star = ool_economy_speed_radps(pt, demand_power_w, params, nominal_eff)
-    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2, feedback="input", dt=dt)
+    return ratio_rate_for_engine_speed(pt, state, w_star, params.gain_ps, accel_mps2, feedback=params.economy_feedback,
+                                       dt=dt)
 
 
 def ool_economy_target_radps(pt: Powertrain, state: DrivelineState, v_ref: Array, a_ref: Array,

@@ -46,7 +46,8 @@ class VehicleParams:
     frontal_area_m2: float = param(1.9, 0.5, 10.0, "A_f")
     drag_coeff: float = param(0.30, 0.05, 1.5, "C_D")
     air_density_kgpm3: float = param(1.227, 0.8, 1.5, "rho (thesis value)")
-    rolling_coeff_a: float = param(0.015, 0.0, 0.1, "f_r = a + b*V")
+    rolling_coeff_a: float = param(
+        0.015, 0.0, 0.1, "a of f_r = a + b*V (SPEC 1.1's default; the thesis gives no value)")
     rolling_coeff_b_spm: float = param(
         1.5e-5 * 3.6, 0.0, 1e-3, "b of f_r = a + b*V in s/m (thesis 1.5e-5 h/km, radial tyres)"
     )

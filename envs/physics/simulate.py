@@ -82,7 +82,11 @@ def controller_fn(name: str, params: RatioControlParams | None = None,
         return ool_performance_rate(pt, s, pedal, rc, acc, dt), None
 
     def shift(pt, s, pedal, p_dem, last, dt):  # type: ignore[no-untyped-def]
-        return np.zeros(s.n), shift_map_gear(pt, s, pedal)
+        load = None
+        if last is not None:  # the engine's load fraction of the last step (the advisor logic's input)
+            full = pt.engine.wot_torque_nm(s.engine_speed_radps)
+            load = np.clip(last.engine_torque_nm / np.maximum(full, 1e-9), 0.0, 1.0)
+        return np.zeros(s.n), shift_map_gear(pt, s, pedal, load)
 
     return {"ool-economy": economy, "ool-performance": performance, "shift-map": shift}[name]
 
