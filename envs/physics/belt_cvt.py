@@ -178,8 +178,8 @@ class BeltCvt(UnitFace):
                           efficiency_ratio_uniform=is_uniform(d["ratio"]), efficiency_speed_radps=d["speed_radps"],
                           efficiency_speed_uniform=is_uniform(d["speed_radps"]), efficiency_torque_nm=d["torque_nm"],
                           efficiency_torque_uniform=is_uniform(d["torque_nm"]),
-                          efficiency=np.ascontiguousarray(d["eff"]),
-                          loss_extrapolation=p.efficiency_extrapolation == "loss", torque_loss_coeff=self.torque_loss_coeff)
+                          efficiency=np.ascontiguousarray(d["eff"]), torque_loss_coeff=self.torque_loss_coeff,
+                          loss_extrapolation=p.efficiency_extrapolation == "loss")
 
     def from_overall(self, r_tx: Array) -> tuple[Array, NDArray[np.int64]]:
         """(variator ratio, stage) that realise the overall ratio ``r_tx``."""
