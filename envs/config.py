@@ -112,7 +112,20 @@ def _check_consistency(p: PowertrainParams, origin: str) -> None:
     if p.torque_converter.lockup not in ("never", "schedule", "agent"):
         raise ConfigError(
             f"{origin}: torque_converter.lockup = {p.torque_converter.lockup!r}; valid: never, schedule, agent")
+    from .physics.automatic import SHIFT_LOGICS
+    from .physics.belt_cvt import EXTRAPOLATIONS
     from .physics.data import CVT_EFF_FILES, ENGINE_FILES, SHIFT_FILES, TC_FILES
+    from .physics.engine import FULL_LOAD_MODELS
+    from .physics.power_split import CONTINUATIONS
+
+    for where, value, valid in (
+        ("engine.full_load_low_speed", p.engine.full_load_low_speed, FULL_LOAD_MODELS),
+        ("cvt.efficiency_extrapolation", p.cvt.efficiency_extrapolation, EXTRAPOLATIONS),
+        ("cvpst.efficiency_continuation", p.cvpst.efficiency_continuation, CONTINUATIONS),
+        ("automatic.shift_logic", p.automatic.shift_logic, SHIFT_LOGICS),
+    ):
+        if value not in valid:
+            raise ConfigError(f"{origin}: {where} = {value!r}; valid: {', '.join(valid)}")
 
     for where, value, table in (
         ("engine.map", p.engine.map, ENGINE_FILES), ("torque_converter.map", p.torque_converter.map, TC_FILES),
