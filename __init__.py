@@ -9,8 +9,8 @@ site-packages:
 * ``cvtgym.agents``: SB3 training, evaluation, the benchmark and the ``cvtgym`` CLI;
 * ``configs/``: YAML data (vehicles, env settings, agent hyperparameters).
 
-``import cvtgym`` registers the Gymnasium ids (``cvtgym/CVT-TC-v1`` and the others, see
-``cvtgym.envs``); tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v1")``.
+``import cvtgym`` registers the Gymnasium ids (``cvtgym/CVT-TC-v2`` and the others, see
+``cvtgym.envs``); tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v2")``.
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -51,7 +51,7 @@ QUICK_CYCLES = ("ECE", "EUDC")
 # ool-economy commanding its speed target through the speed servo of action_mode "engine_speed" /
 # "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
 SERVO_LABEL = "ool-economy (speed servo)"
-LOCKUP_ID = "cvtgym/CVT-TC-LockUp-v1"
+LOCKUP_ID = "cvtgym/CVT-TC-LockUp-v2"
 
 
 def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
@@ -173,7 +173,7 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
             rows += f.result()
             bar.update(len(_policies(j[0], j[2])))
         floor_tc = {r["cycle"]: r["optimum_fuel_g"] for r in rows
-                    if r["policy"] == "optimum" and r["env_id"] == "cvtgym/CVT-TC-v1"}
+                    if r["policy"] == "optimum" and r["env_id"] == "cvtgym/CVT-TC-v2"}
         bar.set_note("automatic and ideal car")
         rows += _reference_rows(cycles, floor_tc)
         bar.update(2 * len(cycles))
@@ -244,7 +244,7 @@ def _headroom(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
     cells = []
     for c in cycles:
         base, opt = fuel("ool-economy+lockup", LOCKUP_ID, c), fuel("optimum", LOCKUP_ID, c)
-        opt_open = fuel("optimum", "cvtgym/CVT-TC-v1", c)
+        opt_open = fuel("optimum", "cvtgym/CVT-TC-v2", c)
         if base is None or opt is None:
             continue
         cell = f"{c} {100 * (base / opt - 1):+.1f} %"
@@ -253,5 +253,5 @@ def _headroom(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
         cells.append(cell)
     if not cells:
         return []
-    return ["", "Headroom with lock-up as a control (`cvtgym/CVT-TC-LockUp-v1`): the scheduled lock-up baseline "
+    return ["", "Headroom with lock-up as a control (`cvtgym/CVT-TC-LockUp-v2`): the scheduled lock-up baseline "
             "`ool-economy+lockup` above the optimum: " + "; ".join(cells) + "."]

@@ -26,11 +26,11 @@ from .io import jsonable
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
 # what --help lists (evaluation.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
 # tests/test_cli.py checks they are the same)
-SCORED_ENV_IDS = ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1")
+SCORED_ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
 BASELINE_NAMES = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup",
                   "optimum")
 ENV_HELP = f"env id: {', '.join(SCORED_ENV_IDS)}"
-POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v1 only), "
+POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v2 only), "
                "agent:NAME (a shipped agent: cvtgym list agents) or PATH.zip (an SB3 model; vecnormalize.pkl and "
                "meta.json beside it)")
 
@@ -338,7 +338,7 @@ def cmd_export_zoo(args: argparse.Namespace) -> int:
     writable_file(args.out, "--out")
     atomic_write_text(args.out, export_zoo(args.algo, list(TRANSMISSION_OF), args.config))
     print(f"rl-zoo3 hyperparameters written to {args.out}; train with: python -m rl_zoo3.train --algo {args.algo} "
-          f"--env cvtgym/CVT-TC-v1 --gym-packages cvtgym --conf-file {args.out}")
+          f"--env cvtgym/CVT-TC-v2 --gym-packages cvtgym --conf-file {args.out}")
     return 0
 
 

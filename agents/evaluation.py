@@ -34,7 +34,7 @@ class NoOptimumWarning(UserWarning):
 # env settings that change what an observation or an action means (a saved agent must match them)
 ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
                "protection_low_speed_radps")
-TRANSMISSION_OF = {"cvtgym/CVT-TC-v1": "cvt-tc", "cvtgym/CVPST-v1": "cvpst", "cvtgym/CVT-TC-LockUp-v1": "cvt-tc"}
+TRANSMISSION_OF = {"cvtgym/CVT-TC-v2": "cvt-tc", "cvtgym/CVPST-v2": "cvpst", "cvtgym/CVT-TC-LockUp-v2": "cvt-tc"}
 
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"  # the shipped agents, NAME/model.zip + meta.json
@@ -64,10 +64,11 @@ def finished_and_tracked(m: dict[str, Any]) -> bool:
 
 
 def gap_to_optimum(m: dict[str, Any], optimum_fuel_g: float) -> float:
-    """``fuel / optimum - 1`` of a run that drove the whole trace; NaN for one that ended early
-    (``terminated``): its fuel covers only the part it drove, and a gap would read as a run below
-    the optimum (a SAC seed that lost US06 read -93 %)."""
-    return float("nan") if m["terminated"] else m["fuel_g"] / optimum_fuel_g - 1.0
+    """``fuel / optimum - 1`` of a run that drove the whole trace (with the pedal task, its fuel plus
+    its ``distance_charge_g``: the metres it drove short of or beyond the trace at the trace's
+    distance price, envs/reward.py); NaN for one that ended early (``terminated``): its fuel covers
+    only the part it drove."""
+    return float("nan") if m["terminated"] else m.get("scored_fuel_g", m["fuel_g"]) / optimum_fuel_g - 1.0
 
 
 def have_sb3() -> bool:
@@ -94,6 +95,12 @@ def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
 
 def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
     if env_id not in TRANSMISSION_OF:
+        import re
+
+        newer = re.sub(r"-v\d+$", "-v2", env_id)
+        if newer != env_id and newer in TRANSMISSION_OF:
+            raise ValueError(f"{env_id} is gone: env v2 changed its dynamics and reward; use {newer} (agents trained "
+                             "on older versions must be retrained)")
         raise ValueError(f"unknown env {env_id!r} for {purpose}; valid: {', '.join(TRANSMISSION_OF)}")
     return env_id
 
@@ -192,13 +199,33 @@ def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ..
 def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None, progress: bool = True) -> OptimumResult:
     """The optimum of ``cycle`` (a name or a CSV path) on the env ``env`` (default: the registered
     ``env_id``), solved once for each (id, cycle, physics settings) and cached in memory and on
-    disk: :func:`baselines.optimum.solve_optimum`."""
+    disk: :func:`baselines.optimum.solve_optimum`; at a sub-second period the better of it and the
+    1 s optimum held over each second (:func:`_held_coarse_optimum`)."""
     default = _default_config(check_env_id(env_id))
     cfg = default if env is None else unwrap_cvt_env(env).cfg
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
     # a user file by its absolute path (its base name may not resolve from elsewhere), a registry cycle by name
     name = str(Path(cycle).resolve()) if Path(cycle).suffix.lower() == ".csv" else load_cycle(cycle).name
-    return _optimum_cached(env_id, name, settings, progress)
+    own = _optimum_cached(env_id, name, settings, progress)
+    held = _held_coarse_optimum(env_id, name, settings, cfg, progress)
+    return held if held is not None and held.fuel_g < own.fuel_g else own
+
+
+def _held_coarse_optimum(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...], cfg: Any,
+                         progress: bool) -> OptimumResult | None:
+    """At a control period ``P`` under a second (``1 / P`` whole, and the physics step dividing a
+    second), the 1 s optimum with each action held for ``1 / P`` periods: a policy of the finer
+    period with the same trajectory and fuel. Aggregating ten times the stages makes the DP at
+    0.1 s weaker than at 1 s (+2.1 % on EUDC), so the better of the two bounds the finer period."""
+    period = float(cfg.control_period_s)
+    k = round(1.0 / period)
+    dt = cfg.dt_for("cycle")
+    if period >= 1.0 or abs(k * period - 1.0) > 1e-9 or abs(round(1.0 / dt) * dt - 1.0) > 1e-9:
+        return None
+    coarse = tuple((key, v) for key, v in settings if key != "control_period_s")
+    one = _optimum_cached(env_id, cycle, coarse, progress)
+    return dataclasses.replace(one, actions=np.repeat(one.actions, k, axis=0), ratio=np.repeat(one.ratio, k),
+                               env_kwargs={**one.env_kwargs, "control_period_s": period})
 
 
 def read_meta(meta: Path) -> dict[str, Any] | None:
@@ -381,8 +408,10 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
             record.append((float(core.state.engine_speed_radps[0]), float(core.last.engine_torque_nm[0])))
         if te or tr:
             break
-    keys = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
+    keys = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "trace_deviation_m")
     out = {k: float(info[k]) for k in keys}
+    if unwrap_cvt_env(env).cfg.control == "ratio+throttle":  # the pedal task's score charges the distance
+        out["scored_fuel_g"] = out["fuel_g"] + float(info["distance_charge_g"])
     out["episode_return"] = total
     out["terminated"] = bool(te)
     out["trace_lost"] = bool(info["trace_lost"])
@@ -400,6 +429,9 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
     :func:`agent_env_kwargs`)."""
     check_env_id(env_id)
     spec = resolve_policy(spec)
+    if (env_kwargs or {}).get("randomize"):
+        raise ValueError("evaluate scores the nominal car against its optimum; a randomised car has no optimum here: "
+                         "leave randomize out of --env-kwargs (training's randomisation never reaches evaluation)")
     results: dict[str, dict[str, Any]] = {}
     env = make_policy_env(env_id, spec, env_kwargs)
     names = [load_cycle(cycle).name for cycle in cycles]  # every name validated before any work

@@ -122,7 +122,7 @@ def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
     except yaml.YAMLError as exc:
         raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"{file.name}: top level must be a mapping of env ids (default:, cvtgym/...-v1:)")
+        raise ConfigError(f"{file.name}: top level must be a mapping of env ids (default:, cvtgym/...-v2:)")
     from cvtgym.envs import ENV_IDS
 
     tops = ["default", *ENV_IDS]

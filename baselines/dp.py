@@ -62,7 +62,7 @@ from cvtgym.envs.observation import ObservationDecoder
 from cvtgym.envs.physics import Cycle, Powertrain
 from cvtgym.envs.physics.backward import evaluate, launch_intervals
 from cvtgym.envs.physics.jit import process_pool
-from cvtgym.envs.physics.protection import input_floor_acts
+from cvtgym.envs.physics.ratio_control import input_floor_acts
 from cvtgym.envs.physics.units import litres_per_100km
 
 Array = NDArray[np.float64]

@@ -20,7 +20,7 @@ state, and each cell keeps the child of least selection cost:
     fuel so far (g) + ``band_penalty_g`` x (1 Hz samples outside 2 km/h so far)
                     + ``lag_g_per_j`` x (kinetic energy the car is short of the trace, J),
 
-with children whose episode ended (trace lost, engine stalled) dropped. The last term prices the
+with children that stalled the engine or once lost the trace (more than 25 km/h off it) dropped. The last term prices the
 one state variable aggregation loses that matters: a child that lagged the trace a little has
 burnt less so far and must make it up later, and without the term such children win their cells
 (on EUDC with lock-up as a control the optimum ended 1.6 % above the shipped agent). Its default
@@ -140,7 +140,8 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
     core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
     lo, hi = pt.unit.overall_ratio_span
-    steps = int(np.ceil((int(core.slots["ref_len"][0]) - 1) / cfg.control_period_s))
+    k_sub = core.tk.substeps  # the episode's control steps, in whole substeps as the env counts them
+    steps = -(-int(core.slots["horizon_substeps"][0]) // k_sub)
     kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
     kept_ratio: list[Array] = []
 
@@ -154,7 +155,7 @@ def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 1
         _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
         sl, st = core.slots[:active], core.state.data[:active]
         cost = plain_cost(sl)
-        cost[res["terminated"]] = np.inf
+        cost[res["terminated"] | sl["lost"]] = np.inf  # (a stalled engine; a lost trace ends no episode now)
         r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
         cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
         if lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel

@@ -27,7 +27,7 @@ Controllers:
   (torque_converter.py): close when the converter's speed ratio (input shaft over engine speed,
   from the observation) reaches ``lockup_speed_ratio`` (0.85) with the car above
   ``lockup_min_speed_mps`` (30 km/h); stay closed down to ``lockup_release_speed_frac`` (0.8) of
-  that speed. It needs ``lockup="agent"`` (``cvtgym/CVT-TC-LockUp-v1``), where the lock-up clutch
+  that speed. It needs ``lockup="agent"`` (``cvtgym/CVT-TC-LockUp-v2``), where the lock-up clutch
   is an action, and is refused elsewhere. The command is held for the control period, where the
   physics' own schedule decides every substep.
 """
@@ -169,7 +169,7 @@ def make_baseline(name: str, env: Any) -> RuleBasedPolicy:
         raise ValueError(f"baseline {name!r} needs control='ratio' (the driver model works the pedals)")
     if name == "ool-economy+lockup" and cfg.lockup != "agent":
         raise ValueError(f"baseline 'ool-economy+lockup' commands the lock-up clutch, which is an action only with "
-                         f"lockup='agent' (cvtgym/CVT-TC-LockUp-v1); this env has lockup={cfg.lockup!r}")
+                         f"lockup='agent' (cvtgym/CVT-TC-LockUp-v2); this env has lockup={cfg.lockup!r}")
     core = base.core
     return RuleBasedPolicy(name, base.pt, cfg.preview_s, core.action_dim, cfg.action_mode,
                            engine_speed_span=core.engine_speed_span(), nominal_eff=core.driver_params.nominal_eff,

@@ -39,7 +39,7 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
     ref = run("CartPole-v1", None)
     print(f"{'CartPole-v1 (reference)':<40}{ref:8.2f} s")
-    for env_id in ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"):
+    for env_id in ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2"):
         with tempfile.TemporaryDirectory() as cache:
             for label in ("empty cache (compiles)", "warm cache"):
                 t = run(env_id, cache)

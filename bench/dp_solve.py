@@ -23,7 +23,7 @@ from cvtgym.baselines.dp import solve_dp
 from cvtgym.baselines.optimum import local_search, solve_optimum
 from cvtgym.envs.physics import load_cycle
 
-ENVS = ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1")
+ENVS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
 
 
 def main() -> None:

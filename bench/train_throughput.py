@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecMoni
 import cvtgym  # noqa: F401
 from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-ENV_ID = "cvtgym/CVT-TC-v1"
+ENV_ID = "cvtgym/CVT-TC-v2"
 
 
 class EnvTimer(VecEnvWrapper):

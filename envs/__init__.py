@@ -2,25 +2,25 @@
 
 Importing this package registers the Gymnasium ids (and nothing else):
 
-* ``cvtgym/CVT-TC-v1``, ``cvtgym/CVPST-v1``: follow a drive cycle, least fuel while tracking;
-* ``cvtgym/CVT-TC-LockUp-v1``: the CVT-TC with the converter's lock-up clutch as a second action
+* ``cvtgym/CVT-TC-v2``, ``cvtgym/CVPST-v2``: follow a drive cycle, least fuel while tracking;
+* ``cvtgym/CVT-TC-LockUp-v2``: the CVT-TC with the converter's lock-up clutch as a second action
   (``lockup="agent"``: ``a[1] > 0`` closes it; the controller refuses it below the minimum turbine
   speed);
-* ``cvtgym/CVT-TC-Launch-v1``, ``cvtgym/CVPST-Launch-v1``: wide-open-throttle launch, most
+* ``cvtgym/CVT-TC-Launch-v2``, ``cvtgym/CVPST-Launch-v2``: wide-open-throttle launch, most
   distance in 20 s.
 
-Tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v1")``.
+Tools that only take an id can use ``gymnasium.make("cvtgym:cvtgym/CVT-TC-v2")``.
 ``cvtgym.envs.physics`` is the powertrain core (numpy records, numba kernels).
 """
 
 from gymnasium.envs.registration import register, registry
 
 ENV_IDS = {
-    "cvtgym/CVT-TC-v1": {"transmission": "cvt-tc", "task": "cycle"},
-    "cvtgym/CVPST-v1": {"transmission": "cvpst", "task": "cycle"},
-    "cvtgym/CVT-TC-LockUp-v1": {"transmission": "cvt-tc", "task": "cycle", "lockup": "agent"},
-    "cvtgym/CVT-TC-Launch-v1": {"transmission": "cvt-tc", "task": "launch"},
-    "cvtgym/CVPST-Launch-v1": {"transmission": "cvpst", "task": "launch"},
+    "cvtgym/CVT-TC-v2": {"transmission": "cvt-tc", "task": "cycle"},
+    "cvtgym/CVPST-v2": {"transmission": "cvpst", "task": "cycle"},
+    "cvtgym/CVT-TC-LockUp-v2": {"transmission": "cvt-tc", "task": "cycle", "lockup": "agent"},
+    "cvtgym/CVT-TC-Launch-v2": {"transmission": "cvt-tc", "task": "launch"},
+    "cvtgym/CVPST-Launch-v2": {"transmission": "cvpst", "task": "launch"},
 }
 
 for _id, _kwargs in ENV_IDS.items():

@@ -20,13 +20,14 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Description
     A 1300 kg sedan (METU thesis vehicle, Saturn 1.9 L engine map) with a continuously variable
-    transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v1``) or a power-split
-    CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v1``). A driver
+    transmission: a belt CVT behind a torque converter (``cvtgym/CVT-TC-v2``) or a power-split
+    CVPST with a two-stage step-up gearbox and a launch clutch (``cvtgym/CVPST-v2``). A driver
     model (feedforward + PI) works the pedals to follow a drive cycle; the agent sets how fast
-    the ratio changes. The aim is the least fuel while the car stays on the trace.
-    ``cvtgym/CVT-TC-LockUp-v1`` is the CVT-TC with ``lockup="agent"``: the agent commands the
+    the ratio changes. The objective, in one sentence: **the return is minus the grams of fuel the
+    car burns, plus terms that are zero while it stays on its trace.**
+    ``cvtgym/CVT-TC-LockUp-v2`` is the CVT-TC with ``lockup="agent"``: the agent commands the
     converter's lock-up clutch too (the lever every production torque-converter CVT uses). The launch
-    ids (``cvtgym/CVT-TC-Launch-v1``, ``cvtgym/CVPST-Launch-v1``) hold wide-open throttle from rest
+    ids (``cvtgym/CVT-TC-Launch-v2``, ``cvtgym/CVPST-Launch-v2``) hold wide-open throttle from rest
     and reward distance gained: the agent learns the ratio schedule of a fastest launch.
 
     ## Action space
@@ -72,42 +73,50 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | H+12 | tracking error v - v_ref | / 10 | m/s | -5 | 5 |
 
     ## Rewards
-    Sum of named terms, each reported in ``info["reward_terms"]`` (weights in
-    ``configs/envs/default.yaml``, key ``reward``):
-    ``fuel = -w_fuel * grams burnt this step``; ``tracking = -w_tracking * mean over substeps of
-    ((v - v_ref) / band)^2`` with band = 2 km/h; ``ratio_rate = -w_ratio_rate * mean (rate /
-    limit)^2``; ``protection = -w_protection * share of substeps the protection layer overrode
-    the agent``. Launch ids: ``progress = +w_progress * metres gained``, plus the ratio-rate and
-    protection terms; no fuel or tracking term. ``terminal`` is 0 except in the step an episode
-    ends ``terminated``: it prices every control step the trace had left at a bound no step of a
-    finishing episode reaches (the engine's full-load fuel rate, the tracking error at the
-    trace-lost threshold plus a period's drift, full ratio rate and protection; launch ids: the
-    most distance a step can gain), so an episode that quits returns less than finishing with any
-    baseline (``cvtgym.envs.reward.terminal_penalty``).
+    Sum of named terms, each reported in ``info["reward_terms"]`` (``cvtgym.envs.reward``; weights in
+    ``configs/envs/default.yaml``, key ``reward``), every one an integral over the driving time, so
+    the objective does not change with ``control_period_s``:
+    ``fuel = -grams burnt this step``; ``tracking = -w_tracking x`` the integral over the step of
+    ``max(0, |v - v_ref| / band - 1) dt`` (band 2 km/h, ``w_tracking`` 1 g/s per band beyond it): zero
+    inside the band, O(1) per second outside it; with ``control="ratio+throttle"``,
+    ``distance = -price x`` the change of the distance between the car and its trace (its sum: a
+    metre short of or beyond the trace at the end costs ``price``, three times the ideal car's fuel
+    per metre of the trace), so riding the band either way does not pay. Launch ids: ``progress =
+    +w_progress x metres gained`` alone. ``terminal`` is 0 except in the step an episode ends
+    ``terminated`` (a stalled engine): the trace's remaining distance at the distance price and its
+    remaining time at the idling engine's fuel rate (launch ids: the most distance the remaining
+    time could gain). No term charges the ratio rate or the protection layer: the physics' limits
+    are not faults, and a finished run that tracks its trace returns minus its fuel (to within its
+    tracking term, a few hundredths of a gram for the baselines).
 
     ## Starting state
     At rest, engine idling (750 rpm), ratio at its low limit, step-up stage 1, coupling open.
     The cycle is ``options["cycle"]`` (a name, a CSV path or a ``Cycle``) or sampled from
     ``train_cycles`` with the env's generator (``"synthetic"`` and ``"synthetic-hilly"``, the same
     trace on a rolling road of up to +-5 %, draw a generated cycle). A cycle with a grade column is
-    driven on its grade (it changes every substep, linear between the samples). With ``randomize`` the mass, grade,
-    headwind and drag coefficient are drawn uniformly inside declared bounds.
+    driven on its grade (it changes every substep, linear between the samples). With ``randomize``
+    the mass, grade, headwind and drag coefficient are drawn uniformly inside declared bounds.
 
-    ## Episode end
-    - **truncated**: the end of the drive cycle (launch ids: ``launch_duration_s``, 20 s) —
-      the task goes on in principle, bootstrap from the last observation.
-    - **terminated**: a physical failure: the car is more than ``max_tracking_error_kmh`` (25
-      km/h) off the trace (trace lost; reachable with ``control="ratio+throttle"``), or the engine
-      stalls (below half of idle speed).
-    Never both. At the end ``info`` carries ``fuel_l_per_100km``, ``fuel_g``, ``distance_m``,
-    ``trace_rmse_kmh`` and ``within_2kmh_frac`` (tracking sampled at each control step).
+    ## Episode end (``cvtgym.envs.episode``)
+    - **truncated**: the end of the drive cycle (launch ids: ``launch_duration_s``, 20 s), counted in
+      whole physics substeps: a cycle of ``N`` seconds has exactly ``ceil(N / control_period_s)``
+      steps. The task goes on in principle: bootstrap from the last observation.
+    - **terminated**: the engine stalls (below half of idle speed). With the driver model working the
+      pedals no ratio command gets there (the protection layer below). A car more than
+      ``max_tracking_error_kmh`` (25 km/h) off its trace is flagged ``trace_lost`` and goes on, the
+      tracking term charging every second of it.
+    Never both. At the end ``info`` carries ``fuel_l_per_100km`` (NaN for a car that never moved),
+    ``fuel_g``, ``distance_m``, ``trace_rmse_kmh``, ``within_2kmh_frac`` (tracking sampled at each
+    control step), ``trace_lost`` and ``engine_stalled``.
 
-    ## Protection layer
-    Like a transmission controller it overrides the agent's rate (full rate toward overdrive)
-    when the engine runs into the rev limiter, and (full rate toward low) when the moving car's
-    input shaft drops below 900 rpm, and refuses the agent's lock-up command below the
-    converter's minimum lock-up turbine speed (900 rpm; so the lock-up cannot stall the engine).
-    Overrides are penalised (``protection`` term) and reported as ``info["protection_frac"]``.
+    ## Protection layer (``cvtgym.envs.physics.ratio_control``)
+    Like a transmission controller, every substep, on any command: the rate is at most the ratio
+    servo's rate toward the rev limiter's onset (an engine at the limiter is shifted toward
+    overdrive), at least its rate toward 900 rpm on the input shaft of a moving car, and, with the
+    pedal at its stop and the car more than the band behind, at least its rate toward the full-load
+    maximum-power speed (kickdown); the agent's lock-up command is refused below the converter's
+    minimum lock-up turbine speed (900 rpm). No ratio sequence can pin the car at the limiter or
+    lug it out of the trace. Overrides are reported as ``info["protection_frac"]``, not charged.
 
     ## Arguments
     ``gymnasium.make(id, render_mode=None, config="default", **overrides)``: ``config`` names a
@@ -141,7 +150,17 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       Later in v1 (same dynamics): ``cvtgym/CVT-TC-LockUp-v1``; the config's ``eval_cycles`` became
       ``validation_cycles`` and ``test_cycles``, disjoint in content from ``train_cycles`` (training
       samples ECE, EUDC, Artemis motorway 130 and synthetic cycles; UDDS and the Artemis urban and
-      rural cycles moved to the test set).
+      rural cycles moved to the test set). Package 0.4.0 (still v1): road grade from a cycle's grade
+      column (flat cycles unchanged).
+    - v2 (package 0.5.0): one objective and the thesis' physics. The return is minus the fuel plus
+      terms zero on the trace (tracking beyond the band per second, the pedal task's distance); no
+      ratio-rate or protection charge; a lost trace is charged, not ended; only a stalled engine
+      terminates. The protection layer bounds the rate by servos (rev limiter onset, input-shaft
+      floor, kickdown) every substep. Time counts whole substeps (no extra step on long cycles).
+      Physics: the belt's losses extrapolate above its map's torque, the CVPST's efficiency fit
+      continues along its tangent, the V6's low-speed full load follows a measured curve's shape,
+      the automatic has the thesis' shift logic. v1 ids are gone (``gym.make`` names v2); agents
+      trained on v1 must be retrained.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -14,9 +14,9 @@ Keys (all SI):
 ``lockup``                      ``never`` (default), ``schedule`` or ``agent``
 ``control``                     ``ratio`` (default, the driver model tracks the cycle) or
                                 ``ratio+throttle`` (the agent also drives the pedals)
-``reward.{fuel,tracking,ratio_rate,protection,progress}``  reward weights (>= 0)
-``tracking_band_kmh``           the tracking band the squared error is scaled by (2 km/h)
-``max_tracking_error_kmh``      trace lost -> terminated
+``reward.{fuel,tracking,progress}``  reward weights (>= 0; envs/reward.py)
+``tracking_band_kmh``           the tracking band (2 km/h): the reward's tracking term is zero inside it
+``max_tracking_error_kmh``      a run once this far off its trace is flagged ``trace_lost`` (the episode goes on)
 ``train_cycles``                cycle names sampled on reset (``synthetic``, ``synthetic-hilly``: generated)
 ``validation_cycles``           cycles training scores checkpoints on (the best is kept by them)
 ``test_cycles``                 held-out cycles no agent sees in training or selection; the three

@@ -1,8 +1,12 @@
 """The env's control period, compiled: for every slot in one call, the driver (or the agent's
-pedal), the ratio command (actions.py), the protection layer (physics/protection.py), the
-physics substeps (physics/driveline.py), the reward terms (reward.py), the episode metrics and
-flags, and the observation (observation.py). ``envs/task.py`` owns the arrays and documents the
-episode; each piece is documented in its own room.
+pedal), the ratio command (actions.py), the transmission controller's protection layer
+(physics/ratio_control.py), the physics substeps (physics/driveline.py), the reward terms
+(reward.py), the episode's end (episode.py), the episode metrics, and the observation
+(observation.py). ``envs/task.py`` owns the arrays and documents the episode; each piece is
+documented in its own room.
+
+Time is counted in whole physics substeps (``substeps`` in the slot record; the state's clock is
+``substeps x dt``), so a long cycle gains no step from rounding.
 
 Per-slot records: the task's bookkeeping (:data:`SLOT_DTYPE`) and the step's results
 (:data:`RESULT_DTYPE`, what the faces turn into rewards, flags and infos).
@@ -18,25 +22,27 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from .actions import MODE_RESIDUAL, ActionTab, ratio_command
+from .episode import episode_end
 from .observation import ObsLayout, observe_slot
 from .physics.driveline import PowertrainTab, StepCommand, step_slot
 from .physics.driver import DriverTab, driver_act
 from .physics.engine import LinesTab
 from .physics.jit import JIT, JIT_NO_NRT, drop_stale_caches
 from .physics.lookup import clampf
-from .physics.protection import ProtectionTab, lockup_refused, protect
-from .physics.ratio_control import ool_target
+from .physics.ratio_control import ProtectionTab, lockup_refused, ool_target, protect
 from .physics.road import effective_mass, road_of
 from .physics.tables import Record, record_dtype
 from .physics.units import KMH_TO_MPS, MPS_TO_KMH, litres_per_100km
 from .reference import ref_speed, row_at
-from .reward import RewardTab, reward_terms, terminal_penalty
+from .reward import RewardTab, reward_fields, terminal_term, write_reward
 
 Array = NDArray[np.float64]
 _F, _I, _B = np.float64, np.int64, np.bool_
 
 SLOT_DTYPE = record_dtype((
     ("steps", _I),  # control steps since the reset
+    ("substeps", _I),  # physics substeps since the reset: the clock (t = substeps x dt)
+    ("horizon_substeps", _I),  # the episode is truncated at the first control step reaching this
     ("ref_len", _I),  # 1 Hz samples in the slot's reference row
     ("driver_integral_mps_s", _F),  # the driver's PI integrator
     ("residual_base_radps", _F),  # ool_residual: the OOL target of this period
@@ -45,15 +51,20 @@ SLOT_DTYPE = record_dtype((
     ("samples", _F),  # ... control steps counted
     ("fuel_g", _F),  # ... fuel and distance of the episode
     ("distance_m", _F),
+    ("lost", _B),  # ... the car was once more than max_tracking_error off its trace
+    ("ref_distance_m", _F),  # the trace's distance so far (trapezoid of the reference at the substeps)
+    ("deviation_m", _F),  # |trace distance - car distance| at the last control step
+    ("distance_price_g_per_m", _F),  # the reward's price of a metre off the trace (reward.py)
+    ("trace_distance_m", _F),  # the whole trace's distance (the terminal term's remaining distance)
     ("lock_cmd", _B),  # the agent's lock-up command
     ("base_grade_pct", _F),  # the car's own grade (the vehicle's or the randomised draw) ...
     ("hilly", _B),  # ... to which the cycle's grade row adds, where it has one
 ))
-METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac")
+METRIC_KEYS = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac",
+               "trace_deviation_m", "distance_charge_g")
 FLAG_KEYS = ("terminated", "truncated", "trace_lost", "engine_stalled")
 RESULT_DTYPE = record_dtype((
-    ("reward", _F), ("reward_fuel", _F), ("reward_tracking", _F), ("reward_ratio_rate", _F),
-    ("reward_protection", _F), ("reward_progress", _F), ("reward_terminal", _F), ("protection_frac", _F),
+    *reward_fields(), ("protection_frac", _F),
     *((k, _F) for k in METRIC_KEYS), *((k, _B) for k in FLAG_KEYS),
 ))
 WITHIN_BAND_MPS = 2.0 * KMH_TO_MPS  # the metric's fixed band (the reward's is configurable)
@@ -68,17 +79,14 @@ class TaskTab(NamedTuple):
     substeps: int
     dt_s: float
     tracking_band_mps: float  # the reward's tracking band
-    max_tracking_error_mps: float  # trace lost beyond this
-    launch_duration_s: float
+    max_tracking_error_mps: float  # trace lost beyond this (a flag, not an episode end)
     agent_lock: bool
     has_pedal: bool
     economy_min_speed_radps: float
     fuel_density_gpl: float
     stall_speed_radps: float
-    control_period_s: float
-    fuel_max_gps: float  # the engine's largest fuel rate (the terminal penalty's bound)
-    error_bound_over_band: float  # the largest tracking error a finishing step can see, in bands
-    progress_max_m: float  # the most distance a control step can gain (launch)
+    idle_fuel_gps: float  # the idling engine's fuel rate (the terminal term)
+    progress_max_mps: float  # the fastest the car can go (the launch's terminal term)
     action: ActionTab
     protection: ProtectionTab
     driver: DriverTab
@@ -105,7 +113,7 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
                  i: int) -> None:
     """:func:`period` for slot ``i``."""
     k_sub = tk.substeps
-    lim = p.unit.ratio_rate_limit_ps
+    dt = tk.dt_s
     a0 = clampf(actions[i, 0], -1.0, 1.0)
     col = 1
     if tk.agent_lock:
@@ -120,79 +128,84 @@ def _period_slot(p: PowertrainTab, lines: LinesTab, tk: TaskTab, s: Record, led:
                                             ref_speed(tk.launch, ref_row, n_ref, s.t_s + 1.0) - v_ref,
                                             tk.economy_min_speed_radps, tk.driver.nominal_eff)
     fuel0, x0 = s.fuel_g, s.x_m
-    err_sq = 0.0
-    rate_sq = 0.0
+    band_excess_s = 0.0
     overrides = 0.0
     brake_max = p.vehicle.brake_max_decel_mps2 * effective_mass(p.vehicle, s.mass_kg)
     hl = has_last
     for _ in range(k_sub):
         if set_grade(sl, s, grade_row):  # a hilly cycle: the road at this substep's start
             road = road_of(s.mass_kg, s.grade_pct, s.wind_mps, s.drag_coeff)
+        v_ref = ref_speed(tk.launch, ref_row, n_ref, s.t_s)
         if tk.launch:
             pedal, brake = 1.0, 0.0
         else:
-            v_ref = ref_speed(tk.launch, ref_row, n_ref, s.t_s)
             v_ahead = ref_speed(tk.launch, ref_row, n_ref, s.t_s + tk.driver.preview_s)
             pedal, brake, _, sl.driver_integral_mps_s = driver_act(
-                p, tk.driver, s, road, sl.driver_integral_mps_s, v_ref, v_ahead, tk.dt_s, hl, o)
+                p, tk.driver, s, road, sl.driver_integral_mps_s, v_ref, v_ahead, dt, hl, o)
             if tk.has_pedal:
                 pedal = max(pedal_a, 0.0)
                 brake = max(-pedal_a, 0.0) * brake_max
-        rate, overridden = protect(p, tk.protection, s, ratio_command(p, tk.action, s, a0, sl.residual_base_radps))
+        lag = 0.0 if tk.launch else v_ref - s.v_mps
+        rate, overridden = protect(p, tk.protection, s, ratio_command(p, tk.action, s, a0, sl.residual_base_radps),
+                                   pedal, lag, o.accel_mps2, hl, dt)
         lock = sl.lock_cmd and tk.agent_lock
         refused = lockup_refused(p, s, lock)
-        step_slot(p, s, led, o, StepCommand(pedal, brake, rate, -1, lock), road, tk.dt_s)
+        step_slot(p, s, led, o, StepCommand(pedal, brake, rate, -1, lock), road, dt)
+        sl.substeps += 1
+        s.t_s = sl.substeps * dt  # exact: the clock counts whole substeps
         hl = True
-        rate_sq += (o.ratio_rate_ps / lim) ** 2
         overrides += overridden or refused
         if not tk.launch:
-            err_sq += ((s.v_mps - ref_speed(tk.launch, ref_row, n_ref, s.t_s)) / tk.tracking_band_mps) ** 2
+            v_ref_end = ref_speed(tk.launch, ref_row, n_ref, s.t_s)
+            sl.ref_distance_m += 0.5 * (v_ref + v_ref_end) * dt
+            err = abs(s.v_mps - v_ref_end)
+            band_excess_s += max(err / tk.tracking_band_mps - 1.0, 0.0) * dt
+            if err > tk.max_tracking_error_mps:
+                sl.lost = True
     set_grade(sl, s, grade_row)  # the grade the observation reports: the road now
     sl.steps += 1
     fuel_step = s.fuel_g - fuel0
     dist_step = s.x_m - x0
     sl.fuel_g += fuel_step
     sl.distance_m += dist_step
-    r_fuel, r_track, r_rate, r_prot, r_prog = reward_terms(tk.reward, tk.launch, k_sub, fuel_step, err_sq, rate_sq,
-                                                           overrides, dist_step)
+    deviation = abs(sl.ref_distance_m - sl.distance_m)
+    deviation_change = deviation - sl.deviation_m
+    sl.deviation_m = deviation
     err_now = s.v_mps - ref_speed(tk.launch, ref_row, n_ref, s.t_s)
     if not tk.launch:
         sl.err_sq_sum_m2ps2 += err_now**2
         sl.within_band_samples += abs(err_now) <= WITHIN_BAND_MPS + 1e-12
         sl.samples += 1.0
-    horizon = tk.launch_duration_s if tk.launch else n_ref - 1.0
-    lost = (not tk.launch) and abs(err_now) > tk.max_tracking_error_mps
-    stalled = s.engine_speed_radps < tk.stall_speed_radps
-    terminated = lost or stalled
+    terminated, truncated, stalled = episode_end(tk.stall_speed_radps, sl, s)
     r_end = 0.0
     if terminated:
-        remaining = max(horizon - s.t_s, 0.0) / tk.control_period_s + 1.0
-        r_end = terminal_penalty(tk.reward, tk.launch, remaining, tk.control_period_s, tk.fuel_max_gps,
-                                 tk.error_bound_over_band, tk.progress_max_m)
-    r.reward = r_fuel + r_track + r_rate + r_prot + r_prog + r_end
-    r.reward_fuel = r_fuel
-    r.reward_tracking = r_track
-    r.reward_ratio_rate = r_rate
-    r.reward_protection = r_prot
-    r.reward_progress = r_prog
-    r.reward_terminal = r_end
+        remaining_s = max(sl.horizon_substeps - sl.substeps, 0) * dt
+        remaining_m = max(sl.trace_distance_m - sl.ref_distance_m, 0.0)
+        r_end = terminal_term(tk.reward, tk.launch, remaining_m, remaining_s, sl.distance_price_g_per_m,
+                              tk.idle_fuel_gps, tk.progress_max_mps)
+    write_reward(tk.reward, tk.launch, tk.has_pedal, fuel_step, band_excess_s, deviation_change,
+                 sl.distance_price_g_per_m, dist_step, r_end, r)
     r.protection_frac = overrides / k_sub
     r.terminated = terminated
-    r.truncated = (s.t_s >= horizon - 1e-9) and not terminated
-    r.trace_lost = lost
+    r.truncated = truncated
+    r.trace_lost = sl.lost
     r.engine_stalled = stalled
 
 
 @njit(**JIT)
 def slot_metrics(sl: Record, density_gpl: float, r: Record) -> None:
     """Episode-so-far metrics (the ``simulate`` keys; errors at control steps) into ``r``;
-    ``fuel_l_per_100km`` is NaN while the car has not moved (fuel per distance has no value)."""
+    ``fuel_l_per_100km`` is NaN while the car has not moved (fuel per distance has no value).
+    ``trace_deviation_m``: the distance between the car and its trace; ``distance_charge_g``: that at
+    the trace's distance price (the pedal task's score adds it to the fuel)."""
     f, dist, samples = sl.fuel_g, sl.distance_m, sl.samples
     r.fuel_l_per_100km = _l100(f, dist, density_gpl) if dist > 0 else np.nan  # per distance: none over 0 m
     r.fuel_g = f
     r.distance_m = dist
     r.trace_rmse_kmh = np.sqrt(sl.err_sq_sum_m2ps2 / max(samples, 1.0)) * MPS_TO_KMH
     r.within_2kmh_frac = sl.within_band_samples / max(samples, 1.0) if samples > 0 else 1.0
+    r.trace_deviation_m = sl.deviation_m  # |trace distance - car distance|
+    r.distance_charge_g = sl.deviation_m * sl.distance_price_g_per_m  # what the pedal task's score adds (reward.py)
 
 
 @njit(**JIT_NO_NRT)

@@ -29,7 +29,7 @@ from .task import slot_info
 class CvtSb3VecEnv(VecEnv):
     """``num_envs`` cars of one cvtgym id for SB3 (see module doc)."""
 
-    def __init__(self, num_envs: int, env_id: str = "cvtgym/CVT-TC-v1", config: str = "default",
+    def __init__(self, num_envs: int, env_id: str = "cvtgym/CVT-TC-v2", config: str = "default",
                  max_episode_steps: int | None = None, **overrides: Any) -> None:
         if env_id not in ENV_IDS:
             raise ValueError(f"unknown env id {env_id!r}; valid: {', '.join(ENV_IDS)}")
@@ -139,7 +139,7 @@ class CvtSb3VecEnv(VecEnv):
         return [False for _ in self._indices(indices)]
 
 
-def make_sb3_vec_env(env_id: str = "cvtgym/CVT-TC-v1", n_envs: int = 8, seed: int | None = None,
+def make_sb3_vec_env(env_id: str = "cvtgym/CVT-TC-v2", n_envs: int = 8, seed: int | None = None,
                      config: str = "default", **overrides: Any) -> VecMonitor:
     """The SB3 adapter wrapped in ``VecMonitor`` (episode returns and lengths), seeded."""
     venv = CvtSb3VecEnv(n_envs, env_id, config, **overrides)

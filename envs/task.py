@@ -13,9 +13,9 @@ rate by ``action_mode`` (``actions.py``), the transmission controller's protecti
 it (``physics/protection.py``), and the physics step runs; then the reward terms
 (``reward.py``), the episode metrics, the end flags and the observation (``observation.py``).
 
-Episode end: ``truncated`` at the end of the trace (launch: ``launch_duration_s``);
-``terminated`` when the trace is lost (more than ``max_tracking_error_kmh`` off it) or the engine
-stalls (below :data:`STALL_FRACTION_OF_IDLE` of idle speed). Never both.
+Episode end (``episode.py``): ``truncated`` at the end of the trace (launch:
+``launch_duration_s``), counted in whole substeps; ``terminated`` only when the engine stalls. A
+lost trace is reported (``trace_lost``) and charged by the reward, not ended.
 """
 
 from __future__ import annotations
@@ -30,42 +30,31 @@ from numpy.typing import NDArray
 from .actions import ACTION_MODES, RESIDUAL_SPAN, ActionTab, action_dim
 from .config import load_vehicle
 from .env_config import EnvConfig
+from .episode import STALL_FRACTION_OF_IDLE
 from .observation import observation_bounds, observation_columns, observation_layout, observe
 from .period import METRIC_KEYS, PARALLEL_MIN_SLOTS, RESULT_DTYPE, SLOT_DTYPE, TaskTab, episode_metrics, period
 from .period import period_parallel as _period_parallel
 from .physics import SYNTHETIC, Cycle, DrivelineState, Powertrain, StepOutputs, generated_cycle, load_cycle
+from .physics.backward import ideal_fuel_g
 from .physics.data import check_fuel_map
 from .physics.driver import DriverParams
 from .physics.jit import bind
-from .physics.protection import protection_table
-from .physics.ratio_control import RatioControlParams
+from .physics.ratio_control import RatioControlParams, protection_table
 from .physics.tables import as_f64, as_record
 from .physics.units import KMH_TO_MPS
 from .reference import grade_1hz, ref_speed_rows, to_1hz
-from .reward import REWARD_TERMS
+from .reward import REWARD_TERMS, distance_price_g_per_m
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 TASKS = ("cycle", "launch")
-STALL_FRACTION_OF_IDLE = 0.5  # the engine has stalled below this share of idle speed
-# inside a control period the tracking error moves at most at the brakes' deceleration plus this
-# (the car's own acceleration and the reference's; the legislative cycles stay under 4 m/s^2):
-# the terminal penalty's bound on a finishing step's tracking error
-DRIFT_EXTRA_MPS2 = 6.0
 
 
-def _fuel_max_gps(pt: Powertrain) -> float:
-    """The engine's largest fuel rate: full load over its speed range."""
-    w = np.linspace(pt.engine.idle_speed_radps, pt.engine.max_speed_radps, 200)
-    return float(np.max(pt.engine.fuel_rate_gps(w, pt.engine.wot_torque_nm(w))))
-
-
-def _error_bound_over_band(pt: Powertrain, cfg: EnvConfig) -> float:
-    """The largest tracking error a step of an episode that goes on can see, in tracking bands: the
-    trace-lost threshold plus the drift inside one control period."""
-    drift = (pt.params.vehicle.brake_max_decel_mps2 + DRIFT_EXTRA_MPS2) * cfg.control_period_s
-    return (cfg.max_tracking_error_kmh * KMH_TO_MPS + drift) / (cfg.tracking_band_kmh * KMH_TO_MPS)
+def _idle_fuel_gps(pt: Powertrain) -> float:
+    """The idling engine's fuel rate: at idle speed, giving its accessories' torque."""
+    w = np.array([pt.engine.idle_speed_radps])
+    return float(pt.engine.fuel_rate_gps(w, pt.engine.accessory_torque_nm(w))[0])
 
 
 def _top_speed_mps(pt: Powertrain) -> float:
@@ -170,17 +159,16 @@ class TaskCore:
         self.tk = TaskTab(
             launch=task == "launch", substeps=cfg.substeps_for(task), dt_s=float(cfg.dt_for(task)),
             tracking_band_mps=cfg.tracking_band_kmh * KMH_TO_MPS,
-            max_tracking_error_mps=cfg.max_tracking_error_kmh * KMH_TO_MPS,
-            launch_duration_s=float(cfg.launch_duration_s), agent_lock=cfg.lockup == "agent",
+            max_tracking_error_mps=cfg.max_tracking_error_kmh * KMH_TO_MPS, agent_lock=cfg.lockup == "agent",
             has_pedal=cfg.control == "ratio+throttle", economy_min_speed_radps=float(rc.economy_min_speed_radps),
             fuel_density_gpl=e.fuel_density_gpl, stall_speed_radps=STALL_FRACTION_OF_IDLE * e.idle_speed_radps,
-            control_period_s=float(cfg.control_period_s), fuel_max_gps=_fuel_max_gps(pt),
-            error_bound_over_band=_error_bound_over_band(pt, cfg),
-            progress_max_m=_top_speed_mps(pt) * cfg.control_period_s,
+            idle_fuel_gps=_idle_fuel_gps(pt), progress_max_mps=_top_speed_mps(pt),
             action=ActionTab(mode=ACTION_MODES.index(cfg.action_mode), speed_span_lo_radps=self._speed_span[0],
                              speed_span_hi_radps=self._speed_span[1], residual_span=RESIDUAL_SPAN,
                              servo_gain_ps=float(rc.gain_ps), ratio_target_gain_ps=float(rc.ratio_target_gain_ps)),
-            protection=protection_table(pt, cfg.protection_low_speed_radps), driver=self.driver_params.table,
+            protection=protection_table(pt, cfg.protection_low_speed_radps, cfg.tracking_band_kmh * KMH_TO_MPS,
+                                        self.ratio_control),
+            driver=self.driver_params.table,
             reward=cfg.reward.table, obs=observation_layout(cfg.preview_s))
         self._task = as_record(self.tk)
         self._period: Any = None  # compiled entry points, bound on first use (bind)
@@ -238,7 +226,30 @@ class TaskCore:
         self.slots["ref_len"][mask] = ref_len
         self.slots["base_grade_pct"][mask] = [s.grade_pct for s in setups]
         self.slots["hilly"][mask] = hilly
+        dt = self.tk.dt_s
+        if self.task == "cycle":  # the trace's last sample, in whole substeps (episode.py)
+            horizon_s = ref_len - 1.0
+            prices: dict[int, tuple[float, float]] = {}  # per setup (a search resets many slots with one)
+            for i, s in zip(idx, setups, strict=True):
+                if id(s) not in prices:
+                    prices[id(s)] = self._trace_prices(s)
+                self.slots["trace_distance_m"][i], self.slots["distance_price_g_per_m"][i] = prices[id(s)]
+        else:
+            horizon_s = np.full(idx.size, float(self.cfg.launch_duration_s))
+        self.slots["horizon_substeps"][mask] = np.round(np.asarray(horizon_s, dtype=np.float64) / dt).astype(np.int64)
         self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
+
+    def _trace_prices(self, setup: SlotSetup) -> tuple[float, float]:
+        """(the trace's distance, the reward's distance price) of a slot's cycle (reward.py), on the
+        1 Hz trace the slot follows and the car's own road."""
+        assert setup.cycle is not None
+        v = to_1hz(setup.cycle)
+        t = np.arange(v.size, dtype=np.float64)
+        dist = float(np.trapezoid(v, t))
+        grade = grade_1hz(setup.cycle) if setup.cycle.has_grade else None
+        ideal = ideal_fuel_g(self.pt, t, v, grade, mass_kg=setup.mass_kg, base_grade_pct=setup.grade_pct,
+                             wind_mps=setup.wind_mps, drag_coeff=setup.drag_coeff)
+        return dist, distance_price_g_per_m(ideal, dist)
 
     def gather(self, idx: NDArray[np.int64], ref: bool = True) -> None:
         """Make slot ``i`` a copy of slot ``idx[i]`` for ``i < len(idx)``: state, ledger, last

@@ -1,6 +1,6 @@
 """Gymnasium ``VectorEnv`` over the batched core (the ``vector_entry_point`` of every id).
 
-``gymnasium.make_vec("cvtgym/CVT-TC-v1", num_envs=N, vectorization_mode="vector_entry_point")``
+``gymnasium.make_vec("cvtgym/CVT-TC-v2", num_envs=N, vectorization_mode="vector_entry_point")``
 runs N cars in one compiled batch: no subprocesses, no second copy of any equation. Slot ``i``
 reset with seed ``s`` (``reset(seed=[...])``; an int seed ``s`` gives slot ``i`` the seed
 ``s + i``, as Gymnasium's sync vector env does) reproduces the single env seeded ``s``.

@@ -40,9 +40,9 @@ REFERENCE = Path(__file__).parent / "data" / "reference_values.json"
 ALL_CYCLES = ("ECE", "EUDC", "NEDC", "NEDC-R83-MANUAL", "NEDC-R83-AUTOMATIC", "WLTC", "UDDS", "FTP-75", "HWFET",
               "US06", "ARTEMIS-URBAN", "ARTEMIS-RURAL", "ARTEMIS-MOTORWAY-130", "ARTEMIS-MOTORWAY-150",
               "JAPAN-10-15")
-ENV_IDS = ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1")
-TC_ID = "cvtgym/CVT-TC-v1"
-LAUNCH_IDS = ("cvtgym/CVT-TC-Launch-v1", "cvtgym/CVPST-Launch-v1")
+ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2")
+TC_ID = "cvtgym/CVT-TC-v2"
+LAUNCH_IDS = ("cvtgym/CVT-TC-Launch-v2", "cvtgym/CVPST-Launch-v2")
 # Tolerances of the portable comparison (tests/test_reference_values.py's docstring gives the
 # measurements: two CPUs, and a build for another target on one machine, differ by at most 3.6e-16
 # relative; 1e-9 of an ECE run's fuel is 0.06 micrograms). ABS_TOL covers values

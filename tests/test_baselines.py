@@ -12,10 +12,10 @@ from cvtgym.baselines.dp import DpReplayPolicy, reachable_trace, solve_dp
 from cvtgym.baselines.rule_based import baseline_names, make_baseline
 from cvtgym.envs.physics import load_cycle
 
-ENV_IDS = ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"]
+ENV_IDS = ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2"]
 
 
-@pytest.mark.parametrize(("env_id", "name"), [(e, n) for e in (*ENV_IDS, "cvtgym/CVT-TC-LockUp-v1")
+@pytest.mark.parametrize(("env_id", "name"), [(e, n) for e in (*ENV_IDS, "cvtgym/CVT-TC-LockUp-v2")
                                               for n in baseline_names("agent" if "LockUp" in e else "never")])
 def test_predict_shapes_and_bounds(env_id, name):
     env = gym.make(env_id)
@@ -33,7 +33,7 @@ def test_baselines_run_through_sb3_evaluate_policy():
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    env = Monitor(gym.make("cvtgym/CVT-TC-v1", train_cycles=["ECE"]))
+    env = Monitor(gym.make("cvtgym/CVT-TC-v2", train_cycles=["ECE"]))
     pol = make_baseline("ool-economy", env)
     mean, std = evaluate_policy(pol, env, n_eval_episodes=1, deterministic=True)
     assert np.isfinite(mean) and mean < 0.0 and std == 0.0
@@ -41,11 +41,11 @@ def test_baselines_run_through_sb3_evaluate_policy():
 
 def test_baseline_refuses_unsupported_modes():
     with pytest.raises(ValueError, match="needs control='ratio'"):
-        make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v1", control="ratio+throttle"))
+        make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v2", control="ratio+throttle"))
     with pytest.raises(ValueError, match="action_mode 'ratio_rate' or 'engine_speed' or 'ool_residual', not 'ratio_t"):
-        make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v1", action_mode="ratio_target"))
+        make_baseline("ool-economy", gym.make("cvtgym/CVT-TC-v2", action_mode="ratio_target"))
     with pytest.raises(ValueError, match="unknown baseline 'ool-eco'; valid: ool-economy"):
-        make_baseline("ool-eco", gym.make("cvtgym/CVT-TC-v1"))
+        make_baseline("ool-eco", gym.make("cvtgym/CVT-TC-v2"))
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

@@ -130,7 +130,7 @@ EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "with
 
 
 def test_evaluate_baseline_json_with_gap_to_the_optimum(capsys):
-    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v2",
                        "--cycles", "ECE", "--json")
     assert code == 0
     data = json.loads(out)
@@ -149,7 +149,7 @@ def test_evaluate_baseline_json_with_gap_to_the_optimum(capsys):
     ],
 )
 def test_evaluate_bad_input_one_line(capsys, argv, msg):
-    full = ["evaluate", "--env", "cvtgym/CVT-TC-v1", "--no-optimum", *argv]
+    full = ["evaluate", "--env", "cvtgym/CVT-TC-v2", "--no-optimum", *argv]
     code, _, err = run(capsys, *full)
     assert code == 2 and msg in err and len(err.strip().splitlines()) == 1
 
@@ -157,13 +157,13 @@ def test_evaluate_bad_input_one_line(capsys, argv, msg):
 def test_evaluate_corrupt_model_and_stats_fail_with_one_line(capsys, tmp_path):
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum")
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v2", "--no-optimum")
     assert code == 2 and "is not an SB3 .zip archive" in err and len(err.strip().splitlines()) == 1
     import zipfile
 
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("data", "{}")
-    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v1", "--no-optimum",
+    code, _, err = run(capsys, "evaluate", "--policy", str(bad), "--env", "cvtgym/CVT-TC-v2", "--no-optimum",
                        "--env-kwargs", "{}")
     assert code == 2 and "could not be loaded" in err and len(err.strip().splitlines()) == 1
 
@@ -183,7 +183,7 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             # the optimum's row is its replay in the env, and equals what the solver booked
             assert opt[0]["fuel_g"] == pytest.approx(opt[0]["optimum_fuel_g"], rel=1e-3)
             others = [r for r in mine if r["policy"] != "optimum"]
-            servo = int(env_id != "cvtgym/CVT-TC-LockUp-v1")  # ool-economy through the agents' servo
+            servo = int(env_id != "cvtgym/CVT-TC-LockUp-v2")  # ool-economy through the agents' servo
             assert len(others) == len(baselines_for(env_id)) + servo + n_agents[env_id]
             # no row of the board below the optimum beyond its tolerance
             assert all(r["fuel_g"] >= opt[0]["fuel_g"] * (1 - OPTIMUM_TOLERANCE) for r in others), \
@@ -201,14 +201,14 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
 def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_its_optimum(capsys):
     """US06 asks for more than the 1.9 L car can give at a few seconds: the optimum there is the
     best the env's own dynamics allow (the driver falls behind as every policy's does)."""
-    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v2",
                        "--cycles", "US06", "--json")
     assert code == 0
     data = json.loads(out)["US06"]
     assert data["within_2kmh_frac"] < 0.99  # the car cannot follow every second
     assert data["optimum_fuel_g"] < data["fuel_g"] and data["gap_to_optimum_frac"] == pytest.approx(
         data["fuel_g"] / data["optimum_fuel_g"] - 1.0)
-    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v1")
+    code, _, err = run(capsys, "evaluate", "--policy", "baseline:dp-optimal", "--env", "cvtgym/CVPST-v2")
     assert code == 2 and "baseline:dp-optimal is gone: baseline:optimum" in err and len(err.strip().splitlines()) == 1
 
 
@@ -219,9 +219,9 @@ def test_scoreboard_markdown_bolds_the_optimum_and_splits_the_lockup_env():
         return {"driveline": drv, "env_id": env_id, "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel,
                 "fuel_g": fuel * 100, "gap_to_optimum_frac": gap, "within_2kmh_frac": 0.98}
 
-    rows = [row("cvtgym/CVPST-v1", "cvpst", "ool-economy", "ECE", 7.65, 0.053),
-            row("cvtgym/CVPST-v1", "cvpst", "optimum", "ECE", 7.26, 0.0),
-            row("cvtgym/CVT-TC-LockUp-v1", "cvt-tc lock-up", "optimum", "ECE", 8.21, 0.0)]
+    rows = [row("cvtgym/CVPST-v2", "cvpst", "ool-economy", "ECE", 7.65, 0.053),
+            row("cvtgym/CVPST-v2", "cvpst", "optimum", "ECE", 7.26, 0.0),
+            row("cvtgym/CVT-TC-LockUp-v2", "cvt-tc lock-up", "optimum", "ECE", 8.21, 0.0)]
     md = _markdown({"rows": rows, "cycles": ["ECE"], "agents": [], "wall_time_s": 1.0})
     assert "| cvpst | ool-economy | 7.65 (+5.3 %) | 0.980 |" in md
     assert "| cvpst | optimum | **7.26** | 0.980 |" in md and "| cvt-tc lock-up | optimum | **8.21** |" in md
@@ -237,13 +237,13 @@ def test_seed_table_markdown_groups_agents_and_lists_every_baseline():
     agent = {"fuel_l_per_100km": (9.32, 0.02), "within_2kmh_frac": (0.995, 0.0), "gap_to_optimum_frac": (0.02, 0.002)}
     base = {"fuel_l_per_100km": 9.40, "within_2kmh_frac": 0.99, "gap_to_optimum_frac": 0.029}
     opt = {"fuel_l_per_100km": 9.13, "within_2kmh_frac": 1.0, "gap_to_optimum_frac": 0.0}
-    table = {"cycles": ["ECE"], "envs": {"cvtgym/CVT-TC-v1": {
+    table = {"cycles": ["ECE"], "envs": {"cvtgym/CVT-TC-v2": {
         "seeds": {"PPO (residual on the OOL)": [0, 1, 2]}, "agents": {"PPO (residual on the OOL)": {"ECE": agent}},
         "baselines": {"ool-economy": {"ECE": base}, "optimum": {"ECE": opt}}}}}
     md = seed_table_markdown(table)
-    assert "| cvtgym/CVT-TC-v1 | PPO (residual on the OOL), 3 seeds | 9.32 ± 0.02 (+2.0 ± 0.2 %) | 0.995 |" in md
-    assert "| cvtgym/CVT-TC-v1 | ool-economy | 9.40 (+2.9 %) | 0.990 |" in md
-    assert "| cvtgym/CVT-TC-v1 | optimum | **9.13** | 1.000 |" in md
+    assert "| cvtgym/CVT-TC-v2 | PPO (residual on the OOL), 3 seeds | 9.32 ± 0.02 (+2.0 ± 0.2 %) | 0.995 |" in md
+    assert "| cvtgym/CVT-TC-v2 | ool-economy | 9.40 (+2.9 %) | 0.990 |" in md
+    assert "| cvtgym/CVT-TC-v2 | optimum | **9.13** | 1.000 |" in md
 
 
 def test_seed_table_refuses_an_empty_cycle_list(capsys):

@@ -89,8 +89,8 @@ def test_component_methods_use_the_step_kernels(thesis):
 
 def test_actions_of_other_dtypes_and_layouts_step_the_same():
     """The bound compiled entry point only ever sees contiguous float64 (n, k) actions."""
-    base = gym.make_vec("cvtgym/CVT-TC-v1", num_envs=4, vectorization_mode="vector_entry_point")
-    other = gym.make_vec("cvtgym/CVT-TC-v1", num_envs=4, vectorization_mode="vector_entry_point")
+    base = gym.make_vec("cvtgym/CVT-TC-v2", num_envs=4, vectorization_mode="vector_entry_point")
+    other = gym.make_vec("cvtgym/CVT-TC-v2", num_envs=4, vectorization_mode="vector_entry_point")
     base.reset(seed=3)
     other.reset(seed=3)
     wide = np.tile(np.array([[0.25, -9.0]], dtype=np.float32), (4, 1))
@@ -102,7 +102,7 @@ def test_actions_of_other_dtypes_and_layouts_step_the_same():
 
 @pytest.mark.parametrize("bad", [np.array([[np.nan]]), np.array([[0.0, 1.0]]), "fast"])
 def test_bad_actions_are_refused_before_the_compiled_code(bad):
-    env = gym.make("cvtgym/CVPST-v1")
+    env = gym.make("cvtgym/CVPST-v2")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(bad)

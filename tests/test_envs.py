@@ -23,18 +23,18 @@ CVTGYM_IDS = sorted(i for i in gym.registry if i.startswith("cvtgym/"))
 
 def test_registry_has_the_five_ids():
     assert CVTGYM_IDS == sorted(cvtgym.ENV_IDS)
-    assert set(CVTGYM_IDS) == {"cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1",
-                               "cvtgym/CVT-TC-Launch-v1", "cvtgym/CVPST-Launch-v1"}
+    assert set(CVTGYM_IDS) == {"cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2",
+                               "cvtgym/CVT-TC-Launch-v2", "cvtgym/CVPST-Launch-v2"}
 
 
 def test_the_lockup_id_has_the_clutch_as_a_second_action_on_every_face():
     from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-    env = gym.make("cvtgym/CVT-TC-LockUp-v1")
+    env = gym.make("cvtgym/CVT-TC-LockUp-v2")
     assert env.action_space.shape == (2,) and env.unwrapped.cfg.lockup == "agent"
-    vec = gym.make_vec("cvtgym/CVT-TC-LockUp-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVT-TC-LockUp-v2", num_envs=2, vectorization_mode="vector_entry_point")
     assert vec.single_action_space.shape == (2,)
-    venv = make_sb3_vec_env("cvtgym/CVT-TC-LockUp-v1", n_envs=2, seed=0)
+    venv = make_sb3_vec_env("cvtgym/CVT-TC-LockUp-v2", n_envs=2, seed=0)
     assert venv.action_space.shape == (2,)
     # closing the clutch at speed locks the converter: the same in the single env and the vector env
     obs, _ = env.reset(seed=0, options={"cycle": "EUDC"})
@@ -66,7 +66,7 @@ def test_sb3_check_env(env_id):
 
 
 def test_module_prefixed_id_works():
-    env = gym.make("cvtgym:cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym:cvtgym/CVT-TC-v2")
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape
 
@@ -86,7 +86,7 @@ def _rollout(env_id, seed, steps=40, **kw):
     return np.array(out), np.array(rewards), info
 
 
-@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-Launch-v1"])
+@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-Launch-v2"])
 def test_same_seed_same_rollout(env_id):
     a_obs, a_r, a_info = _rollout(env_id, 123, randomize=True)
     b_obs, b_r, b_info = _rollout(env_id, 123, randomize=True)
@@ -98,7 +98,7 @@ def test_same_seed_same_rollout(env_id):
 
 
 def test_pickle_round_trip_continues_identically():
-    env = gym.make("cvtgym/CVPST-v1")
+    env = gym.make("cvtgym/CVPST-v2")
     env.reset(seed=5, options={"cycle": "ECE"})
     for _ in range(30):
         env.step(np.array([0.3], dtype=np.float32))
@@ -141,7 +141,7 @@ def test_hundred_thousand_random_steps_stay_finite_and_in_bounds():
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.floats(-1.0, 1.0, width=32), min_size=5, max_size=25), st.integers(0, 2**16))
 def test_single_env_observations_in_bounds_for_any_actions(actions, seed):
-    env = gym.make("cvtgym/CVPST-v1")
+    env = gym.make("cvtgym/CVPST-v2")
     obs, _ = env.reset(seed=seed)
     assert env.observation_space.contains(obs)
     for a in actions:
@@ -162,14 +162,14 @@ def test_single_env_observations_in_bounds_for_any_actions(actions, seed):
     ],
 )
 def test_bad_actions_raise_value_error(action, msg):
-    env = gym.make("cvtgym/CVT-TC-v1").unwrapped
+    env = gym.make("cvtgym/CVT-TC-v2").unwrapped
     env.reset(seed=0)
     with pytest.raises(ValueError, match=msg):
         env.step(action)
 
 
 def test_cycle_end_is_truncated_not_terminated():
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(seed=0, options={"cycle": "ECE"})
     flags = []
     for _ in range(400):
@@ -185,7 +185,7 @@ def test_cycle_end_is_truncated_not_terminated():
 
 
 def test_launch_end_is_truncated_after_its_duration():
-    env = gym.make("cvtgym/CVT-TC-Launch-v1")
+    env = gym.make("cvtgym/CVT-TC-Launch-v2")
     env.reset(seed=0)
     steps = 0
     while True:
@@ -199,7 +199,7 @@ def test_launch_end_is_truncated_after_its_duration():
 
 
 def test_trace_lost_is_terminated():
-    env = gym.make("cvtgym/CVPST-v1", control="ratio+throttle")
+    env = gym.make("cvtgym/CVPST-v2", control="ratio+throttle")
     env.reset(seed=0, options={"cycle": "EUDC"})
     for _ in range(400):
         _, _, te, tr, info = env.step(np.array([0.0, -1.0], dtype=np.float32))  # full brake
@@ -214,7 +214,7 @@ def test_protection_layer_overrides_and_is_penalised():
     periods); at 100 km/h (step 300) full rate toward low: the rev limit takes over. (Full rate
     toward low from rest is no override: the limiter holds the engine below the protection
     speed, the converter slips and the trace is lost.)"""
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(seed=0, options={"cycle": "EUDC"})
     core = env.unwrapped.core
     floor, rev = [], []
@@ -228,7 +228,7 @@ def test_protection_layer_overrides_and_is_penalised():
 
 
 def test_lockup_agent_and_ratio_target_modes():
-    env = gym.make("cvtgym/CVT-TC-v1", lockup="agent", action_mode="ratio_target")
+    env = gym.make("cvtgym/CVT-TC-v2", lockup="agent", action_mode="ratio_target")
     assert env.action_space.shape == (2,)
     env.reset(seed=0, options={"cycle": "EUDC"})
     locked = []
@@ -239,24 +239,24 @@ def test_lockup_agent_and_ratio_target_modes():
 
 
 def test_preview_horizon_changes_the_observation():
-    env = gym.make("cvtgym/CVT-TC-v1", preview_s=10)
+    env = gym.make("cvtgym/CVT-TC-v2", preview_s=10)
     assert env.observation_space.shape == (23,)
     assert len(env.unwrapped.observation_names) == 23
 
 
 def test_bad_env_config_is_refused_with_a_suggestion():
     with pytest.raises(ConfigError, match=r"unknown key 'contol_period_s' \(did you mean 'control_period_s'\?\)"):
-        gym.make("cvtgym/CVT-TC-v1", contol_period_s=0.5)
+        gym.make("cvtgym/CVT-TC-v2", contol_period_s=0.5)
     with pytest.raises(ConfigError, match=r"reward\.fule \(did you mean 'fuel'\?\)"):
-        gym.make("cvtgym/CVT-TC-v1", reward={"fule": 2.0})
+        gym.make("cvtgym/CVT-TC-v2", reward={"fule": 2.0})
     with pytest.raises(ConfigError, match=r"control_period_s = 0\.15 must be a whole number of physics_dt_s = 0\.02"):
-        gym.make("cvtgym/CVT-TC-v1", control_period_s=0.15, physics_dt_s=0.02)
+        gym.make("cvtgym/CVT-TC-v2", control_period_s=0.15, physics_dt_s=0.02)
     with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['cycel'\]"):
-        gym.make("cvtgym/CVT-TC-v1").reset(options={"cycel": "ECE"})
+        gym.make("cvtgym/CVT-TC-v2").reset(options={"cycel": "ECE"})
 
 
 def test_control_period_is_configurable():
-    env = gym.make("cvtgym/CVT-TC-v1", control_period_s=0.1)
+    env = gym.make("cvtgym/CVT-TC-v2", control_period_s=0.1)
     env.reset(seed=0, options={"cycle": "ECE"})
     for _ in range(10):
         env.step(np.zeros(1, dtype=np.float32))
@@ -264,7 +264,7 @@ def test_control_period_is_configurable():
 
 
 def test_training_cycles_sampled_and_synthetic_option():
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     names = {env.reset(seed=s)[1]["cycle"] for s in range(12)}
     assert len(names) >= 3
     _, info = env.reset(seed=1, options={"cycle": "synthetic"})
@@ -272,7 +272,7 @@ def test_training_cycles_sampled_and_synthetic_option():
 
 
 def test_rgb_array_render():
-    env = gym.make("cvtgym/CVT-TC-v1", render_mode="rgb_array")
+    env = gym.make("cvtgym/CVT-TC-v2", render_mode="rgb_array")
     env.reset(seed=0, options={"cycle": "ECE"})
     for _ in range(20):
         env.step(np.zeros(1, dtype=np.float32))

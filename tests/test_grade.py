@@ -89,7 +89,7 @@ def test_the_simulator_climbs_the_hill_and_books_its_work(tmp_path, thesis):
 
 def test_the_env_drives_on_the_cycles_grade_and_observes_it_now(tmp_path):
     hill = str(_eudc_on(tmp_path, lambda t: 4.0 if 100 <= t < 200 else 0.0))
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     col = env.unwrapped.observation_names.index("grade")
     obs, info = env.reset(seed=0, options={"cycle": hill})
     assert info["grade_pct"] == 0.0 and obs[col] == 0.0  # the car's own grade; the road at t = 0 is flat
@@ -102,7 +102,7 @@ def test_the_env_drives_on_the_cycles_grade_and_observes_it_now(tmp_path):
     t, g = np.array(seen).T
     np.testing.assert_allclose(g[(t >= 101) & (t <= 199)], 4.0 / 25.0, rtol=1e-6)  # / 25: the entry's scale
     assert np.all(g[(t < 99) | (t > 201)] == 0.0)
-    flat = gym.make("cvtgym/CVT-TC-v1")
+    flat = gym.make("cvtgym/CVT-TC-v2")
     flat.reset(seed=0, options={"cycle": "EUDC"})
     while True:
         _, _, te2, tr2, flat_info = flat.step(np.zeros(1, dtype=np.float32))
@@ -129,10 +129,10 @@ def test_the_cars_own_grade_adds_to_the_cycles(tmp_path, thesis):
 
 def test_vector_slots_on_hilly_and_flat_cycles_equal_single_envs(tmp_path):
     hill = str(_eudc_on(tmp_path, lambda t: 5.0 * np.sin(t / 30.0)))
-    vec = gym.make_vec("cvtgym/CVPST-v1", num_envs=2, vectorization_mode="vector_entry_point",
+    vec = gym.make_vec("cvtgym/CVPST-v2", num_envs=2, vectorization_mode="vector_entry_point",
                        autoreset_mode="SAME_STEP")
     vec.reset(seed=[3, 4], options={"cycle": hill})
-    singles = [gym.make("cvtgym/CVPST-v1") for _ in range(2)]
+    singles = [gym.make("cvtgym/CVPST-v2") for _ in range(2)]
     for i, e in enumerate(singles):
         e.reset(seed=3 + i, options={"cycle": hill})
     rng = np.random.default_rng(0)
@@ -149,10 +149,10 @@ def test_the_optimum_solves_the_hilly_cycle_and_its_replay_books_its_fuel(tmp_pa
     from cvtgym.baselines.optimum import OptimumReplayPolicy, solve_optimum
 
     hill = str(_eudc_on(tmp_path, lambda t: 3.0 * np.sin(t / 40.0)))
-    res = solve_optimum("cvtgym/CVT-TC-v1", hill, n_bins=40, n_actions=9)
-    flat = solve_optimum("cvtgym/CVT-TC-v1", "EUDC", n_bins=40, n_actions=9)
+    res = solve_optimum("cvtgym/CVT-TC-v2", hill, n_bins=40, n_actions=9)
+    flat = solve_optimum("cvtgym/CVT-TC-v2", "EUDC", n_bins=40, n_actions=9)
     assert res.fuel_g != pytest.approx(flat.fuel_g, rel=1e-3)
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     pol = OptimumReplayPolicy(res)
     obs, _ = env.reset(seed=0, options={"cycle": hill})
     state = None
@@ -169,7 +169,7 @@ def test_the_optimum_cache_keys_the_grade(tmp_path):
 
     flat = load_cycle(str(_eudc_on(tmp_path, lambda t: 0.0, "flat.csv")))
     hill = load_cycle(str(_eudc_on(tmp_path, lambda t: 1.0, "hill.csv")))
-    assert _optimum_key("cvtgym/CVT-TC-v1", flat, ()) != _optimum_key("cvtgym/CVT-TC-v1", hill, ())
+    assert _optimum_key("cvtgym/CVT-TC-v2", flat, ()) != _optimum_key("cvtgym/CVT-TC-v2", hill, ())
 
 
 def test_the_backward_dp_refuses_a_hilly_cycle(tmp_path, thesis):
@@ -183,7 +183,7 @@ def test_synthetic_hilly_cycles_are_seeded_bounded_and_trainable():
     b = synthetic_hilly_cycle(np.random.default_rng(5), 600)
     np.testing.assert_array_equal(a.grade_pct, b.grade_pct)
     assert a.has_grade and np.max(np.abs(a.grade_pct)) <= 5.0 + 1e-12 and np.ptp(a.grade_pct) > 2.0
-    env = gym.make("cvtgym/CVT-TC-v1", train_cycles=["synthetic-hilly"])
+    env = gym.make("cvtgym/CVT-TC-v2", train_cycles=["synthetic-hilly"])
     _, info = env.reset(seed=1)
     assert info["cycle"] == "synthetic-hilly"
     core = env.unwrapped.core
@@ -192,7 +192,7 @@ def test_synthetic_hilly_cycles_are_seeded_bounded_and_trainable():
 
 def test_evaluate_on_a_hilly_user_cycle_against_its_own_optimum(tmp_path, capsys):
     hill = str(_eudc_on(tmp_path, lambda t: 2.0 * np.sin(t / 50.0)))
-    code = main(["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1", "--cycles", hill,
+    code = main(["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2", "--cycles", hill,
                  "--json"])
     assert code == 0
     m = json.loads(capsys.readouterr().out)["hill.csv"]

@@ -149,13 +149,13 @@ def test_names_bounds_layout_and_size_come_from_one_table(preview_s):
         c = getattr(layout, e.name)
         assert names[c] == (f"{e.name}_now" if e.repeats else e.name)
         assert (low[c], high[c]) == (np.float32(e.low), np.float32(e.high))
-    env = gym.make("cvtgym/CVPST-v1", preview_s=preview_s)
+    env = gym.make("cvtgym/CVPST-v2", preview_s=preview_s)
     assert env.unwrapped.observation_names == names
     assert env.observation_space.shape == (len(names),)
 
 
 def test_the_compiled_writer_fills_every_column_and_the_decoder_reads_them_back(thesis):
-    env = gym.make("cvtgym/CVT-TC-v1", preview_s=3)
+    env = gym.make("cvtgym/CVT-TC-v2", preview_s=3)
     env.reset(seed=0, options={"cycle": "EUDC"})
     for _ in range(60):
         env.step(np.array([0.1], dtype=np.float32))
@@ -180,7 +180,7 @@ def test_a_users_own_envs_package_does_not_hide_cvtgym(tmp_path):
     code = ("import importlib.util as u, gymnasium as gym, envs\n"
             "assert envs.MINE\n"
             "assert all(u.find_spec(n) is None for n in ('agents', 'baselines', 'configs'))\n"
-            "env = gym.make('cvtgym:cvtgym/CVT-TC-v1')\n"
+            "env = gym.make('cvtgym:cvtgym/CVT-TC-v2')\n"
             "obs, _ = env.reset(seed=0)\n"
             "print(obs.shape)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)

@@ -58,7 +58,7 @@ _ENV_CASES = [(tx, mode, lock, period) for tx, mode, period in itertools.product
 @pytest.mark.parametrize(("transmission", "mode", "lockup", "period"), _ENV_CASES,
                          ids=["-".join(map(str, c)) for c in _ENV_CASES])
 def test_env_episodes_of_random_bang_bang_and_toggling_actions_conserve_energy(transmission, mode, lockup, period):
-    env_id = "cvtgym/CVT-TC-v1" if transmission == "cvt-tc" else "cvtgym/CVPST-v1"
+    env_id = "cvtgym/CVT-TC-v2" if transmission == "cvt-tc" else "cvtgym/CVPST-v2"
     env = gym.make(env_id, action_mode=mode, lockup=lockup, control_period_s=period)
     core = env.unwrapped.core
     rng = np.random.default_rng(0)
@@ -89,7 +89,7 @@ def test_toggling_the_lock_up_clutch_never_beats_holding_it():
     the ideal car, against 5.67 held closed."""
 
     def fuel(period, toggle):
-        env = gym.make("cvtgym/CVT-TC-v1", lockup="agent", action_mode="ool_residual", control_period_s=period)
+        env = gym.make("cvtgym/CVT-TC-v2", lockup="agent", action_mode="ool_residual", control_period_s=period)
         pol = make_baseline("ool-economy", env)
         obs, _ = env.reset(seed=0, options={"cycle": "EUDC"})
         k = 0
@@ -122,7 +122,7 @@ def _episode(env, act, cycle):
 @pytest.fixture(scope="module")
 def worst_baseline_return():
     out = {}
-    for env_id in ("cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"):
+    for env_id in ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2"):
         env = gym.make(env_id)
         for cycle in ("ECE", "EUDC"):
             returns = []
@@ -133,7 +133,7 @@ def worst_baseline_return():
     return out
 
 
-@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"])
+@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2"])
 @pytest.mark.parametrize("mode", ["ratio_rate", "ratio_target", "engine_speed", "ool_residual"])
 @pytest.mark.parametrize("how", ["brake", "coast"])
 def test_losing_the_trace_returns_less_than_the_worst_baseline(worst_baseline_return, env_id, mode, how):
@@ -147,7 +147,7 @@ def test_losing_the_trace_returns_less_than_the_worst_baseline(worst_baseline_re
 
 @pytest.mark.parametrize("control", ["ratio", "ratio+throttle"])
 def test_lock_up_at_rest_is_refused_and_reported_instead_of_stalling_the_engine(control):
-    env = gym.make("cvtgym/CVT-TC-v1", lockup="agent", control=control)
+    env = gym.make("cvtgym/CVT-TC-v2", lockup="agent", control=control)
     env.reset(seed=0, options={"cycle": "ECE"})
     a = np.array([0.0, 1.0] + ([0.0] if control == "ratio+throttle" else []), dtype=np.float32)
     for _ in range(5):  # ECE stands still for its first 11 s
@@ -160,14 +160,14 @@ def test_a_stall_is_priced_like_losing_the_trace(worst_baseline_return):
     """The terminal penalty does not depend on the way out. The idle governor and the lock-up's
     minimum turbine speed keep the thesis car from stalling, so the test stalls it: it raises the
     task's stall speed above idle for one step."""
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(seed=0, options={"cycle": "EUDC"})
     env.step(np.zeros(1, dtype=np.float32))
     core = env.unwrapped.core
     core._task["stall_speed_radps"] = 2.0 * core.pt.engine.idle_speed_radps
     _, r, te, tr, info = env.step(np.zeros(1, dtype=np.float32))
     assert te and not tr and info["engine_stalled"]
-    assert info["reward_terms"]["terminal"] < worst_baseline_return["cvtgym/CVT-TC-v1", "EUDC"]
+    assert info["reward_terms"]["terminal"] < worst_baseline_return["cvtgym/CVT-TC-v2", "EUDC"]
 
 
 # ---------------------------------------------------------------------- the thesis' launches

@@ -20,7 +20,7 @@ from cvtgym.baselines.optimum import OptimumReplayPolicy, action_levels, local_s
 from cvtgym.baselines.rule_based import baseline_names, make_baseline
 from cvtgym.envs.physics import load_cycle
 
-ENVS = ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1", "cvtgym/CVT-TC-LockUp-v1"]
+ENVS = ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2"]
 
 
 @pytest.mark.parametrize("env_id", ENVS)
@@ -42,8 +42,8 @@ def test_the_replay_books_exactly_the_optimums_fuel(env_id):
 
 
 def test_the_solve_is_deterministic_and_reports_its_settings():
-    a = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=40, n_actions=9)
-    b = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=40, n_actions=9)
+    a = solve_optimum("cvtgym/CVPST-v2", "ECE", n_bins=40, n_actions=9)
+    b = solve_optimum("cvtgym/CVPST-v2", "ECE", n_bins=40, n_actions=9)
     assert a.fuel_g == b.fuel_g and np.array_equal(a.actions, b.actions)
     assert a.env_kwargs == {"action_mode": "ratio_rate"} and a.n_bins == 40 and a.n_actions == 9
 
@@ -98,7 +98,7 @@ def test_a_local_search_around_the_optimum_gains_less_than_its_tolerance(env_id)
 
 def test_the_local_search_does_improve_a_coarse_solution():
     """The check above can fail: from a coarse grid's sequence the same search finds fuel."""
-    coarse = solve_optimum("cvtgym/CVPST-v1", "ECE", n_bins=20, n_actions=5)
+    coarse = solve_optimum("cvtgym/CVPST-v2", "ECE", n_bins=20, n_actions=5)
     fuel, _ = local_search(coarse, population=64, iterations=10)
     assert fuel < coarse.fuel_g * (1.0 - 0.0005)
 
@@ -107,13 +107,13 @@ def test_lock_up_as_a_control_has_headroom_over_the_schedule():
     """With the lock-up clutch as an action the optimum is below the open converter's and below the
     scheduled lock-up baseline; the baseline in the lock-up env does what the physics' own
     schedule does in the schedule env, within the hold of its 1 s command."""
-    lock = optimum_solution("cvtgym/CVT-TC-LockUp-v1", "ECE")
-    open_tc = optimum_solution("cvtgym/CVT-TC-v1", "ECE")
+    lock = optimum_solution("cvtgym/CVT-TC-LockUp-v2", "ECE")
+    open_tc = optimum_solution("cvtgym/CVT-TC-v2", "ECE")
     assert lock.fuel_g < open_tc.fuel_g * 0.95
-    env = gym.make("cvtgym/CVT-TC-LockUp-v1")
+    env = gym.make("cvtgym/CVT-TC-LockUp-v2")
     base = run_episode(env, make_baseline("ool-economy+lockup", env), "ECE")
     assert lock.fuel_g < base["fuel_g"]
-    sched = gym.make("cvtgym/CVT-TC-v1", lockup="schedule")
+    sched = gym.make("cvtgym/CVT-TC-v2", lockup="schedule")
     same = run_episode(sched, make_baseline("ool-economy", sched), "ECE")
     assert base["fuel_g"] == pytest.approx(same["fuel_g"], rel=0.01)
     assert base["fuel_g"] < run_episode(env, make_baseline("ool-economy", env), "ECE")["fuel_g"] * 0.97
@@ -121,9 +121,9 @@ def test_lock_up_as_a_control_has_headroom_over_the_schedule():
 
 
 def test_the_optimum_depends_on_the_physics_settings_not_on_the_action_mode():
-    a = optimum_solution("cvtgym/CVT-TC-v1", "ECE", gym.make("cvtgym/CVT-TC-v1", action_mode="engine_speed"))
-    assert a is optimum_solution("cvtgym/CVT-TC-v1", "ECE")  # one solve serves every action mode
-    slow = optimum_solution("cvtgym/CVT-TC-v1", "ECE", gym.make("cvtgym/CVT-TC-v1", lockup="schedule"))
+    a = optimum_solution("cvtgym/CVT-TC-v2", "ECE", gym.make("cvtgym/CVT-TC-v2", action_mode="engine_speed"))
+    assert a is optimum_solution("cvtgym/CVT-TC-v2", "ECE")  # one solve serves every action mode
+    slow = optimum_solution("cvtgym/CVT-TC-v2", "ECE", gym.make("cvtgym/CVT-TC-v2", lockup="schedule"))
     assert slow.env_kwargs["lockup"] == "schedule" and slow.fuel_g < a.fuel_g
 
 
@@ -132,21 +132,21 @@ def test_the_optimum_depends_on_the_physics_settings_not_on_the_action_mode():
                                                                      "band_penalty_g = nan")])
 def test_bad_solver_settings_are_refused_in_one_line(kw, msg):
     with pytest.raises(ValueError, match=msg):
-        solve_optimum("cvtgym/CVT-TC-v1", "ECE", **kw)
+        solve_optimum("cvtgym/CVT-TC-v2", "ECE", **kw)
 
 
 def test_launch_ids_and_the_optimum_under_the_wrong_action_mode_are_refused():
     with pytest.raises(ValueError, match="launch task"):
-        solve_optimum("cvtgym/CVT-TC-Launch-v1", "ECE")
-    env = gym.make("cvtgym/CVT-TC-v1", action_mode="engine_speed")
+        solve_optimum("cvtgym/CVT-TC-Launch-v2", "ECE")
+    env = gym.make("cvtgym/CVT-TC-v2", action_mode="engine_speed")
     with pytest.raises(ValueError, match="replays ratio_rate actions"):
-        make_policy("baseline:optimum", env, "cvtgym/CVT-TC-v1", "ECE")
+        make_policy("baseline:optimum", env, "cvtgym/CVT-TC-v2", "ECE")
 
 
 def test_a_raised_result_is_caught_by_its_own_replay():
     """The replay check the scoreboard test relies on can fail: a result whose fuel is not what
     its actions book is told apart."""
-    res = optimum_solution("cvtgym/CVPST-v1", "ECE")
+    res = optimum_solution("cvtgym/CVPST-v2", "ECE")
     fake = dataclasses.replace(res, fuel_g=0.9 * res.fuel_g)
-    m = run_episode(gym.make("cvtgym/CVPST-v1"), OptimumReplayPolicy(fake), "ECE")
+    m = run_episode(gym.make("cvtgym/CVPST-v2"), OptimumReplayPolicy(fake), "ECE")
     assert m["fuel_g"] != pytest.approx(fake.fuel_g, rel=1e-3)

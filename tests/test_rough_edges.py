@@ -42,7 +42,7 @@ def test_evaluate_on_a_trace_beyond_the_car_keeps_the_policys_result(tmp_path, c
     trace.write_text("time_s,speed_kmh\n0,0\n1,100\n20,100\n30,0\n")  # 0-100 km/h in 1 s
     with warnings.catch_warnings():
         warnings.simplefilter("default")
-        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                              "--cycles", trace, "--json")
     assert code == 0, err
     m = json.loads(out)["rocket.csv"]
@@ -57,7 +57,7 @@ def test_evaluate_on_a_trace_beyond_the_car_keeps_the_policys_result(tmp_path, c
 def test_a_cycle_that_never_moves_has_no_litres_per_100km(tmp_path, capsys):
     still = tmp_path / "still.csv"
     still.write_text("time_s,speed_kmh\n0,0\n30,0\n")
-    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                          "--cycles", still, "--json", "--no-optimum")
     m = json.loads(out)["still.csv"]
     assert code == 0 and m["fuel_l_per_100km"] is None and m["distance_m"] == 0.0 and m["fuel_g"] > 0
@@ -70,15 +70,15 @@ def test_a_cycle_that_never_moves_has_no_litres_per_100km(tmp_path, capsys):
 # ----------------------------------------------------------------------------- lock-up where there is none
 def test_lock_up_on_the_cvpst_is_refused_in_one_line(capsys):
     with pytest.raises(ValueError, match="the CVPST has no torque converter"):
-        gym.make("cvtgym/CVPST-v1", lockup="agent")
+        gym.make("cvtgym/CVPST-v2", lockup="agent")
     with pytest.raises(ValueError, match="the CVPST has no torque converter"):
-        gym.make_vec("cvtgym/CVPST-v1", num_envs=2, vectorization_mode="vector_entry_point", lockup="schedule")
-    code, _, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v1",
+        gym.make_vec("cvtgym/CVPST-v2", num_envs=2, vectorization_mode="vector_entry_point", lockup="schedule")
+    code, _, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVPST-v2",
                        "--env-kwargs", '{"lockup": "agent"}', "--no-optimum")
     one_line_error(code, err, "lockup = 'agent': the CVPST has no torque converter")
 
 
-@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v1", "cvtgym/CVPST-v1"])
+@pytest.mark.parametrize("env_id", ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2"])
 def test_the_lockup_baseline_is_refused_where_lock_up_is_no_action(capsys, env_id):
     code, _, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy+lockup", "--env", env_id, "--no-optimum")
     one_line_error(code, err, "is an action only with lockup='agent'")
@@ -93,9 +93,9 @@ def test_the_lockup_baseline_is_refused_where_lock_up_is_no_action(capsys, env_i
     (["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--plot", "ece"], "--plot 'ece': no file type"),
     (["thesis", "--out", "{tmp}/t", "--workers", "-1"], "--workers -1: need at least 1 process"),
     (["benchmark", "--out", "{tmp}/b", "--workers", "0"], "--workers 0: need at least 1 process"),
-    (["sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--study", "s", "--timeout", "-5"],
+    (["sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--study", "s", "--timeout", "-5"],
      "--timeout -5: need a number of seconds > 0"),
-    (["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1", "--cycles", " "],
+    (["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2", "--cycles", " "],
      "--cycles ' ': empty"),
 ])
 def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, needle):
@@ -111,9 +111,9 @@ def test_a_model_of_another_env_is_refused_before_torch_loads():
     code = ("import sys; from cvtgym.agents.cli import main; rc = main(sys.argv[1:]); "
             "print('torch' in sys.modules, rc)")
     res = subprocess.run([sys.executable, "-c", code, "evaluate", "--policy", str(AGENT / "model.zip"), "--env",
-                          "cvtgym/CVPST-v1", "--no-optimum"], capture_output=True, text=True, timeout=300)
+                          "cvtgym/CVPST-v2", "--no-optimum"], capture_output=True, text=True, timeout=300)
     assert res.stdout.split() == ["False", "2"], res.stderr
-    assert "trained on cvtgym/CVT-TC-v1, not cvtgym/CVPST-v1" in res.stderr
+    assert "trained on cvtgym/CVT-TC-v2, not cvtgym/CVPST-v2" in res.stderr
 
 
 # ----------------------------------------------------------------------------- train configs and resume
@@ -124,7 +124,7 @@ def test_a_model_of_another_env_is_refused_before_torch_loads():
 def test_a_misspelt_top_level_key_is_refused_not_ignored(tmp_path, capsys, body, needle):
     cfg = tmp_path / "mine.yaml"
     cfg.write_text(body)
-    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--config", cfg,
+    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--config", cfg,
                        "--out", tmp_path / "run")
     one_line_error(code, err, needle)
     assert not (tmp_path / "run" / "config.yaml").exists()
@@ -134,7 +134,7 @@ def test_resume_with_fewer_steps_than_done_is_refused_and_the_run_is_kept(tmp_pa
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     run_dir = tmp_path / "run"
-    assert main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", str(run_dir), "--config", str(cfg),
+    assert main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", str(run_dir), "--config", str(cfg),
                  "--total-timesteps", "1024", "--no-progress"]) == 0
     capsys.readouterr()
     before = (run_dir / "config.yaml").read_text()
@@ -158,7 +158,7 @@ def test_sigterm_in_train_saves_a_checkpoint_and_exits_143(tmp_path):
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("checkpoint_every: 512", "checkpoint_every: 100000000"))
     run_dir = tmp_path / "run"
-    proc = _child(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", str(run_dir), "--config", str(cfg),
+    proc = _child(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", str(run_dir), "--config", str(cfg),
                    "--total-timesteps", "100000000", "--no-progress"])
     deadline = time.time() + 240
     while not list((run_dir / "tb").glob("session_0/progress.csv")) and time.time() < deadline:
@@ -203,12 +203,12 @@ def test_the_first_compilation_says_so_in_one_line(capsys, monkeypatch):
 # ----------------------------------------------------------------------------- any directory, any install
 def test_shipped_agents_and_configs_by_name_from_any_directory(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, out, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpst", "--env", "cvtgym/CVPST-v1", "--cycles",
+    code, out, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpst", "--env", "cvtgym/CVPST-v2", "--cycles",
                          "ECE", "--no-optimum", "--json")
     assert code == 0, err
     shipped = json.loads((ROOT / "agents/pretrained/ppo-cvpst/meta.json").read_text())["scored"]["ECE"]["fuel_g"]
     assert json.loads(out)["ECE"]["fuel_g"] == pytest.approx(shipped, rel=1e-6)
-    code, _, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpts", "--env", "cvtgym/CVPST-v1", "--no-optimum")
+    code, _, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpts", "--env", "cvtgym/CVPST-v2", "--no-optimum")
     one_line_error(code, err, "no shipped agent 'ppo-cvpts'; shipped: agent:ppo-cvpst")
     code, _, err = run(capsys, "export-zoo", "--algo", "ppo", "--config", "ppo_tuned", "--out", tmp_path / "z.yml")
     assert code == 0 and "ppo_tuned" in (tmp_path / "z.yml").read_text(), err

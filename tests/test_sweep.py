@@ -104,7 +104,7 @@ def _files(tmp_path: Path) -> tuple[Path, Path]:
 
 def _worker(tmp_path: Path, study: str, storage: str | None, n_trials: int, *extra: str) -> subprocess.Popen:
     cfg, space = _files(tmp_path)
-    argv = [sys.executable, "-m", "cvtgym.agents.cli", "sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1",
+    argv = [sys.executable, "-m", "cvtgym.agents.cli", "sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2",
             "--study", study, "--n-trials", str(n_trials), "--config", str(cfg), "--space", str(space),
             "--torch-threads", "1", "--heartbeat-interval", "1", "--grace-period", "5", *extra]
     if storage:
@@ -215,7 +215,7 @@ def test_sweep_report_of_a_search_writes_the_best_config_and_the_figures(tmp_pat
         assert main(["sweep-report", "--study", study, "--out", "rep"]) == 0
         from cvtgym.agents.train import load_agent_config
 
-        cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v1", "rep/best.yaml")
+        cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v2", "rep/best.yaml")
     finally:
         os.chdir(cwd)
     _, best = _trials(tmp_path, study, None, best=True)
@@ -242,7 +242,7 @@ def test_sweep_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, needle)
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:
-        code = main(["sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--study", "bad", "--config", str(cfg),
+        code = main(["sweep", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--study", "bad", "--config", str(cfg),
                      *extra])
     finally:
         os.chdir(cwd)

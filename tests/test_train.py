@@ -48,7 +48,7 @@ def _config(tmp_path, algo, total=512, ckpt=256, n_envs=4):
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
 def test_smoke_train_each_algorithm(tmp_path, algo):
-    res = train(algo, "cvtgym/CVT-TC-v1", tmp_path / "run", config=_config(tmp_path, algo), progress_bar=False)
+    res = train(algo, "cvtgym/CVT-TC-v2", tmp_path / "run", config=_config(tmp_path, algo), progress_bar=False)
     assert res["num_timesteps"] >= 512
     run = tmp_path / "run"
     for name in ("config.yaml", "command.txt", "versions.json", "final/model.zip", "final/vecnormalize.pkl",
@@ -60,15 +60,15 @@ def test_smoke_train_each_algorithm(tmp_path, algo):
 
 
 def test_saved_agent_round_trip_and_recorded_metrics(tmp_path):
-    train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
+    train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
     final = tmp_path / "run" / "final"
     meta = json.loads((final / "meta.json").read_text())
     # evaluating the saved bundle reproduces the metrics recorded at save time
-    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_optimum=False)
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v2", ["ECE"], with_optimum=False)
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
     # the normalisation statistics are applied on load (in the env the run trained in: the smoke
     # config's env settings are merged over ppo.yaml's, whose action mode is ool_residual)
-    env = gym.make("cvtgym/CVT-TC-v1", **meta["env_kwargs"])
+    env = gym.make("cvtgym/CVT-TC-v2", **meta["env_kwargs"])
     agent = SavedAgent(final / "model.zip", env)
     assert agent.obs_rms is not None and np.any(agent.obs_rms.var != 1.0)
     obs, _ = env.reset(seed=0, options={"cycle": "ECE"})
@@ -79,15 +79,15 @@ def test_saved_agent_round_trip_and_recorded_metrics(tmp_path):
 
 
 def test_corrupt_stats_and_model_fail_with_one_line(tmp_path, capsys):
-    train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
+    train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
           progress_bar=False)
     final = tmp_path / "run" / "final"
     (final / "vecnormalize.pkl").write_bytes(b"\x80\x04garbage")
-    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-optimum"])
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v2", "--no-optimum"])
     err = capsys.readouterr().err
     assert code == 2 and "normalisation file" in err and "is corrupt" in err and len(err.strip().splitlines()) == 1
     (final / "meta.json").write_text("{broken")
-    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v1", "--no-optimum"])
+    code = main(["evaluate", "--policy", str(final / "model.zip"), "--env", "cvtgym/CVT-TC-v2", "--no-optimum"])
     err = capsys.readouterr().err
     assert code == 2 and "corrupt JSON" in err
 
@@ -96,21 +96,21 @@ def test_bad_agent_config_is_refused(tmp_path):
     bad = tmp_path / "ppo.yaml"
     bad.write_text("default:\n  n_step: 64\n")
     with pytest.raises(ConfigError, match=r"unknown key 'n_step' for ppo \(did you mean 'n_steps'\?\)"):
-        load_agent_config("ppo", "cvtgym/CVT-TC-v1", bad)
+        load_agent_config("ppo", "cvtgym/CVT-TC-v2", bad)
     bad.write_text("default:\n  policy_kwargs: {activation_fn: swish}\n")
     with pytest.raises(ConfigError, match="activation_fn = 'swish'; valid: tanh, relu"):
-        load_agent_config("ppo", "cvtgym/CVT-TC-v1", bad)
+        load_agent_config("ppo", "cvtgym/CVT-TC-v2", bad)
     with pytest.raises(ConfigError, match="unknown algo 'a2c'"):
-        load_agent_config("a2c", "cvtgym/CVT-TC-v1")
+        load_agent_config("a2c", "cvtgym/CVT-TC-v2")
     for algo in ("ppo", "sac", "td3"):
-        assert load_agent_config(algo, "cvtgym/CVPST-v1")["total_timesteps"] > 0
+        assert load_agent_config(algo, "cvtgym/CVPST-v2")["total_timesteps"] > 0
 
 
 @pytest.mark.slow
 def test_sigkill_then_resume_continues_the_step_count(tmp_path):
     cfg = _config(tmp_path, "ppo", total=6144, ckpt=512, n_envs=8)
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "agents.cli", "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1",
+    cmd = [sys.executable, "-m", "agents.cli", "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2",
            "--config", str(cfg), "--out", str(run), "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
@@ -134,21 +134,21 @@ def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
     cfg = _config(tmp_path, "ppo", total=256, ckpt=256)
     text = cfg.read_text().replace("env: {randomize: true,", "env: {randomize: true, action_mode: engine_speed,")
     cfg.write_text(text)
-    train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=cfg, progress_bar=False)
+    train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=cfg, progress_bar=False)
     final = tmp_path / "run" / "final"
     meta = json.loads((final / "meta.json").read_text())
     assert meta["env_kwargs"] == {"action_mode": "engine_speed", "train_cycles": ["ECE"]}
-    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v1", ["ECE"], with_optimum=False)
+    res = evaluate(str(final / "model.zip"), "cvtgym/CVT-TC-v2", ["ECE"], with_optimum=False)
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["metrics"]["ECE"]["fuel_g"], rel=1e-9)
     with pytest.raises(ValueError, match=r"trained in a different env: action_mode='ratio_rate' \(trained with "
                                          r"'engine_speed'\)"):
-        SavedAgent(final / "model.zip", gym.make("cvtgym/CVT-TC-v1"))
+        SavedAgent(final / "model.zip", gym.make("cvtgym/CVT-TC-v2"))
 
 
 def test_ship_records_scores_that_loading_reproduces(tmp_path):
     from cvtgym.agents.results import ship_agent
 
-    train("ppo", "cvtgym/CVPST-v1", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
+    train("ppo", "cvtgym/CVPST-v2", tmp_path / "run", config=_config(tmp_path, "ppo", total=256, ckpt=256),
           progress_bar=False)
     import shutil
 
@@ -157,7 +157,7 @@ def test_ship_records_scores_that_loading_reproduces(tmp_path):
     shipped = tmp_path / "pretrained" / "smoke"
     assert sorted(p.name for p in shipped.iterdir()) == ["meta.json", "model.zip", "vecnormalize.pkl"]
     assert json.loads((shipped / "meta.json").read_text())["scored"] == meta["scored"]
-    res = evaluate(str(shipped / "model.zip"), "cvtgym/CVPST-v1", ["ECE"])
+    res = evaluate(str(shipped / "model.zip"), "cvtgym/CVPST-v2", ["ECE"])
     assert res["ECE"]["fuel_g"] == pytest.approx(meta["scored"]["ECE"]["fuel_g"], rel=1e-9)
     with pytest.raises(ValueError, match="has no best/meta.json"):
         ship_agent(tmp_path / "nowhere", "x", tmp_path / "pretrained")
@@ -167,7 +167,7 @@ def test_a_test_cycle_never_selects_a_checkpoint(tmp_path):
     path = _config(tmp_path, "ppo")
     path.write_text(path.read_text().replace("validation_cycles: [ECE]", "validation_cycles: [FTP-75]"))
     with pytest.raises(ValueError, match="share UDDS with the env's test_cycles"):
-        train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=path, progress_bar=False)
+        train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=path, progress_bar=False)
 
 
 def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
@@ -175,7 +175,7 @@ def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
     solution is the first tracked checkpoint below each gap; the plot is written."""
     from cvtgym.agents.curves import learning_curve, plot_learning_curves, time_to_solution
 
-    train("ppo", "cvtgym/CVT-TC-v1", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
+    train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=_config(tmp_path, "ppo"), progress_bar=False)
     curve = learning_curve(tmp_path / "run", ["ECE"])
     assert [p["steps"] for p in curve["points"]] == [256, 512]
     assert all(p["gap"] > 0.0 and np.isfinite(p["wall_s"]) for p in curve["points"])

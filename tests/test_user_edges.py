@@ -55,35 +55,35 @@ def _write(path: Path, text: str | bytes) -> Path:
 
 # ----------------------------------------------------------------------------- saved agents
 def test_agent_of_another_env_id_is_refused(capsys):
-    code, _, err = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVPST-v1",
+    code, _, err = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVPST-v2",
                        "--cycles", "ECE", "--no-optimum")
-    one_line_error(code, err, "trained on cvtgym/CVT-TC-v1, not cvtgym/CVPST-v1")
+    one_line_error(code, err, "trained on cvtgym/CVT-TC-v2, not cvtgym/CVPST-v2")
 
 
 def test_agent_without_meta_is_refused_unless_its_settings_are_declared(capsys, tmp_path):
     for name in ("model.zip", "vecnormalize.pkl"):
         shutil.copy(AGENT / name, tmp_path / name)
-    code, _, err = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v1",
+    code, _, err = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v2",
                        "--cycles", "ECE", "--no-optimum")
     one_line_error(code, err, "has no meta.json", "--env-kwargs")
-    code, out, _ = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v1",
+    code, out, _ = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v2",
                        "--cycles", "ECE", "--no-optimum", "--json", "--env-kwargs", '{"action_mode": "ratio_rate"}')
     declared = json.loads(out)["ECE"]["fuel_l_per_100km"]
-    code2, out2, _ = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVT-TC-v1",
+    code2, out2, _ = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVT-TC-v2",
                          "--cycles", "ECE", "--no-optimum", "--json")
     assert code == code2 == 0 and declared == json.loads(out2)["ECE"]["fuel_l_per_100km"]
-    code, _, err = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v1",
+    code, _, err = run(capsys, "evaluate", "--policy", tmp_path / "model.zip", "--env", "cvtgym/CVT-TC-v2",
                        "--no-optimum", "--env-kwargs", "{nope")
     one_line_error(code, err, "--env-kwargs", "not JSON")
 
 
 def test_agent_whose_settings_differ_from_the_declared_env_is_refused(capsys):
-    code, _, err = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVT-TC-v1",
+    code, _, err = run(capsys, "evaluate", "--policy", AGENT / "model.zip", "--env", "cvtgym/CVT-TC-v2",
                        "--no-optimum", "--env-kwargs", '{"action_mode": "ool_residual"}')
     one_line_error(code, err, "trained in a different env", "action_mode='ool_residual'")
 
 
-def _discrete_model(folder: Path, env_id: str = "cvtgym/CVT-TC-v1") -> Path:
+def _discrete_model(folder: Path, env_id: str = "cvtgym/CVT-TC-v2") -> Path:
     from stable_baselines3 import PPO
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -95,7 +95,7 @@ def _discrete_model(folder: Path, env_id: str = "cvtgym/CVT-TC-v1") -> Path:
 
 def test_agent_with_another_action_space_is_refused(capsys, tmp_path):
     model = _discrete_model(tmp_path / "m")
-    code, _, err = run(capsys, "evaluate", "--policy", model, "--env", "cvtgym/CVT-TC-v1", "--no-optimum")
+    code, _, err = run(capsys, "evaluate", "--policy", model, "--env", "cvtgym/CVT-TC-v2", "--no-optimum")
     one_line_error(code, err, "has actions Discrete", "the env's are Box(1,)")
 
 
@@ -118,7 +118,7 @@ def test_coarse_cycle_is_resampled_to_1hz_and_scores_like_its_1hz_twin(capsys, t
     v1 = np.interp(np.arange(17), t2, v2)
     rows = "".join(f"{t},{float(v)!r}\n" for t, v in enumerate(v1))
     fine = _write(tmp_path / "fine.csv", "time_s,speed_kmh\n" + rows)
-    env = gym.make("cvtgym/CVT-TC-v1")
+    env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(options={"cycle": "ECE"})  # a wider trace first: the buffers must not depend on history
     for path in (coarse, fine, coarse):
         env.reset(options={"cycle": str(path)})
@@ -126,7 +126,7 @@ def test_coarse_cycle_is_resampled_to_1hz_and_scores_like_its_1hz_twin(capsys, t
             env.step(np.zeros(1, dtype=np.float32))
     res = {}
     for path in (coarse, fine):
-        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                              "--cycles", path, "--json")
         assert code == 0, err
         res[path.name] = json.loads(out)[path.name]
@@ -156,7 +156,7 @@ def test_binary_or_undecodable_cycle_file_is_refused_naming_it(capsys, tmp_path,
 
 def test_a_trace_the_car_cannot_follow_is_flagged(capsys, tmp_path):
     path = _write(tmp_path / "fast_start.csv", "time_s,speed_kmh\n0,120\n1,120\n2,120\n3,120\n")
-    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                          "--cycles", path, "--json", "--no-optimum")
     assert code == 0 and json.loads(out)["fast_start.csv"]["trace_lost"] is True
     assert "cvtgym: warning: fast_start.csv: the car lost the trace" in err
@@ -201,7 +201,7 @@ def test_dt_below_the_floor_is_refused_in_one_line(capsys):
 @pytest.mark.parametrize("argv", [
     ["benchmark", "--quick", "--out", "{f}/out"],
     ["thesis", "--out", "{f}/out"],
-    ["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", "{f}/run"],
+    ["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", "{f}/run"],
     ["seed-table", str(ROOT / "nowhere"), "--out", "{f}/t.md"],
     ["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--plot", "{f}/x.png"],
     ["accel", "--transmission", "cvt-tc", "--trace", "{f}/x.csv"],
@@ -260,7 +260,7 @@ def test_sigint_in_train_saves_a_checkpoint_exits_130_and_resumes(tmp_path):
     cfg = _write(tmp_path / "tiny.yaml", "default:\n  n_envs: 8\n  n_steps: 32\n  batch_size: 256\n  n_epochs: 1\n"
                  "  checkpoint_every: 100000000\n  eval_every: 100000000\n  validation_cycles: [ECE]\n")
     run_dir = tmp_path / "run"
-    proc = _sigint_child(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", str(run_dir), "--config",
+    proc = _sigint_child(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", str(run_dir), "--config",
                           str(cfg), "--total-timesteps", "100000000", "--no-progress"])
     deadline = time.time() + 240
     while not list((run_dir / "tb").glob("session_0/progress.csv")) and time.time() < deadline:
@@ -294,9 +294,9 @@ def test_sigint_in_a_pooled_command_is_one_line(tmp_path):
 
 # ----------------------------------------------------------------------------- train --config
 def test_user_config_is_merged_over_the_shipped_defaults(tmp_path):
-    user = _write(tmp_path / "mine.yaml", "default:\n  gamma: 0.95\ncvtgym/CVT-TC-v1:\n  normalize: {clip_obs: 5.0}\n")
-    cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v1", user)
-    shipped = load_agent_config("ppo", "cvtgym/CVT-TC-v1")
+    user = _write(tmp_path / "mine.yaml", "default:\n  gamma: 0.95\ncvtgym/CVT-TC-v2:\n  normalize: {clip_obs: 5.0}\n")
+    cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v2", user)
+    shipped = load_agent_config("ppo", "cvtgym/CVT-TC-v2")
     assert cfg["gamma"] == 0.95 and cfg["policy"] == shipped["policy"] == "MlpPolicy"
     assert cfg["normalize"] == {**shipped["normalize"], "clip_obs": 5.0}
     assert {k: v for k, v in cfg.items() if k not in ("gamma", "normalize")} == \
@@ -323,25 +323,25 @@ def test_user_config_is_merged_over_the_shipped_defaults(tmp_path):
 def test_bad_train_config_is_one_line_before_training(capsys, tmp_path, body, needle):
     user = _write(tmp_path / "bad.yaml", f"default:\n  {body}\n")
     out = tmp_path / "run"
-    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", out, "--config", user)
+    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", out, "--config", user)
     one_line_error(code, err, "bad.yaml", needle)
     assert not (out / "config.yaml").exists()  # nothing was started
 
 
 def test_train_bad_numbers_on_the_command_line(capsys, tmp_path):
-    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", tmp_path / "r",
+    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", tmp_path / "r",
                        "--total-timesteps", "0")
     one_line_error(code, err, "--total-timesteps = 0: must be at least 1")
     with pytest.raises(ConfigError, match="action_noise"):
         _write(tmp_path / "n.yaml", "default:\n  action_noise: {type: pink, sigma: 0.1}\n")
-        load_agent_config("td3", "cvtgym/CVT-TC-v1", tmp_path / "n.yaml")
+        load_agent_config("td3", "cvtgym/CVT-TC-v2", tmp_path / "n.yaml")
 
 
 def test_existing_run_needs_resume_or_force(capsys, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     _write(out / "config.yaml", "n_envs: 1\n")
-    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", out)
+    code, _, err = run(capsys, "train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", out)
     one_line_error(code, err, "is not empty", "--resume", "--force")
     code, _, err = run(capsys, "train", "--resume", out, "--force")
     one_line_error(code, err, "give one")
@@ -362,7 +362,7 @@ def test_progress_lines_on_stderr_and_the_optimum_is_cached_on_disk(capsys, tmp_
     monkeypatch.setenv("CVTGYM_CACHE_DIR", str(tmp_path / "cache"))
     evaluation._memo.clear()
     cyc = _write(tmp_path / "short.csv", CYCLE_1HZ)
-    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+    code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                          "--cycles", f"ECE,{cyc}", "--json")
     assert code == 0
     assert "evaluate baseline:ool-economy: 2/2 cycles" in err and "stages" in err  # a solve shows its stages
@@ -377,7 +377,7 @@ def test_progress_lines_on_stderr_and_the_optimum_is_cached_on_disk(capsys, tmp_
 
     with monkeypatch.context() as m:
         m.setattr(evaluation, "solve_optimum", no_solve)
-        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1",
+        code, out, err = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
                              "--cycles", f"ECE,{cyc}", "--json")
     assert code == 0 and json.loads(out) == first and "stages" not in err
     # other physics (another fingerprint) never reads that cache
@@ -388,13 +388,13 @@ def test_progress_lines_on_stderr_and_the_optimum_is_cached_on_disk(capsys, tmp_
     real = evaluation.solve_optimum
     monkeypatch.setattr(paths, "physics_fingerprint", lambda: "other-physics")
     monkeypatch.setattr(evaluation, "solve_optimum", lambda *a, **k: calls.append(a) or real(*a, **k))
-    evaluation.optimum_solution("cvtgym/CVT-TC-v1", str(cyc))
+    evaluation.optimum_solution("cvtgym/CVT-TC-v2", str(cyc))
     assert len(calls) == 1 and len(list((tmp_path / "cache" / "optimum").glob("*.npz"))) == 3
     # a corrupt cache file is solved again, not trusted
     evaluation._memo.clear()
     for f in (tmp_path / "cache" / "optimum").glob("*.npz"):
         f.write_bytes(b"garbage")
-    evaluation.optimum_solution("cvtgym/CVT-TC-v1", str(cyc))
+    evaluation.optimum_solution("cvtgym/CVT-TC-v2", str(cyc))
     assert len(calls) == 2
     evaluation._memo.clear()
 
@@ -402,7 +402,7 @@ def test_progress_lines_on_stderr_and_the_optimum_is_cached_on_disk(capsys, tmp_
 # ----------------------------------------------------------------------------- conventions
 def test_version_and_list(capsys):
     code, out, _ = run(capsys, "list", "envs")
-    assert code == 0 and "cvtgym/CVT-TC-LockUp-v1" in out
+    assert code == 0 and "cvtgym/CVT-TC-LockUp-v2" in out
     code, out, _ = run(capsys, "list", "cycles")
     assert "WLTC" in out and "1800 s" in out and "synthetic" in out
     code, out, _ = run(capsys, "list", "baselines")
@@ -451,16 +451,16 @@ def test_the_env_works_without_the_train_extra(tmp_path):
     script = BLOCKER + f"""
 import gymnasium as gym, numpy as np, cvtgym
 from cvtgym.agents.cli import main
-env = gym.make("cvtgym/CVT-TC-v1"); env.reset(seed=0)
+env = gym.make("cvtgym/CVT-TC-v2"); env.reset(seed=0)
 for _ in range(5): env.step(env.action_space.sample())
-vec = gym.make_vec("cvtgym/CVPST-v1", num_envs=3, vectorization_mode="vector_entry_point"); vec.reset(seed=0)
+vec = gym.make_vec("cvtgym/CVPST-v2", num_envs=3, vectorization_mode="vector_entry_point"); vec.reset(seed=0)
 vec.step(np.zeros((3, 1), dtype=np.float32))
 assert main(["simulate", "--transmission", "cvt-tc", "--cycle", "ECE", "--json"]) == 0
-assert main(["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v1", "--cycles", "ECE"]) == 0
+assert main(["evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2", "--cycles", "ECE"]) == 0
 assert main(["list", "envs"]) == 0
 assert main(["export-zoo", "--algo", "sac", "--out", r"{tmp_path / 'sac.yml'}"]) == 0  # a YAML file needs no torch
-assert main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1", "--out", r"{tmp_path / 'r'}"]) == 2
-assert main(["evaluate", "--policy", r"{AGENT / 'model.zip'}", "--env", "cvtgym/CVT-TC-v1", "--no-optimum"]) == 2
+assert main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--out", r"{tmp_path / 'r'}"]) == 2
+assert main(["evaluate", "--policy", r"{AGENT / 'model.zip'}", "--env", "cvtgym/CVT-TC-v2", "--no-optimum"]) == 2
 assert not any(m.split(".")[0] in ("torch", "stable_baselines3") for m in sys.modules)
 print("OK")
 """
@@ -478,14 +478,14 @@ def test_export_zoo_writes_rl_zoo3_hyperparameters(capsys, tmp_path):
     code, _, _ = run(capsys, "export-zoo", "--algo", "td3", "--out", out)
     data = yaml.safe_load(out.read_text())
     assert code == 0 and set(data) == set(evaluation.TRANSMISSION_OF)
-    hp = data["cvtgym/CVT-TC-v1"]
+    hp = data["cvtgym/CVT-TC-v2"]
     assert hp["n_timesteps"] == 300000 and hp["noise_type"] == "normal" and hp["noise_std"] == 0.1
     assert hp["policy_kwargs"] == "dict(net_arch=[128, 128], activation_fn=nn.ReLU)"
     assert hp["normalize"] == "dict(norm_obs=True, norm_reward=False, clip_obs=10.0)"
     assert "checkpoint_every" not in hp and "env" not in hp and hp["env_kwargs"] == {"randomize": True}
     code, _, _ = run(capsys, "export-zoo", "--algo", "ppo", "--config", ROOT / "configs/agents/ppo_scratch.yaml",
                      "--out", tmp_path / "ppo.yml")
-    ppo = yaml.safe_load((tmp_path / "ppo.yml").read_text())["cvtgym/CVPST-v1"]
+    ppo = yaml.safe_load((tmp_path / "ppo.yml").read_text())["cvtgym/CVPST-v2"]
     assert ppo["learning_rate"] == "lin_0.0003" and ppo["env_kwargs"]["action_mode"] == "ratio_rate"
 
 
@@ -494,13 +494,13 @@ def test_rl_zoo3_trains_on_the_exported_file(tmp_path):
     pytest.importorskip("rl_zoo3", reason="rl-zoo3 is installed by .ci/run when it installs cleanly")
     assert main(["export-zoo", "--algo", "ppo", "--config", str(ROOT / "configs/agents/ppo_scratch.yaml"),
                  "--out", str(tmp_path / "ppo.yml")]) == 0
-    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v1",
+    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2",
                           "--gym-packages", "cvtgym", "--conf-file", str(tmp_path / "ppo.yml"), "-n", "512",
                           "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "--eval-freq", "-1",
                           "-f", str(tmp_path / "logs"), "--seed", "0"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
-    saved = list((tmp_path / "logs" / "ppo").glob("cvtgym-CVT-TC-v1_*/cvtgym-CVT-TC-v1.zip"))
+    saved = list((tmp_path / "logs" / "ppo").glob("cvtgym-CVT-TC-v2_*/cvtgym-CVT-TC-v2.zip"))
     assert len(saved) == 1
 
 
@@ -547,7 +547,7 @@ def test_a_run_that_ends_early_has_no_gap_and_never_selects_a_checkpoint():
     from cvtgym.agents.results import seed_table_markdown
     from cvtgym.agents.sweep import _gap
 
-    env = gym.make("cvtgym/CVT-TC-v1", control="ratio+throttle")
+    env = gym.make("cvtgym/CVT-TC-v2", control="ratio+throttle")
 
     class Coast:  # hold the ratio, no throttle: the car falls behind the trace
         def predict(self, obs, state=None, episode_start=None, deterministic=True):
@@ -555,13 +555,13 @@ def test_a_run_that_ends_early_has_no_gap_and_never_selects_a_checkpoint():
 
     m = run_episode(env, Coast(), "EUDC")
     assert m["terminated"] and m["trace_lost"]
-    opt = evaluation.optimum_solution("cvtgym/CVT-TC-v1", "EUDC")
+    opt = evaluation.optimum_solution("cvtgym/CVT-TC-v2", "EUDC")
     assert m["fuel_g"] < opt.fuel_g  # what a plain fuel ratio would have scored below the optimum
     assert math.isnan(gap_to_optimum(m, opt.fuel_g)) and not finished_and_tracked(m)
     within_but_quit = {**m, "within_2kmh_frac": 1.0}  # even a run that stalls while on the trace
     assert not finished_and_tracked(within_but_quit)
     assert _gap({"EUDC": within_but_quit}, {"EUDC": opt.fuel_g})[1] is False
-    table = {"cycles": ["EUDC"], "envs": {"cvtgym/CVT-TC-v1": {"seeds": {"SAC": [0, 1]}, "agents": {"SAC": {"EUDC": {
+    table = {"cycles": ["EUDC"], "envs": {"cvtgym/CVT-TC-v2": {"seeds": {"SAC": [0, 1]}, "agents": {"SAC": {"EUDC": {
         "fuel_l_per_100km": (6.5, 0.1), "within_2kmh_frac": (0.9, 0.1), "gap_to_optimum_frac": (0.02, 0.0),
         "lost_seeds": 1}}}, "baselines": {}}}}
     assert "(+2.0 ± 0.0 %; 1 seed lost the trace)" in seed_table_markdown(table)

@@ -19,8 +19,8 @@ def _actions(n, k, rng):
     return rng.uniform(-1, 1, (n, 1)).astype(np.float32)
 
 
-@pytest.mark.parametrize("env_id,cycle", [("cvtgym/CVT-TC-v1", "ECE"), ("cvtgym/CVPST-v1", "ECE"),
-                                          ("cvtgym/CVPST-Launch-v1", None)])
+@pytest.mark.parametrize("env_id,cycle", [("cvtgym/CVT-TC-v2", "ECE"), ("cvtgym/CVPST-v2", "ECE"),
+                                          ("cvtgym/CVPST-Launch-v2", None)])
 def test_vector_slot_equals_single_env_over_a_whole_episode(env_id, cycle):
     opts = {"cycle": cycle} if cycle else None
     n, seeds = 3, [11, 22, 33]
@@ -51,11 +51,11 @@ def test_vector_slot_equals_single_env_over_a_whole_episode(env_id, cycle):
 
 
 def test_sb3_adapter_equals_single_env():
-    venv = CvtSb3VecEnv(2, "cvtgym/CVT-TC-v1")
+    venv = CvtSb3VecEnv(2, "cvtgym/CVT-TC-v2")
     venv.seed(5)
     venv.set_options({"cycle": "ECE"})
     obs = venv.reset()
-    single = gym.make("cvtgym/CVT-TC-v1")
+    single = gym.make("cvtgym/CVT-TC-v2")
     so, _ = single.reset(seed=6, options={"cycle": "ECE"})
     np.testing.assert_array_equal(obs[1], so)
     rng = np.random.default_rng(1)
@@ -75,7 +75,7 @@ def test_sb3_adapter_equals_single_env():
 
 
 def test_same_step_autoreset_contract():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point",
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point",
                        autoreset_mode="SAME_STEP")
     assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     vec.reset(seed=0)
@@ -91,7 +91,7 @@ def test_same_step_autoreset_contract():
 
 
 def test_next_step_autoreset_contract_is_the_default():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point")
     assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     vec.reset(seed=0)
     a = np.ones((2, 1), dtype=np.float32)
@@ -103,7 +103,7 @@ def test_next_step_autoreset_contract_is_the_default():
 
 
 def test_vector_returns_fresh_arrays_and_batched_infos():
-    vec = gym.make_vec("cvtgym/CVPST-v1", num_envs=3, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVPST-v2", num_envs=3, vectorization_mode="vector_entry_point")
     o1, info0 = vec.reset(seed=1, options={"cycle": "EUDC"})
     assert info0["_cycle"].all() and list(info0["cycle"]) == ["EUDC"] * 3
     a = np.zeros((3, 1), dtype=np.float32)
@@ -115,7 +115,7 @@ def test_vector_returns_fresh_arrays_and_batched_infos():
 
 
 def test_vector_bad_input():
-    vec = gym.make_vec("cvtgym/CVT-TC-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVT-TC-v2", num_envs=2, vectorization_mode="vector_entry_point")
     vec.reset(seed=0)
     with pytest.raises(ValueError, match="NaN or inf"):
         vec.step(np.array([[0.0], [np.nan]], dtype=np.float32))
@@ -124,11 +124,11 @@ def test_vector_bad_input():
     with pytest.raises(ValueError, match="got 3 seeds for 2 envs"):
         vec.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="num_envs = 0"):
-        gym.make_vec("cvtgym/CVT-TC-v1", num_envs=0, vectorization_mode="vector_entry_point")
+        gym.make_vec("cvtgym/CVT-TC-v2", num_envs=0, vectorization_mode="vector_entry_point")
 
 
 def test_max_episode_steps_is_enforced_by_the_vector_env():
-    vec = gym.make_vec("cvtgym/CVT-TC-v1", num_envs=2, vectorization_mode="vector_entry_point",
+    vec = gym.make_vec("cvtgym/CVT-TC-v2", num_envs=2, vectorization_mode="vector_entry_point",
                        max_episode_steps=5)
     vec.reset(seed=0, options={"cycle": "EUDC"})
     for _ in range(5):
@@ -142,7 +142,7 @@ def test_sb3_vec_env_api_and_monitor():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        venv = make_sb3_vec_env("cvtgym/CVT-TC-Launch-v1", n_envs=2, seed=3)
+        venv = make_sb3_vec_env("cvtgym/CVT-TC-Launch-v2", n_envs=2, seed=3)
     assert isinstance(venv, VecMonitor)
     assert venv.get_attr("render_mode") == [None, None]
     assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
@@ -159,7 +159,7 @@ def test_sb3_vec_env_api_and_monitor():
 def test_sb3_ppo_learns_a_few_steps_on_the_native_vec_env():
     from stable_baselines3 import PPO
 
-    venv = make_sb3_vec_env("cvtgym/CVT-TC-Launch-v1", n_envs=4, seed=0)
+    venv = make_sb3_vec_env("cvtgym/CVT-TC-Launch-v2", n_envs=4, seed=0)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(128)
     assert model.num_timesteps >= 128
@@ -171,7 +171,7 @@ def test_gymnasium_vector_wrappers_accept_the_default_vector_env():
     reset step)."""
     from gymnasium.wrappers.vector import NormalizeObservation, NormalizeReward, RecordEpisodeStatistics
 
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point")
     env = RecordEpisodeStatistics(NormalizeReward(NormalizeObservation(vec)))
     obs, _ = env.reset(seed=0)
     ends = 0

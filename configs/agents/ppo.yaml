@@ -24,6 +24,6 @@ default:
   eval_every: 2000000
   # residual on the economy OOL's speed target (envs/cvt_env.py, action_mode); domain randomisation on
   env: {randomize: true, action_mode: ool_residual}
-cvtgym/CVT-TC-v1: {}
-cvtgym/CVPST-v1: {}
-cvtgym/CVT-TC-LockUp-v1: {}
+cvtgym/CVT-TC-v2: {}
+cvtgym/CVPST-v2: {}
+cvtgym/CVT-TC-LockUp-v2: {}

@@ -23,6 +23,6 @@ default:
   eval_every: 2000000
   # the ratio rate itself (the registered ids' default action); domain randomisation on
   env: {randomize: true, action_mode: ratio_rate}
-cvtgym/CVT-TC-v1: {}
-cvtgym/CVPST-v1: {}
-cvtgym/CVT-TC-LockUp-v1: {}
+cvtgym/CVT-TC-v2: {}
+cvtgym/CVPST-v2: {}
+cvtgym/CVT-TC-LockUp-v2: {}

@@ -20,6 +20,6 @@ default:
   checkpoint_every: 500000
   eval_every: 500000
   env: {randomize: true, action_mode: ratio_rate}
-cvtgym/CVT-TC-v1: {}
-cvtgym/CVPST-v1: {}
-cvtgym/CVT-TC-LockUp-v1: {}
+cvtgym/CVT-TC-v2: {}
+cvtgym/CVPST-v2: {}
+cvtgym/CVT-TC-LockUp-v2: {}

@@ -20,6 +20,6 @@ default:
   checkpoint_every: 50000
   eval_every: 50000
   env: {randomize: true}
-cvtgym/CVT-TC-v1: {}
-cvtgym/CVPST-v1: {}
-cvtgym/CVT-TC-LockUp-v1: {}
+cvtgym/CVT-TC-v2: {}
+cvtgym/CVPST-v2: {}
+cvtgym/CVT-TC-LockUp-v2: {}

@@ -7,14 +7,12 @@ preview_s: 5                       # reference preview horizon H (s), 1 Hz sampl
 action_mode: ratio_rate            # ratio_rate | ratio_target | engine_speed | ool_residual
 lockup: never                      # never | schedule | agent (torque converter lock-up)
 control: ratio                     # ratio | ratio+throttle
-reward:
+reward:                            # envs/reward.py: the return is minus the fuel, plus terms zero on the trace
   fuel: 1.0                        # per gram of fuel burnt in the step
-  tracking: 0.5                    # per control step, times mean ((v - v_ref) / band)^2
-  ratio_rate: 0.02                 # times mean (applied rate / limit)^2
-  protection: 0.5                  # times the share of the step the protection layer overrode
+  tracking: 1.0                    # grams per second per band of error beyond the band (zero inside it)
   progress: 0.1                    # launch tasks: per metre gained
 tracking_band_kmh: 2.0
-max_tracking_error_kmh: 25.0       # beyond this the episode terminates (trace lost)
+max_tracking_error_kmh: 25.0       # beyond this the run is flagged trace_lost (the episode goes on)
 # three disjoint sets (in content: an NEDC is made of ECE and EUDC, FTP-75 of UDDS; checked on load)
 train_cycles: [ECE, EUDC, ARTEMIS-MOTORWAY-130, synthetic]     # sampled on reset
 validation_cycles: [WLTC, HWFET]   # training keeps the checkpoint that is best on these

@@ -289,12 +289,16 @@ def launch_intervals(v_mps: Array) -> NDArray[np.bool_]:
     return out
 
 
-def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array, grade_pct: Array | None = None) -> float:
+def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array, grade_pct: Array | None = None, *,
+                 mass_kg: float | None = None, base_grade_pct: float | None = None, wind_mps: float | None = None,
+                 drag_coeff: float | None = None) -> float:
     """The thesis' ideal car: infinite ratio span, no losses, engine at the least fuel for the
     wheel power asked (economy OOL), no fuel when no power is asked.
 
     Uses the same road load and effective mass as the real drivelines, trapezoidal intervals;
-    ``grade_pct``: the road grade at the samples, added to the vehicle's (a cycle's grade column).
+    ``grade_pct``: the road grade at the samples (a cycle's grade column), added to the car's own
+    (``base_grade_pct``, default the vehicle's); ``mass_kg``, ``wind_mps``, ``drag_coeff``: a car
+    other than the vehicle's nominal one (a randomised draw).
     """
     vp = pt.params.vehicle
     t = np.asarray(time_s, dtype=np.float64)
@@ -302,7 +306,10 @@ def ideal_fuel_g(pt: Powertrain, time_s: Array, v_mps: Array, grade_pct: Array |
     dt = np.diff(t)
     v_mid = 0.5 * (v[:-1] + v[1:])
     a = np.diff(v) / dt
-    g = None if grade_pct is None else vp.grade_pct + 0.5 * (grade_pct[:-1] + grade_pct[1:])
-    aero, rolling, grade = road_forces_n(v_mid, vp, grade_pct=g)
-    p_w = (effective_mass_kg(vp) * a + aero + rolling + grade) * v_mid
+    base = vp.grade_pct if base_grade_pct is None else base_grade_pct
+    g = None if grade_pct is None and base_grade_pct is None else (
+        base + (0.0 if grade_pct is None else 0.5 * (grade_pct[:-1] + grade_pct[1:])))
+    aero, rolling, grade = road_forces_n(v_mid, vp, mass_kg=mass_kg, grade_pct=g, wind_mps=wind_mps,
+                                         drag_coeff=drag_coeff)
+    p_w = (effective_mass_kg(vp, mass_kg) * a + aero + rolling + grade) * v_mid
     return float(np.sum(pt.engine.min_fuel_rate_gps(p_w) * dt))

@@ -36,9 +36,8 @@ Model and data policy (each choice the data did not settle is listed):
 * **Rev limiter** at the map's top speed: the full-load curve holds up to it (both engines give
   their maximum power there), and throttle fades linearly to zero over ``rev_limiter_band_frac``
   of that speed above it (soft limiter; the curves are held constant past the map). The
-  protection layer steps in half-way into the band (:attr:`EngineModel.protected_max_speed_radps`),
-  so that a controller aiming at the maximum-power speed is never overridden, and no power is
-  given away to a margin below the limit.
+  transmission's protection layer (ratio_control.py) bounds the ratio rate so that the engine is
+  brought back to the limiter's onset; no power is given away to a margin below the limit.
 * **Accessories**: ``T_acc = a0 + a1 * w`` (SPEC 1.2).
 
 The operating lines (economy and performance OOL) are computed here from the same functions,
@@ -300,10 +299,9 @@ class EngineModel:
 
     @property
     def protected_max_speed_radps(self) -> float:
-        """The engine speed above which the protection layer shifts up: half-way into the soft
-        limiter's band, above the rev limit, so a controller holding the maximum-power speed (the
-        rev limit itself on both maps) is never overridden while an overshoot is caught. The DP
-        treats faster intervals as infeasible."""
+        """Half-way into the soft limiter's band above the rev limit: the backward DP treats faster
+        intervals as infeasible (the env's protection layer brings the engine back to the limiter's
+        onset, ratio_control.py)."""
         return self.max_speed_radps * (1.0 + 0.5 * self.params.rev_limiter_band_frac)
 
     @property

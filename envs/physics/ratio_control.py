@@ -1,5 +1,6 @@
-"""The thesis' rule-based ratio controllers and the ratio servo they share (batch functions and
-kernels).
+"""The transmission control unit: the thesis' rule-based ratio controllers, the ratio servo they
+share, and the protection layer that stands between any ratio command and the variator (batch
+functions and kernels).
 
 These act on physical quantities a transmission control unit may know (speeds, the reference,
 maps, limits). ``baselines/`` wraps them in SB3's ``predict()`` shape on top of the env
@@ -28,29 +29,54 @@ observation; the simulator and the env's speed action modes call them directly.
   a coupling slips (the CVT-TC's open converter; the CVPST's launch).
 * **Performance OOL** (thesis acceleration control): ratio at its low limit until the engine
   reaches the speed of maximum power for the pedal, then held there.
+* **Protection layer** (:func:`protect`, every physics substep, on whatever rate is commanded: an
+  agent's, a baseline's): it keeps the car drivable whatever the ratio command, as a production
+  CVT control unit does, and never switches on a threshold the physics keeps the engine under.
+  Three servo bounds on the rate, each the ratio servo's own rate toward a speed (gain
+  ``servo_gain_ps``, with the car's last acceleration as feedforward, so an accelerating car's
+  engine does not lag into the limiter):
+
+  - **rev ceiling**: the rate is at most the one that brings the engine to the rev limiter's
+    onset (the map's top speed), so an engine at the limiter is shifted toward overdrive and the
+    car goes on gaining speed (v1 switched at 1.01 x the limit, which the soft limiter keeps the
+    engine under: a car held at low ratio was pinned at 77.7 km/h);
+  - **input-shaft floor**: on a moving car (above :data:`MIN_CAR_SPEED_MPS`) the rate is at least
+    the one that brings the input shaft up to ``input_speed_min_radps`` (900 rpm);
+  - **kickdown**: with the driver's pedal at its stop (at least ``kickdown_pedal_frac``) and the car
+    more than ``kickdown_lag_mps`` (the tracking band) behind its reference, the rate is at least
+    the one that brings the engine to its full-load maximum-power speed (an engine lugging in
+    overdrive at full throttle cannot follow the trace);
+  - and the lock-up clutch is refused below its minimum turbine speed (:func:`lockup_refused`).
+
+  An override is counted whenever a bound moves the commanded rate (a rate into the end of the
+  ratio span, which moves nothing, is not). The optimum and every policy act through it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .driveline import DrivelineState, Powertrain, PowertrainTab
+from .driveline import DrivelineState, Powertrain, PowertrainTab, overall_ratio
 from .driver import demanded_force
 from .engine import LinesTab, economy_speed
 from .jit import JIT, drop_stale_caches
 from .lookup import clamp, clampf
 from .road import Road, road_of
 from .tables import Record, as_f64, numpy_face
+from .torque_converter import lockup_allowed
 from .transmissions import unit_ratio, unit_ratio_derivative
 from .units import RPM_TO_RADPS
 
 Array = NDArray[np.float64]
 _F = np.float64
 ECONOMY_FEEDBACKS = ("input", "engine")
+MIN_CAR_SPEED_MPS = 2.0  # the input-shaft floor acts on a moving car only (not while launching)
+KICKDOWN_PEDAL_FRAC = 0.98  # kickdown: the pedal at the end of its travel
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -128,6 +154,73 @@ def _ool_target_batch(tab: NDArray[np.void], lines_tab: NDArray[np.void], state:
         out[i] = ool_target(p, lines, s.v_mps, road_of(s.mass_kg, s.grade_pct, s.wind_mps, s.drag_coeff), v_ref[i],
                             a_ref[i], min_speed, nominal_eff)
     return out
+
+
+class ProtectionTab(NamedTuple):
+    """The protection layer's limits (module doc)."""
+
+    engine_speed_max_radps: float  # the rev limiter's onset
+    input_speed_min_radps: float  # the input-shaft floor of a moving car
+    kickdown_speed_radps: float  # the full-load maximum-power speed
+    kickdown_pedal_frac: float
+    kickdown_lag_mps: float
+    servo_gain_ps: float
+
+
+def protection_table(pt: Powertrain, input_speed_min_radps: float, kickdown_lag_mps: float,
+                     params: RatioControlParams | None = None) -> ProtectionTab:
+    """The protection limits of ``pt``: the rev limiter's onset, the input-shaft floor
+    ``input_speed_min_radps``, kickdown toward the full-load maximum-power speed when more than
+    ``kickdown_lag_mps`` behind."""
+    rc = params or RatioControlParams()
+    return ProtectionTab(engine_speed_max_radps=pt.engine.max_speed_radps,
+                         input_speed_min_radps=float(input_speed_min_radps),
+                         kickdown_speed_radps=float(pt.engine.max_power_speed_radps(np.ones(1))[0]),
+                         kickdown_pedal_frac=KICKDOWN_PEDAL_FRAC, kickdown_lag_mps=float(kickdown_lag_mps),
+                         servo_gain_ps=float(rc.gain_ps))
+
+
+@njit(**JIT)
+def protect(p: PowertrainTab, prot: ProtectionTab, s: Record, rate: float, pedal: float, lag_mps: float,
+            accel: float, has_accel: bool, dt: float) -> tuple[float, bool]:
+    """(rate to apply, overridden) for a commanded variator ``rate`` of the car in state record
+    ``s`` with the driver's ``pedal``, the car ``lag_mps`` behind its reference and its last
+    acceleration ``accel`` (the servo's feedforward, when ``has_accel``) (module doc)."""
+    lim = p.unit.ratio_rate_limit_ps
+    g = prot.servo_gain_ps
+    r = clampf(rate, -lim, lim)
+    ceiling = rate_for_speed(p, s, prot.engine_speed_max_radps, g, accel, has_accel, False, dt)
+    floor = -lim
+    if s.v_mps > MIN_CAR_SPEED_MPS:
+        floor = rate_for_speed(p, s, prot.input_speed_min_radps, g, accel, has_accel, True, dt)
+    if pedal >= prot.kickdown_pedal_frac and lag_mps > prot.kickdown_lag_mps:
+        floor = max(floor, rate_for_speed(p, s, prot.kickdown_speed_radps, g, accel, has_accel, False, dt))
+    out = r
+    if out > ceiling:
+        out = ceiling
+    if out < floor:  # (a car both over-revving and lugging cannot be: the floor is below the ceiling there)
+        out = floor
+    out = clampf(out, -lim, lim)
+    # an override is a bound that changes what the variator does: a rate into the span's end moves nothing
+    r_tx = unit_ratio(p.unit, s.variator_ratio, s.gear)
+    void_up = r_tx >= p.unit.ratio_span_hi * (1.0 - 1e-9)
+    void_down = r_tx <= p.unit.ratio_span_lo * (1.0 + 1e-9)
+    moved = out != r and not ((void_up and out >= 0.0 and r >= 0.0) or (void_down and out <= 0.0 and r <= 0.0))
+    return out, moved
+
+
+@njit(**JIT)
+def lockup_refused(p: PowertrainTab, s: Record, agent_cmd: bool) -> bool:
+    """Whether an agent's lock-up command is overridden (the converter's rule,
+    :func:`~cvtgym.envs.physics.torque_converter.lockup_allowed`, at the car's turbine speed)."""
+    w_in = overall_ratio(p, s.variator_ratio, s.gear) * s.v_mps / p.vehicle.wheel_radius_m
+    return agent_cmd and p.has_tc and not lockup_allowed(p.tc, w_in)
+
+
+def input_floor_acts(v_mps: NDArray[np.float64], w_in_radps: NDArray[np.float64],
+                     input_speed_min_radps: float) -> NDArray[np.bool_]:
+    """Where a moving car's input shaft is below the floor, element-wise (the backward DP's rule)."""
+    return (v_mps > MIN_CAR_SPEED_MPS) & (w_in_radps < input_speed_min_radps)
 
 
 _ool_speed = numpy_face(ool_speed, (_F, _F, _F))
