@@ -24,7 +24,7 @@ import cvtgym  # noqa: F401  (registers the ids)
 from cvtgym.baselines.optimum import OptimumInfeasible, OptimumReplayPolicy, OptimumResult, solve_optimum
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv
-from cvtgym.envs.physics import load_cycle
+from cvtgym.envs.physics import Cycle, load_cycle
 
 BASELINES = (*RULE_BASED, "optimum")
 
@@ -162,23 +162,24 @@ def _store_cached(file: Path, res: OptimumResult) -> None:
         pass  # a cache that cannot be written costs time, never a result
 
 
-_memo: dict[tuple[str, str, tuple[tuple[str, Any], ...]], OptimumResult] = {}
+_memo: dict[tuple[str, str], OptimumResult] = {}
 
 
-def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...],
+def _optimum_cached(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...],
                     progress: bool = True) -> OptimumResult:
     """Solved once per process, and kept on disk under :func:`cvtgym.envs.paths.cache_dir`
-    ``/optimum`` keyed by :func:`_optimum_key` (``CVTGYM_NO_CACHE=1`` turns the disk off)."""
+    ``/optimum`` keyed by :func:`_optimum_key` (``CVTGYM_NO_CACHE=1`` turns the disk off).
+    ``cycle``: a name, a CSV path or a :class:`~cvtgym.envs.physics.cycles.Cycle`."""
     from cvtgym.envs.paths import cache_dir
 
     from .progress import Progress
 
-    memo_key = (env_id, cycle, settings)
-    if memo_key in _memo:
-        return _memo[memo_key]
-    use_disk = os.environ.get("CVTGYM_NO_CACHE", "") in ("", "0")
     cyc = load_cycle(cycle)
-    file = cache_dir() / "optimum" / f"{_optimum_key(env_id, cyc, settings)}.npz"
+    key = _optimum_key(env_id, cyc, settings)
+    if (env_id, key) in _memo:
+        return _memo[env_id, key]
+    use_disk = os.environ.get("CVTGYM_NO_CACHE", "") in ("", "0")
+    file = cache_dir() / "optimum" / f"{key}.npz"
     hit = _load_cached(file) if use_disk else None
     if hit is None:
         with Progress(1, f"optimum {cyc.name} on {env_id}", "stages", enabled=progress) as bar:
@@ -192,11 +193,12 @@ def _optimum_cached(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ..
             _store_cached(file, hit)
     if len(_memo) >= 64:
         _memo.pop(next(iter(_memo)))
-    _memo[memo_key] = hit
+    _memo[env_id, key] = hit
     return hit
 
 
-def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None, progress: bool = True) -> OptimumResult:
+def optimum_solution(env_id: str, cycle: str | Cycle, env: gym.Env | None = None,
+                     progress: bool = True) -> OptimumResult:
     """The optimum of ``cycle`` (a name or a CSV path) on the env ``env`` (default: the registered
     ``env_id``), solved once for each (id, cycle, physics settings) and cached in memory and on
     disk: :func:`baselines.optimum.solve_optimum`; at a sub-second period the better of it and the
@@ -205,13 +207,16 @@ def optimum_solution(env_id: str, cycle: str, env: gym.Env | None = None, progre
     cfg = default if env is None else unwrap_cvt_env(env).cfg
     settings = tuple((k, getattr(cfg, k)) for k in _OPTIMUM_KEYS if getattr(cfg, k) != getattr(default, k))
     # a user file by its absolute path (its base name may not resolve from elsewhere), a registry cycle by name
-    name = str(Path(cycle).resolve()) if Path(cycle).suffix.lower() == ".csv" else load_cycle(cycle).name
+    if isinstance(cycle, Cycle):
+        name: Any = cycle
+    else:
+        name = str(Path(cycle).resolve()) if Path(cycle).suffix.lower() == ".csv" else load_cycle(cycle).name
     own = _optimum_cached(env_id, name, settings, progress)
     held = _held_coarse_optimum(env_id, name, settings, cfg, progress)
     return held if held is not None and held.fuel_g < own.fuel_g else own
 
 
-def _held_coarse_optimum(env_id: str, cycle: str, settings: tuple[tuple[str, Any], ...], cfg: Any,
+def _held_coarse_optimum(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...], cfg: Any,
                          progress: bool) -> OptimumResult | None:
     """At a control period ``P`` under a second (``1 / P`` whole, and the physics step dividing a
     second), the 1 s optimum with each action held for ``1 / P`` periods: a policy of the finer

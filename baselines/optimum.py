@@ -20,8 +20,8 @@ state, and each cell keeps the child of least selection cost:
     fuel so far (g) + ``band_penalty_g`` x (1 Hz samples outside 2 km/h so far)
                     + ``lag_g_per_j`` x (kinetic energy the car is short of the trace, J),
 
-with children that stalled the engine or once lost the trace (more than 25 km/h off it) dropped. The last term prices the
-one state variable aggregation loses that matters: a child that lagged the trace a little has
+with children that stalled the engine or once lost the trace (more than 25 km/h off it) dropped.
+The last term prices the one state variable aggregation loses that matters: a child that lagged the trace a little has
 burnt less so far and must make it up later, and without the term such children win their cells
 (on EUDC with lock-up as a control the optimum ended 1.6 % above the shipped agent). Its default
 is the engine's least BSFC (244.8 g/kWh on the 1.9 L map, 6.8e-5 g/J), the cheapest the engine
@@ -101,7 +101,7 @@ def action_levels(n_actions: int, lock: bool) -> Array:
     return np.array([(a, c) for c in (-1.0, 1.0) for a in rates])
 
 
-def solve_optimum(env_id: str, cycle: str, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
+def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
                   band_penalty_g: float = 5.0, lag_g_per_j: float | None = None,
                   progress: Callable[[int, int], None] | None = None, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env

@@ -56,10 +56,12 @@ RULE_BASED = ("ool-economy", "ool-economy-engine", "ool-performance", "speed-env
               "ool-economy+lockup")
 
 
-def baseline_names(lockup: str) -> tuple[str, ...]:
-    """The rule-based baselines an env with lock-up mode ``lockup`` can run: all of them where the
-    lock-up clutch is an action (``"agent"``), all but ``ool-economy+lockup`` elsewhere."""
-    return RULE_BASED if lockup == "agent" else tuple(n for n in RULE_BASED if n != "ool-economy+lockup")
+def baseline_names(lockup: str, action_mode: str = "ratio_rate") -> tuple[str, ...]:
+    """The rule-based baselines an env with lock-up mode ``lockup`` and ``action_mode`` can run:
+    ``ool-economy+lockup`` only where the lock-up clutch is an action (``"agent"``),
+    ``ool-economy-engine`` only with ``ratio_rate`` actions."""
+    return tuple(n for n in RULE_BASED if (n != "ool-economy+lockup" or lockup == "agent")
+                 and (n != "ool-economy-engine" or action_mode == "ratio_rate"))
 ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
 
 

@@ -81,28 +81,43 @@ class SlotRunner:
 
 
 class SequenceRunner:
-    """``n`` cars of one env configuration on one cycle, running open-loop action sequences (the
-    exploit search's and the optimum's local search's rollouts; the env's own core)."""
+    """``n`` cars of one env configuration on one cycle, running open-loop action sequences or a
+    closed-loop batch policy (the exploit search's and the optimum's local search's rollouts; the
+    env's own core)."""
 
-    def __init__(self, n: int, transmission: str, cycle: str, config: str = "default", **overrides: Any) -> None:
+    def __init__(self, n: int, transmission: str, cycle: Any, config: str = "default", seed: int = 0,
+                 **overrides: Any) -> None:
         self.runner = SlotRunner(n, transmission, "cycle", config, None, **overrides)
+        self.seeds = [seed + i for i in range(n)]  # every run re-seeds them: its randomised cars are the same
         self.cycle = cycle
         self.n = n
         self.dim = self.runner.core.action_dim
-        self.steps = int(np.ceil(load_cycle(cycle).duration_s / self.runner.cfg.control_period_s)) + 1
+        period = self.runner.cfg.control_period_s
+        self.steps = int(np.ceil(load_cycle(cycle).duration_s / period)) + 1
 
     def run(self, actions: NDArray[np.float64]) -> dict[str, Any]:
         """Episodes of ``actions`` (n, steps, dim) in [-1, 1] (a sequence shorter than the
-        episode holds its last action): fuel (L/100 km and g), share of the cycle within 2 km/h,
-        return, terminated."""
+        episode holds its last action): see :meth:`run_policy`."""
+        return self.run_policy(lambda obs, k: actions[:, min(k, actions.shape[1] - 1)])
+
+    def run_policy(self, policy: Any) -> dict[str, Any]:
+        """Episodes of ``policy(obs, k) -> actions (n, dim)`` from the same reset (the seeds of the
+        constructor): fuel (L/100 km and g), share of the cycle within 2 km/h, the pedal task's
+        distance charge, return, terminated, and each car's own mass, grade, wind and drag."""
         n = self.n
+        self.runner.seed(self.seeds)
         self.runner.reset(np.ones(n, dtype=bool), {"cycle": self.cycle})
+        st = self.runner.core.state
+        car = {"mass_kg": st.mass_kg.copy(), "grade_pct": self.runner.core.slots["base_grade_pct"].copy(),
+               "wind_mps": st.wind_mps.copy(), "drag_coeff": st.drag_coeff.copy()}
+        obs = self.runner.observe()
         ret = np.zeros(n)
         done = np.zeros(n, dtype=bool)
-        out = {k: np.zeros(n) for k in ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac")}
+        keys = ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac", "distance_charge_g")
+        out = {k: np.zeros(n) for k in keys}
         term = np.zeros(n, dtype=bool)
         for k in range(self.steps):
-            _, res = self.runner.step_raw(actions[:, min(k, actions.shape[1] - 1)])
+            obs, res = self.runner.step_raw(np.asarray(policy(obs, k), dtype=np.float64).reshape(n, self.dim))
             live = ~done
             ret[live] += res["reward"][live]
             ended = live & (res["terminated"] | res["truncated"])
@@ -114,4 +129,4 @@ class SequenceRunner:
                 break
         if not done.all():
             raise RuntimeError(f"{self.cycle}: {int((~done).sum())} episodes did not end in {self.steps} steps")
-        return {**out, "episode_return": ret, "terminated": term}
+        return {**out, "episode_return": ret, "terminated": term, "car": car}

@@ -16,7 +16,9 @@ UNITLESS = {"rotating_mass_factor", "final_drive_ratio", "final_drive_eff", "dra
             "variator_ratio_min", "variator_ratio_max", "stepup_ratios", "stepup_eff", "overall_ratio_min",
             "overall_ratio_max", "clutch_capacity_factor", "gear_ratios", "gearbox_eff", "shift_schedule",
             "idle_governor_gain_per_radps", "name", "source", "vehicle", "engine", "torque_converter",
-            "cvt", "cvpst", "automatic", "rev_limiter_band_frac"}
+            "cvt", "cvpst", "automatic", "rev_limiter_band_frac",
+            # model choices (names, no unit)
+            "full_load_low_speed", "efficiency_extrapolation", "efficiency_continuation", "shift_logic"}
 
 
 def test_every_vehicle_config_loads():

@@ -7,7 +7,7 @@ import pytest
 
 from cvtgym.envs.physics import Powertrain, energy_balance, load_cycle
 from cvtgym.envs.physics.backward import evaluate, ideal_fuel_g
-from cvtgym.envs.physics.simulate import DEFAULT_DT_S, acceleration_test, simulate_cycle
+from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, acceleration_test, simulate_cycle
 
 
 @pytest.mark.parametrize("cycle", ["ECE", "EUDC"])
@@ -34,13 +34,14 @@ def test_halving_the_step_moves_fuel_and_0_100_by_under_half_percent(thesis, the
     f2 = simulate_cycle(pt, cyc, ctrl, dt=dt / 2).metrics["fuel_g"]
     assert abs(f1 - f2) / f2 < 0.005
     pa = Powertrain(thesis_v6, transmission)
-    t1, t2, t4 = (acceleration_test(pa, dt=dt / k, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"] for k in (1, 2, 4))
+    t_coarse, t1, t2 = (acceleration_test(pa, dt=ACCEL_DT_S * k, t_end_s=16.0, t_min_s=16.0).metrics["t_0_100_s"]
+                        for k in (2.0, 1.0, 0.5))
     if transmission == "cvt-tc":
         # The performance OOL holds the engine at its maximum-power speed, which is the rev
         # limiter's onset: an engine a few rpm above it loses torque (2 % band), so the servo's
         # first-order error shows. It converges at first order (each halving halves the change)
-        # and the default step is within 1 % of the limit (Richardson).
-        assert 1.5 < (t1 - t2) / (t2 - t4) < 3.0
+        # and the default acceleration step is within 1 % of the limit (Richardson).
+        assert 1.5 < (t_coarse - t1) / (t1 - t2) < 3.0
         assert abs(t1 - t2) / t2 < 0.01
     else:
         assert abs(t1 - t2) / t2 < 0.005

@@ -198,33 +198,39 @@ def test_launch_end_is_truncated_after_its_duration():
     assert info["distance_m"] > 300.0
 
 
-def test_trace_lost_is_terminated():
+def test_a_lost_trace_is_flagged_and_charged_not_ended():
+    """v2: braking off the trace with the pedals ends no episode; every second off it is charged (O(1)
+    per step), and the episode is truncated at the cycle's end."""
     env = gym.make("cvtgym/CVPST-v2", control="ratio+throttle")
     env.reset(seed=0, options={"cycle": "EUDC"})
-    for _ in range(400):
-        _, _, te, tr, info = env.step(np.array([0.0, -1.0], dtype=np.float32))  # full brake
+    steps, worst = 0, 0.0
+    while True:
+        _, r, te, tr, info = env.step(np.array([0.0, -1.0], dtype=np.float32))  # full brake
+        steps += 1
+        worst = min(worst, r)
         if te or tr:
             break
-    assert (te, tr) == (True, False)
-    assert info["trace_lost"] is True
+    assert (te, tr) == (False, True) and steps == 400
+    assert info["trace_lost"] is True and info["within_2kmh_frac"] < 0.2  # (the trace stands still 20 s at each end)
+    assert -100.0 < worst < -10.0  # the tracking and distance terms per step: O(10) g, no lump
+    assert info["distance_charge_g"] > 0.5 * 3.0 * 0.036 * 6900  # about the trace's 6.9 km at its distance price
 
 
-def test_protection_layer_overrides_and_is_penalised():
+def test_protection_layer_bounds_the_rate_and_charges_nothing():
     """Always toward overdrive: the input-shaft floor takes over once the car moves (EUDC, 1 s
-    periods); at 100 km/h (step 300) full rate toward low: the rev limit takes over. (Full rate
-    toward low from rest is no override: the limiter holds the engine below the protection
-    speed, the converter slips and the trace is lost.)"""
+    periods); at 100 km/h (step 300) always toward low: the rev ceiling takes over and keeps the
+    engine at the limiter's onset (v1 switched at 1.01 x the limit and let it sit in the limiter)."""
     env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(seed=0, options={"cycle": "EUDC"})
     core = env.unwrapped.core
     floor, rev = [], []
-    for k in range(310):
-        _, _, _, _, info = env.step(np.full(1, -1.0 if k < 300 else 1.0, dtype=np.float32))
-        assert info["reward_terms"]["protection"] == pytest.approx(-0.5 * info["protection_frac"])
+    for k in range(330):
+        _, r, _, _, info = env.step(np.full(1, -1.0 if k < 300 else 1.0, dtype=np.float32))
+        assert r == pytest.approx(info["reward_terms"]["fuel"] + info["reward_terms"]["tracking"])
         (floor if k < 300 else rev).append(info["protection_frac"])
-        if k >= 301:
-            assert core.state.engine_speed_radps[0] < 1.02 * core.pt.engine.protected_max_speed_radps
-    assert max(floor) > 0.0 and min(rev[1:]) > 0.0
+        if k >= 305:
+            assert core.state.engine_speed_radps[0] < 1.005 * core.pt.engine.max_speed_radps
+    assert max(floor) > 0.0 and min(rev[2:]) > 0.0
 
 
 def test_lockup_agent_and_ratio_target_modes():

@@ -48,14 +48,14 @@ _DERIVED = {  # table fields that are not parameters of the room's dataclass (da
     (EngineTab, EngineParams): {
         "speed_grid_radps", "speed_grid_uniform", "torque_grid_nm", "torque_grid_uniform", "fuel_map_gps",
         "fuel_at_min_torque_gps", "willans_slope_gpspnm", "wot_torque_nm", "ct_torque_nm", "fuel_at_min_torque_slopes",
-        "willans_slope_slopes", "wot_torque_slopes", "ct_torque_slopes", "max_speed_radps"},
+        "willans_slope_slopes", "wot_torque_slopes", "ct_torque_slopes", "max_speed_radps", "curve_speed_grid_radps"},
     (TcTab, TorqueConverterParams): {
         "speed_ratio", "capacity", "torque_ratio", "capacity_slopes", "torque_ratio_slopes", "coast_speed_ratio",
         "coast_capacity", "coast_torque_ratio"},
     (BeltTab, CvtParams): {
         "efficiency_ratio", "efficiency_ratio_uniform", "efficiency_speed_radps", "efficiency_speed_uniform",
-        "efficiency_torque_nm", "efficiency_torque_uniform", "efficiency"},
-    (SplitTab, CvpstParams): set(),
+        "efficiency_torque_nm", "efficiency_torque_uniform", "efficiency", "loss_extrapolation", "torque_loss_coeff"},
+    (SplitTab, CvpstParams): {"efficiency_tangent"},
     (LaunchClutchTab, CvpstParams): {"engine_peak_torque_nm"},
     (SteppedTab, AutomaticParams): set(),
     (DriverTab, DriverParams): set(),

@@ -137,11 +137,12 @@ def worst_baseline_return():
 @pytest.mark.parametrize("mode", ["ratio_rate", "ratio_target", "engine_speed", "ool_residual"])
 @pytest.mark.parametrize("how", ["brake", "coast"])
 def test_losing_the_trace_returns_less_than_the_worst_baseline(worst_baseline_return, env_id, mode, how):
+    """v2: the episode goes on to the cycle's end, every second off the trace charged."""
     env = gym.make(env_id, control="ratio+throttle", action_mode=mode)
     pedal = -1.0 if how == "brake" else 0.0
     for cycle in ("ECE", "EUDC"):
         total, terminated, info = _episode(env, lambda o, k: np.array([0.0, pedal], dtype=np.float32), cycle)
-        assert terminated and info["trace_lost"]
+        assert not terminated and info["trace_lost"]
         assert total < worst_baseline_return[env_id, cycle], (cycle, total)
 
 
@@ -156,10 +157,10 @@ def test_lock_up_at_rest_is_refused_and_reported_instead_of_stalling_the_engine(
     assert not env.unwrapped.core.state.locked[0]
 
 
-def test_a_stall_is_priced_like_losing_the_trace(worst_baseline_return):
-    """The terminal penalty does not depend on the way out. The idle governor and the lock-up's
-    minimum turbine speed keep the thesis car from stalling, so the test stalls it: it raises the
-    task's stall speed above idle for one step."""
+def test_a_stall_returns_less_than_the_worst_baseline(worst_baseline_return):
+    """A stalled engine ends the episode; its terminal term prices the rest of the trace. The idle
+    governor and the lock-up's minimum turbine speed keep the thesis car from stalling, so the test
+    stalls it: it raises the task's stall speed above idle for one step."""
     env = gym.make("cvtgym/CVT-TC-v2")
     env.reset(seed=0, options={"cycle": "EUDC"})
     env.step(np.zeros(1, dtype=np.float32))
@@ -228,33 +229,38 @@ def test_no_shift_spike_grows_as_the_step_shrinks(thesis_v6):
 # ---------------------------------------------------------------------- the exploit search
 @pytest.mark.slow
 def test_the_exploit_search_finds_nothing_in_any_configuration():
-    """bench/exploit_search.py at a small budget: every action mode x lock-up mode x control mode
-    x period 0.2 / 1 s on both CVTs; no fuel below the DP floor inside the band, no quitting that
-    pays. (Its findings at the full budget: README, "Exploit search".)"""
-    rows = exploit.run(budget=exploit.Budget(population=16, cem_iterations=2))
-    assert len(rows) == 64
+    """bench/exploit_search.py's grid at a small budget (every action mode x lock-up mode x control
+    mode x period on both CVTs, on ECE) and a sample of its cycles: no fuel below the ideal car, no
+    leaving the trace that pays, nothing below the optimum, no return out of rank with the fuel.
+    (Its findings at the full budget: docs/exploit_search.md.)"""
+    cycles = [c for c in exploit.cycle_configs() if c.cycle in ("US06", "synthetic-hilly", exploit.LONG_CYCLE)
+              or c.randomize]
+    rows = exploit.run(exploit.all_configs() + cycles, budget=exploit.Budget(population=8, cem_iterations=1))
+    assert len(rows) == 160 + len(cycles)
     assert [r["config"] for r in rows if r["exploit"]] == []
-    assert sum(r["quits"] for r in rows) > 0  # it does try quitting
-    assert all(r["best_fuel_g"] is not None for r in rows if r["control"] == "ratio")  # and finishing in band
+    assert sum(r["off_trace"] for r in rows) > 0  # it does try leaving the trace
+    assert all(r["best_score_g"] is not None for r in rows if r["control"] == "ratio")  # and finishing in band
 
 
-def test_the_exploit_search_flags_fuel_below_the_optimum_and_quitting_that_pays(monkeypatch):
+def test_the_exploit_search_flags_fuel_below_the_optimum_leaving_that_pays_and_returns_out_of_rank(monkeypatch):
     cfg = exploit.Config("cvt-tc", "ratio_rate", "never", "ratio+throttle", 1.0)
     budget = exploit.Budget(population=8, cem_iterations=0)
     clean = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
     assert not any(r["exploit"] for r in clean)
-    from cvtgym.baselines import optimum
-
-    real_solve = optimum.solve_optimum
-
-    def raised_optimum(env_id, cycle, **kw):  # an optimum above what honest driving burns
-        res = real_solve(env_id, cycle, **kw)
-        return dataclasses.replace(res, fuel_g=1.5 * res.fuel_g)
-
-    monkeypatch.setattr(optimum, "solve_optimum", raised_optimum)
     real_bases = exploit._baseline_runs
-    monkeypatch.setattr(exploit, "_baseline_runs",  # a worst baseline below any quitting episode
-                        lambda c, cyc: [{**b, "episode_return": -1e12} for b in real_bases(c, cyc)])
+
+    def doctored(c):  # an optimum above what honest driving burns, a worst baseline below any return
+        out = []
+        for b in real_bases(c):
+            b = {**b, "episode_return": -1e12}
+            if b["name"] == "optimum":
+                b["optimum_fuel_g"] *= 1.5
+            out.append(b)
+        return out
+
+    monkeypatch.setattr(exploit, "_baseline_runs", doctored)
     rows = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
-    assert rows[0]["quitting_pays"] and rows[1]["fuel_below_optimum"] and not rows[0]["fuel_below_optimum"]
+    assert rows[0]["leaving_pays"] and rows[1]["below_optimum"]
     assert rows[0]["exploit"] and rows[1]["exploit"] and not rows[1]["fuel_below_ideal"]
+    assert exploit.rank_violations([(10.0, -10.0), (12.0, -9.0)]) == 1  # more fuel, higher return
+    assert exploit.rank_violations([(10.0, -10.0), (10.3, -9.0), (12.0, -12.0)]) == 0  # within the tolerance

@@ -219,8 +219,11 @@ def read_text_file(path: Path, what: str) -> str:
                          f"{exc.start}); expected a CSV text file") from None
 
 
-def load_cycle(name_or_path: str | Path) -> Cycle:
-    """A registry cycle by name (``ECE``, ``wltc``, ``ftp75`` ...) or a user CSV file path."""
+def load_cycle(name_or_path: str | Path | Cycle) -> Cycle:
+    """A registry cycle by name (``ECE``, ``wltc``, ``ftp75`` ...) or a user CSV file path (a
+    :class:`Cycle` is returned as it is)."""
+    if isinstance(name_or_path, Cycle):
+        return name_or_path
     text = str(name_or_path)
     key = _key(text)
     if key in _BY_KEY:
