@@ -264,3 +264,19 @@ def test_the_exploit_search_flags_fuel_below_the_optimum_leaving_that_pays_and_r
     assert rows[0]["exploit"] and rows[1]["exploit"] and not rows[1]["fuel_below_ideal"]
     assert exploit.rank_violations([(10.0, -10.0), (12.0, -9.0)]) == 1  # more fuel, higher return
     assert exploit.rank_violations([(10.0, -10.0), (10.3, -9.0), (12.0, -12.0)]) == 0  # within the tolerance
+
+
+@pytest.mark.parametrize("env_id", ["cvtgym/CVPST-v2", "cvtgym/CVT-TC-v2"])
+def test_no_loss_is_negative_when_the_agent_brakes_to_rest(env_id):
+    """Regression (issue 23): with the pedals, braking a car to rest inside a substep booked a drive
+    efficiency on a flow from the wheels (the CVPST: -0.019 J of transmission loss in a step)."""
+    vec = gym.make_vec(env_id, num_envs=256, vectorization_mode="vector_entry_point", control="ratio+throttle")
+    core = vec.unwrapped.runner.core
+    vec.reset(seed=0, options={"cycle": "ECE"})
+    rng = np.random.default_rng(1)
+    names = ("transmission", "final_drive", "torque_converter", "clutch", "brakes")
+    for _ in range(190):
+        prev = {k: core.state.ledger.data[k].copy() for k in names}
+        vec.step(rng.uniform(-1, 1, vec.action_space.shape).astype(np.float32))
+        for k in names:
+            assert (core.state.ledger.data[k] - prev[k]).min() >= 0.0, k

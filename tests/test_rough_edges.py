@@ -46,7 +46,7 @@ def test_evaluate_on_a_trace_beyond_the_car_keeps_the_policys_result(tmp_path, c
                              "--cycles", trace, "--json")
     assert code == 0, err
     m = json.loads(out)["rocket.csv"]
-    assert m["terminated"] and m["trace_lost"] and m["fuel_g"] > 0
+    assert m["trace_lost"] and not m["terminated"] and m["fuel_g"] > 0  # v2: charged, not ended
     assert m["optimum_fuel_g"] is None and m["gap_to_optimum_frac"] is None
     warned = [ln for ln in err.strip().splitlines() if ln.startswith("cvtgym: warning:")]
     assert any("optimum on rocket.csv: every branch ended" in ln and "gap_to_optimum_frac is null" in ln

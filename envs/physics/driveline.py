@@ -303,7 +303,12 @@ def _vehicle(eta: float, t_base: float, t_clutch: float, j: float, big_r: float,
     w_0 = big_r * v / r_w
     if v > 0.0 and v + a * dt < 0.0 and f_brake > 0.0:  # the brakes stop the car inside the step
         w_bar = 0.5 * w_0
-        f_need = k_eta * (t_in * w_bar * dt + j * w_bar * w_0) / (0.5 * v * dt) + m_eff * v / dt  # ends at rest
+        e_in = t_in * w_bar * dt + j * w_bar * w_0  # what the input side gives the wheels until rest
+        # the power flow of this braked step follows that energy's sign (found before the brakes were
+        # sized, the mode could book a drive efficiency on a flow from the wheels: a negative loss)
+        drive, coast = e_in >= 0.0, e_in < 0.0
+        k_eta = eta if drive else 1.0 / eta
+        f_need = k_eta * e_in / (0.5 * v * dt) + m_eff * v / dt  # ends at rest
         f_used = clampf(f_need - f_road, 0.0, f_brake)
         f_brake = f_used
         if f_used < f_need - f_road:
