@@ -27,8 +27,8 @@ REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES
 # what --help lists (evaluation.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
 # tests/test_cli.py checks they are the same)
 SCORED_ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
-BASELINE_NAMES = ("ool-economy", "ool-performance", "speed-envelope", "off-the-beaten-track", "ool-economy+lockup",
-                  "optimum")
+BASELINE_NAMES = ("ool-economy", "ool-economy-engine", "ool-performance", "speed-envelope", "off-the-beaten-track",
+                  "ool-economy+lockup", "optimum")
 ENV_HELP = f"env id: {', '.join(SCORED_ENV_IDS)}"
 POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v2 only), "
                "agent:NAME (a shipped agent: cvtgym list agents) or PATH.zip (an SB3 model; vecnormalize.pkl and "
