@@ -2,10 +2,10 @@
 # agents (ool_residual). configs/agents/ppo_scratch.yaml: the same PPO from scratch on the ratio rate.
 # Keys: SB3 PPO arguments, plus n_envs, total_timesteps, normalize, env (env config overrides),
 # checkpoint_every, eval_every (env steps), validation_cycles (default: the env config's).
-# The shipped agents (agents/pretrained/) were trained with exactly this file.
+# The shipped CVPST agent (agents/pretrained/ppo-cvpst) was trained with exactly this file (env v2, 3M steps).
 default:
   n_envs: 256
-  total_timesteps: 10000000
+  total_timesteps: 3000000
   policy: MlpPolicy
   learning_rate: {schedule: linear, initial: 3.0e-4}
   n_steps: 32
@@ -21,7 +21,7 @@ default:
   policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -2.0}
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
   checkpoint_every: 500000
-  eval_every: 2000000
+  eval_every: 500000
   # residual on the economy OOL's speed target (envs/cvt_env.py, action_mode); domain randomisation on
   env: {randomize: true, action_mode: ool_residual}
 cvtgym/CVT-TC-v2: {}

@@ -1,10 +1,11 @@
 # PPO from scratch: the design card's action (action_mode ratio_rate, the variator rate), no
-# residual on a baseline; otherwise configs/agents/ppo.yaml.
+# residual on a baseline; otherwise configs/agents/ppo.yaml. The shipped lock-up agent
+# (agents/pretrained/ppo-cvt-tc-lockup) was trained with exactly this file (env v2, 3M steps).
 # Keys: SB3 PPO arguments, plus n_envs, total_timesteps, normalize, env (env config overrides),
 # checkpoint_every, eval_every (env steps), validation_cycles (default: the env config's).
 default:
   n_envs: 256
-  total_timesteps: 10000000
+  total_timesteps: 3000000
   policy: MlpPolicy
   learning_rate: {schedule: linear, initial: 3.0e-4}
   n_steps: 32
@@ -20,7 +21,7 @@ default:
   policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -2.0}
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
   checkpoint_every: 500000
-  eval_every: 2000000
+  eval_every: 500000
   # the ratio rate itself (the registered ids' default action); domain randomisation on
   env: {randomize: true, action_mode: ratio_rate}
 cvtgym/CVT-TC-v2: {}

@@ -1,10 +1,10 @@
 # PPO from scratch (action_mode ratio_rate), tuned by `cvtgym sweep` on the CVT-TC: study
 # tc-ppo-scratch, 10 trials of 3M steps over configs/sweeps/ppo.yaml with ppo_scratch.yaml as the
 # base (docs/results/sweep_tc-ppo-scratch/: trial 2 won, validation gap +0.80 % at 2.25M steps
-# against +1.2-1.6 % for the hand-tuned recipe). Its parameters, rounded, with 6M steps.
+# against +1.2-1.6 % for the hand-tuned recipe). Its parameters, rounded; 3M steps on env v2 (the shipped ppo-cvt-tc).
 default:
   n_envs: 256
-  total_timesteps: 6000000
+  total_timesteps: 3000000
   policy: MlpPolicy
   learning_rate: 3.5e-4
   n_steps: 32
