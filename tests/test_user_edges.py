@@ -554,11 +554,15 @@ def test_a_run_that_ends_early_has_no_gap_and_never_selects_a_checkpoint():
             return np.array([0.0, 0.0], dtype=np.float32), state
 
     m = run_episode(env, Coast(), "EUDC")
-    assert m["terminated"] and m["trace_lost"]
+    # env v2: a lost trace is driven to the end of the cycle (only a stall terminates) and the
+    # pedal task's score charges the metres never driven at the trace's distance price
+    assert m["trace_lost"] and not m["terminated"]
     opt = evaluation.optimum_solution("cvtgym/CVT-TC-v2", "EUDC")
     assert m["fuel_g"] < opt.fuel_g  # what a plain fuel ratio would have scored below the optimum
-    assert math.isnan(gap_to_optimum(m, opt.fuel_g)) and not finished_and_tracked(m)
-    within_but_quit = {**m, "within_2kmh_frac": 1.0}  # even a run that stalls while on the trace
+    assert gap_to_optimum(m, opt.fuel_g) > 1.0 and not finished_and_tracked(m)
+    stalled = {**m, "terminated": True, "engine_stalled": True}  # a run that ended early
+    assert math.isnan(gap_to_optimum(stalled, opt.fuel_g)) and not finished_and_tracked(stalled)
+    within_but_quit = {**stalled, "within_2kmh_frac": 1.0}  # even a run that stalls while on the trace
     assert not finished_and_tracked(within_but_quit)
     assert _gap({"EUDC": within_but_quit}, {"EUDC": opt.fuel_g})[1] is False
     table = {"cycles": ["EUDC"], "envs": {"cvtgym/CVT-TC-v2": {"seeds": {"SAC": [0, 1]}, "agents": {"SAC": {"EUDC": {
