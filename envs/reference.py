@@ -21,7 +21,9 @@ Array = NDArray[np.float64]
 
 
 def to_1hz(cycle: Cycle) -> Array:
-    """The cycle's speed (m/s) at whole seconds from 0 to its end."""
+    """The cycle's speed (m/s) at whole seconds from 0 to the first whole second at or after its
+    end (a trace that ends between whole seconds holds its last sample there, so no part of it is
+    dropped; the episode still ends at the trace's own end, task.py)."""
     return cycle.speed_at(_seconds(cycle))
 
 
@@ -31,7 +33,7 @@ def grade_1hz(cycle: Cycle) -> Array:
 
 
 def _seconds(cycle: Cycle) -> Array:
-    return np.arange(0.0, np.floor(cycle.duration_s) + 1.0)
+    return np.arange(0.0, np.ceil(round(cycle.duration_s, 9)) + 1.0)
 
 
 @njit(**JIT)

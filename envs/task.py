@@ -228,7 +228,7 @@ class TaskCore:
         self.slots["hilly"][mask] = hilly
         dt = self.tk.dt_s
         if self.task == "cycle":  # the trace's last sample, in whole substeps (episode.py)
-            horizon_s = ref_len - 1.0
+            horizon_s = np.array([s.cycle.duration_s for s in setups if s.cycle is not None], dtype=np.float64)
             prices: dict[int, tuple[float, float]] = {}  # per setup (a search resets many slots with one)
             for i, s in zip(idx, setups, strict=True):
                 if id(s) not in prices:
