@@ -26,7 +26,7 @@ PERIODS = [(0.1, None), (0.2, None), (0.3, None), (0.5, None), (0.7, None), (1.0
 def steps_of(env: gym.Env, cycle) -> tuple[int, bool]:
     """(control steps, terminated) of one episode holding the zero action."""
     env.reset(options={"cycle": cycle})
-    zero = np.zeros(env.action_space.shape, np.float32)
+    zero = np.zeros_like(env.action_space.sample())
     n = 0
     while True:
         _, _, te, tr, _ = env.step(zero)

@@ -158,7 +158,7 @@ def simulate_cycle(pt: Powertrain, cycle: Cycle, controller: str = "ool-economy"
         pedal, brake, f_dem = drv.act(s, v_ref, v_ahead, dt, last)
         rate, gear_cmd = ctrl(pt, s, pedal, f_dem * np.maximum(v_ref, s.v_mps), last, dt)
         s, last = pt.step(s, StepInputs(pedal, brake, rate, gear_cmd), dt)
-        s.t_s = (k + 1) * dt  # the clock in whole steps (no drift over a long cycle)
+        s.t_s = np.full_like(s.t_s, (k + 1) * dt)  # the clock in whole steps (no drift over a long cycle)
         _record(hist, s, last, pt, float(cycle.speed_at(np.array([t + dt]))[0]))
     return RunResult(hist, start, s, cycle_metrics(pt, cycle, hist, start, s))
 
@@ -215,7 +215,7 @@ def acceleration_test(pt: Powertrain, *, dt: float = ACCEL_DT_S, t_end_s: float 
     for k in range(n_steps):
         rate, gear_cmd = ctrl(pt, s, one, zero, last, dt)
         s, last = pt.step(s, StepInputs(one, zero, rate, gear_cmd), dt)
-        s.t_s = (k + 1) * dt
+        s.t_s = np.full_like(s.t_s, (k + 1) * dt)
         _record(hist, s, last, pt, 0.0)
         if (k + 1) * dt >= t_min_s and k >= lag:
             v_hist = hist.fields["v_mps"]
