@@ -6,8 +6,8 @@
   agree (to within the tracking term, ``cvtgym.agents.exploit.RANK_TOLERANCE_G``);
 * ``constant``: a = -1, 0, +1 held and random values held 10-30 s, on every registered cycle and env
   id in ratio control: episodes that ended early (must be 0) and the share of the cycle within 2 km/h;
-* ``pedals``: the driver model on the pedals aimed 1 km/h below and 1.5 km/h above the trace
-  (``ratio+throttle`` at 0.1 s) with the optimum's own ratio sequence, scored as the board scores
+* ``pedals``: the driver model on the pedals aimed 2 and 1 km/h below and 1 and 1.5 km/h above the
+  trace (``ratio+throttle`` at 0.1 s) with the optimum's own ratio sequence, scored as the board scores
   them (fuel plus the distance charge) against the optimum;
 * ``periods``: the optimum at 0.1 / 0.2 / 0.5 / 1 / 2 s and every baseline's gap at each.
 
@@ -174,7 +174,10 @@ def main() -> int:
     if args.markdown:
         from cvtgym.agents.io import atomic_write_text
 
-        atomic_write_text(args.markdown, "\n".join(out))
+        head = ("# The objective's checks (env v2; `bench/objective.py`)\n\n"
+                + __doc__.split("\n\n    .venv")[0].split("\n", 1)[1].strip() + "\n\n"
+                + f"Rank tolerance {RANK_TOLERANCE_G} g; findings: {failures}.\n\n")
+        atomic_write_text(args.markdown, head + "\n".join(out))
     return 1 if failures else 0
 
 
