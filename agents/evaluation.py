@@ -398,17 +398,19 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
 
 def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
                 record: list[tuple[float, float]] | None = None) -> dict[str, Any]:
-    """One deterministic episode on ``cycle``; ``record`` collects (engine speed rad/s,
-    engine torque N m) at every control step when given."""
+    """One deterministic episode on ``cycle``: the ``simulate`` metrics, the return and the tracking
+    term's charge (``tracking_g``, grams: minus the sum of the reward's tracking term); ``record``
+    collects (engine speed rad/s, engine torque N m) at every control step when given."""
     obs, _ = env.reset(seed=seed, options={"cycle": cycle})
     state, start = None, True
-    total = 0.0
+    total = tracking = 0.0
     core = unwrap_cvt_env(env).core
     while True:
         action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
         start = False
         obs, reward, te, tr, info = env.step(action)
         total += float(reward)
+        tracking -= float(info["reward_terms"]["tracking"])
         if record is not None and core.last is not None:
             record.append((float(core.state.engine_speed_radps[0]), float(core.last.engine_torque_nm[0])))
         if te or tr:
@@ -418,6 +420,7 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
     if unwrap_cvt_env(env).cfg.control == "ratio+throttle":  # the pedal task's score charges the distance
         out["scored_fuel_g"] = out["fuel_g"] + float(info["distance_charge_g"])
     out["episode_return"] = total
+    out["tracking_g"] = tracking
     out["terminated"] = bool(te)
     out["trace_lost"] = bool(info["trace_lost"])
     out["engine_stalled"] = bool(info["engine_stalled"])

@@ -2,8 +2,9 @@
 
 * ``rank``: every board row (each rule-based baseline in rate and servo form, every shipped agent,
   the optimum's replay) on ECE, EUDC and WLTC at 1 s and 0.2 s periods: fuel, return, and the rank by
-  each among the runs that finish on the trace (within 2 km/h 99 % of the time); the two ranks must
-  agree (to within the tracking term, ``cvtgym.agents.exploit.RANK_TOLERANCE_G``);
+  each among the runs that finish on the trace (within 2 km/h 99 % of the time); no run that burns
+  more fuel while tracking as well may return more (``cvtgym.agents.exploit.rank_violations``, to
+  within ``RANK_TOLERANCE_G``);
 * ``constant``: a = -1, 0, +1 held and random values held 10-30 s, on every registered cycle and env
   id in ratio control: episodes that ended early (must be 0) and the share of the cycle within 2 km/h;
 * ``pedals``: the driver model on the pedals aimed 2 and 1 km/h below and 1 and 1.5 km/h above the
@@ -71,7 +72,7 @@ def rank_table() -> tuple[str, int]:
                 ok = [r for r in rows if finished_and_tracked(r)]
                 by_fuel = {r["policy"]: i + 1 for i, r in enumerate(sorted(ok, key=lambda r: r["fuel_g"]))}
                 by_ret = {r["policy"]: i + 1 for i, r in enumerate(sorted(ok, key=lambda r: -r["episode_return"]))}
-                bad += rank_violations([(r["fuel_g"], r["episode_return"]) for r in ok])
+                bad += rank_violations([(r["fuel_g"], r["tracking_g"], r["episode_return"]) for r in ok])
                 for r in sorted(rows, key=lambda r: r["fuel_g"]):
                     p = r["policy"]
                     lines.append(f"| {env_id.split('/')[1]} | {cycle} | {period:g} s | {p} | {r['fuel_g']:.2f} | "

@@ -103,7 +103,8 @@ class SequenceRunner:
     def run_policy(self, policy: Any) -> dict[str, Any]:
         """Episodes of ``policy(obs, k) -> actions (n, dim)`` from the same reset (the seeds of the
         constructor): fuel (L/100 km and g), share of the cycle within 2 km/h, the pedal task's
-        distance charge, return, terminated, and each car's own mass, grade, wind and drag."""
+        distance charge, the tracking term's charge (``tracking_g``, grams: minus the sum of the
+        reward's tracking term), return, terminated, and each car's own mass, grade, wind and drag."""
         n = self.n
         self.runner.seed(self.seeds)
         self.runner.reset(np.ones(n, dtype=bool), {"cycle": self.cycle})
@@ -112,6 +113,7 @@ class SequenceRunner:
                "wind_mps": st.wind_mps.copy(), "drag_coeff": st.drag_coeff.copy()}
         obs = self.runner.observe()
         ret = np.zeros(n)
+        tracking = np.zeros(n)
         done = np.zeros(n, dtype=bool)
         keys = ("fuel_l_per_100km", "fuel_g", "within_2kmh_frac", "distance_charge_g")
         out = {k: np.zeros(n) for k in keys}
@@ -120,6 +122,7 @@ class SequenceRunner:
             obs, res = self.runner.step_raw(np.asarray(policy(obs, k), dtype=np.float64).reshape(n, self.dim))
             live = ~done
             ret[live] += res["reward"][live]
+            tracking[live] -= res["reward_tracking"][live]
             ended = live & (res["terminated"] | res["truncated"])
             for key in out:
                 out[key][ended] = res[key][ended]
@@ -129,4 +132,4 @@ class SequenceRunner:
                 break
         if not done.all():
             raise RuntimeError(f"{self.cycle}: {int((~done).sum())} episodes did not end in {self.steps} steps")
-        return {**out, "episode_return": ret, "terminated": term, "car": car}
+        return {**out, "tracking_g": tracking, "episode_return": ret, "terminated": term, "car": car}

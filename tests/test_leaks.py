@@ -262,8 +262,11 @@ def test_the_exploit_search_flags_fuel_below_the_optimum_leaving_that_pays_and_r
     rows = exploit.run([cfg, exploit.Config("cvt-tc", "ool_residual", "never", "ratio", 1.0)], budget=budget)
     assert rows[0]["leaving_pays"] and rows[1]["below_optimum"]
     assert rows[0]["exploit"] and rows[1]["exploit"] and not rows[1]["fuel_below_ideal"]
-    assert exploit.rank_violations([(10.0, -10.0), (12.0, -9.0)]) == 1  # more fuel, higher return
-    assert exploit.rank_violations([(10.0, -10.0), (10.3, -9.0), (12.0, -12.0)]) == 0  # within the tolerance
+    # more fuel, tracked as well, more return
+    assert exploit.rank_violations([(10.0, 0.0, -10.0), (12.0, 0.0, -9.0)]) == 1
+    assert exploit.rank_violations([(10.0, 3.0, -13.0), (12.0, 0.0, -12.0)]) == 0  # less fuel but tracked worse
+    assert exploit.rank_violations([(10.0, 1.0, -11.0), (12.0, 1.0, -10.5)]) == 1  # tracked the same: fuel decides
+    assert exploit.rank_violations([(10.0, 0.0, -10.0), (10.3, 0.0, -9.0), (12.0, 0.0, -12.0)]) == 0  # within the tolerance
 
 
 @pytest.mark.parametrize("env_id", ["cvtgym/CVPST-v2", "cvtgym/CVT-TC-v2"])
