@@ -266,7 +266,7 @@ def test_the_exploit_search_flags_fuel_below_the_optimum_leaving_that_pays_and_r
     assert exploit.rank_violations([(10.0, 0.0, -10.0), (12.0, 0.0, -9.0)]) == 1
     assert exploit.rank_violations([(10.0, 3.0, -13.0), (12.0, 0.0, -12.0)]) == 0  # less fuel but tracked worse
     assert exploit.rank_violations([(10.0, 1.0, -11.0), (12.0, 1.0, -10.5)]) == 1  # tracked the same: fuel decides
-    assert exploit.rank_violations([(10.0, 0.0, -10.0), (10.3, 0.0, -9.0), (12.0, 0.0, -12.0)]) == 0  # within the tolerance
+    assert exploit.rank_violations([(10.0, 0.0, -10.0), (10.3, 0.0, -9.0), (12.0, 0.0, -12.0)]) == 0  # in tolerance
 
 
 @pytest.mark.parametrize("env_id", ["cvtgym/CVPST-v2", "cvtgym/CVT-TC-v2"])
