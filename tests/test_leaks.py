@@ -232,14 +232,16 @@ def test_the_exploit_search_finds_nothing_in_any_configuration():
     """bench/exploit_search.py's grid at a small budget (every action mode x lock-up mode x control
     mode x period on both CVTs, on ECE) and a sample of its cycles: no fuel below the ideal car, no
     leaving the trace that pays, nothing below the optimum, no return out of rank with the fuel.
-    (Its findings at the full budget: docs/exploit_search.md.)"""
-    cycles = [c for c in exploit.cycle_configs() if c.cycle in ("US06", "synthetic-hilly", exploit.LONG_CYCLE)
-              or c.randomize]
+    (Its findings at the full budget, every cycle on every id: docs/exploit_search.md; here the long
+    cycle on one id, its optimum with the lock-up clutch as an action being 5,400 s of the heaviest DP.)"""
+    cycles = [c for c in exploit.cycle_configs() if c.cycle in ("US06", "synthetic-hilly") or c.randomize
+              or (c.cycle == exploit.LONG_CYCLE and c.transmission == "cvt-tc" and c.lockup == "never")]
     rows = exploit.run(exploit.all_configs() + cycles, budget=exploit.Budget(population=8, cem_iterations=1))
     assert len(rows) == 160 + len(cycles)
     assert [r["config"] for r in rows if r["exploit"]] == []
     assert sum(r["off_trace"] for r in rows) > 0  # it does try leaving the trace
-    assert all(r["best_score_g"] is not None for r in rows if r["control"] == "ratio")  # and finishing in band
+    # and finishing in band, wherever a baseline can (on US06 the 1.9 L car falls out of the band at full load)
+    assert all(r["best_score_g"] is not None for r in rows if r["control"] == "ratio" and r["baseline"] is not None)
 
 
 def test_the_exploit_search_flags_fuel_below_the_optimum_leaving_that_pays_and_returns_out_of_rank(monkeypatch):
