@@ -429,7 +429,8 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
 
 def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True,
              env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, dict[str, Any]]:
-    """Per-cycle metrics (the ``simulate`` fuel/tracking keys, ``trace_lost``, ``engine_stalled``)
+    """Per-cycle metrics (the ``simulate`` fuel/tracking keys, the return, the tracking term's charge
+    ``tracking_g``, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
     scored in; NaN for a run that ended early, :func:`gap_to_optimum`; both ``None``, with a
     :class:`NoOptimumWarning`, where no action sequence finishes the cycle). ``env_kwargs``: env

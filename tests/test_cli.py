@@ -126,7 +126,7 @@ def test_thesis_report_end_to_end(tmp_path, capsys):
 
 
 EVAL_KEYS = {"fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "episode_return",
-             "trace_deviation_m",
+             "trace_deviation_m", "tracking_g",
              "terminated", "optimum_fuel_g", "gap_to_optimum_frac", "trace_lost", "engine_stalled"}
 
 
