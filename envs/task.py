@@ -204,9 +204,10 @@ class TaskCore:
         ref_len = self.slots["ref_len"][mask]
         hilly = np.zeros(idx.size, dtype=bool)
         if self.task == "cycle":
-            traces, grades = [], []
+            traces, grades, horizons = [], [], []
             for s in setups:
                 assert s.cycle is not None
+                horizons.append(s.cycle.duration_s)  # the trace's last sample, in whole substeps (episode.py)
                 traces.append(to_1hz(s.cycle))
                 grades.append(grade_1hz(s.cycle) if s.cycle.has_grade else None)
             width = max(int(self.ref.shape[1]), *(c.size for c in traces))
@@ -227,8 +228,8 @@ class TaskCore:
         self.slots["base_grade_pct"][mask] = [s.grade_pct for s in setups]
         self.slots["hilly"][mask] = hilly
         dt = self.tk.dt_s
-        if self.task == "cycle":  # the trace's last sample, in whole substeps (episode.py)
-            horizon_s = np.array([s.cycle.duration_s for s in setups if s.cycle is not None], dtype=np.float64)
+        if self.task == "cycle":
+            horizon_s = np.array(horizons, dtype=np.float64)
             prices: dict[int, tuple[float, float]] = {}  # per setup (a search resets many slots with one)
             for i, s in zip(idx, setups, strict=True):
                 if id(s) not in prices:

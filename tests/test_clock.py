@@ -43,7 +43,7 @@ def test_every_cycle_has_exactly_its_number_of_control_steps(env_id, period, dt)
         cycle = load_cycle(name)
         n, te = steps_of(env, name)
         assert not te, (name, period, dt)
-        assert n == math.ceil(round((cycle.time_s[-1] - cycle.time_s[0]) / period, 9)), (name, period, dt, n)
+        assert n == math.ceil(round(cycle.duration_s / period, 9)), (name, period, dt, n)
 
 
 @pytest.mark.parametrize("period", [0.1, 0.3, 1.0, 2.0])
@@ -66,6 +66,5 @@ def test_the_optimum_books_its_fuel_on_replay_on_every_registered_cycle(env_id, 
     res = optimum_solution(env_id, cycle)
     env = gym.make(env_id)
     m = run_episode(env, OptimumReplayPolicy(res), cycle)
-    n = load_cycle(cycle).time_s[-1] - load_cycle(cycle).time_s[0]
-    assert res.steps == math.ceil(n) and not m["terminated"]
+    assert res.steps == math.ceil(load_cycle(cycle).duration_s) and not m["terminated"]
     assert m["fuel_g"] == pytest.approx(res.fuel_g, rel=1e-12)
