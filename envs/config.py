@@ -26,6 +26,14 @@ class ConfigError(ValueError):
     """A config file or mapping that cannot be used; the message is one line."""
 
 
+class UnknownArgumentError(ConfigError, TypeError):
+    """An env constructor's unknown keyword argument. A ``TypeError``, as Python raises for any
+    callable (``got an unexpected keyword argument 'NAME'``): tools probe ``gym.make`` with optional
+    keywords and drop the ones that raise it (TorchRL's ``GymEnv`` passes ``frameskip``); and a
+    :class:`ConfigError`, so the CLI prints it in one line. A config *file*'s unknown key is a plain
+    :class:`ConfigError`."""
+
+
 def suggest(key: str, valid: list[str]) -> str:
     """' (did you mean X?)' for the closest valid key, or ''."""
     close = difflib.get_close_matches(key, valid, n=1)

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from .actions import check_actions
-from .env_config import load_env_config
+from .env_config import load_env_config, reject_unknown_keywords
 from .observation import observation_names
 from .task import REWARD_POS, TERMINATED_POS, TRUNCATED_POS, TaskCore, draw_setup, make_powertrain, slot_info
 
@@ -168,6 +168,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def __init__(self, transmission: str = "cvt-tc", task: str = "cycle", render_mode: str | None = None,
                  config: str = "default", **overrides: Any) -> None:
         super().__init__()
+        reject_unknown_keywords(overrides, "CvtRatioEnv.__init__", ("transmission", "task", "render_mode", "config"))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}; valid: None, {', '.join(self.metadata['render_modes'])}")
         self.cfg = load_env_config(config, **overrides)

@@ -35,11 +35,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, read_yaml_config, suggest
+from .config import ConfigError, UnknownArgumentError, read_yaml_config, suggest
 from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, SYNTHETIC, _key, cycle_content
 from .physics.driveline import MAX_DT_S, MIN_DT_S
@@ -206,6 +207,17 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
 
 def env_config_names() -> list[str]:
     return sorted(p.stem for p in (configs_dir() / "envs").glob("*.yaml"))
+
+
+def reject_unknown_keywords(overrides: dict[str, Any], caller: str, own: Sequence[str]) -> None:
+    """Raise :class:`~cvtgym.envs.config.UnknownArgumentError` for a keyword argument of ``caller``
+    that is neither one of its own parameters (``own``) nor an :class:`EnvConfig` field."""
+    fields = [f.name for f in dataclasses.fields(EnvConfig)]
+    for key in overrides:
+        if key not in fields:
+            valid = [*own, *fields]
+            raise UnknownArgumentError(f"{caller}() got an unexpected keyword argument {key!r}"
+                                       f"{suggest(str(key), valid)}; valid: {', '.join(valid)}")
 
 
 def load_env_config(name_or_path: str | Path = "default", **overrides: Any) -> EnvConfig:

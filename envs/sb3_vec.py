@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from . import ENV_IDS, id_settings
 from .batch import SlotRunner
+from .env_config import reject_unknown_keywords
 from .observation import observation_names
 from .task import slot_info
 
@@ -31,6 +32,8 @@ class CvtSb3VecEnv(VecEnv):
 
     def __init__(self, num_envs: int, env_id: str = "cvtgym/CVT-TC-v2", config: str = "default",
                  max_episode_steps: int | None = None, **overrides: Any) -> None:
+        reject_unknown_keywords(overrides, "CvtSb3VecEnv.__init__",
+                                ("num_envs", "env_id", "config", "max_episode_steps"))
         if env_id not in ENV_IDS:
             raise ValueError(f"unknown env id {env_id!r}; valid: {', '.join(ENV_IDS)}")
         self.env_id = env_id

@@ -11,7 +11,10 @@ vector wrappers such as ``NormalizeObservation`` require): the ended slot is res
 ``autoreset_mode=AutoresetMode.SAME_STEP`` (SB3's order): a slot whose episode ends is reset in
 the same ``step``; the returned observation is the new episode's first, the last one is in
 ``info["final_obs"]`` and the last info in ``info["final_info"]`` (with ``_final_obs`` /
-``_final_info`` masks). SB3 itself trains on :mod:`cvtgym.envs.sb3_vec`, not on this face.
+``_final_info`` masks). ``autoreset_mode=AutoresetMode.DISABLED`` (what TorchRL prefers): nothing
+is reset by ``step``; the caller resets ended slots with ``reset(options={"reset_mask": mask})``,
+and stepping a slot that ended without that reset is refused in one line.
+SB3 itself trains on :mod:`cvtgym.envs.sb3_vec`, not on this face.
 Infos are dicts of arrays, each key with its ``_key`` mask. Every return is a fresh array.
 """
 
@@ -26,6 +29,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from .batch import SlotRunner
+from .env_config import reject_unknown_keywords
 from .observation import observation_names
 from .task import stacked_infos
 
@@ -67,15 +71,16 @@ class CvtRatioVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, transmission: str = "cvt-tc", task: str = "cycle", config: str = "default",
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, max_episode_steps: int | None = None,
                  render_mode: str | None = None, **overrides: Any) -> None:
+        reject_unknown_keywords(overrides, "CvtRatioVectorEnv.__init__", ("num_envs", "transmission", "task", "config",
+                                                                         "autoreset_mode", "max_episode_steps",
+                                                                         "render_mode"))
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: the vector env does not render; valid: None")
         try:  # an AutoresetMode, its value ("NextStep") or its name ("NEXT_STEP")
             mode = (AutoresetMode[autoreset_mode] if isinstance(autoreset_mode, str)
                     and autoreset_mode in AutoresetMode.__members__ else AutoresetMode(autoreset_mode))
         except ValueError:
-            raise ValueError(f"autoreset_mode = {autoreset_mode!r}; valid: NEXT_STEP, SAME_STEP") from None
-        if mode == AutoresetMode.DISABLED:
-            raise ValueError("autoreset_mode DISABLED is not supported; valid: SAME_STEP, NEXT_STEP")
+            raise ValueError(f"autoreset_mode = {autoreset_mode!r}; valid: NEXT_STEP, SAME_STEP, DISABLED") from None
         self.runner = SlotRunner(num_envs, transmission, task, config, max_episode_steps, **overrides)
         self.num_envs = self.runner.n
         self.autoreset_mode = mode
@@ -87,7 +92,8 @@ class CvtRatioVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_names = observation_names(self.runner.cfg.preview_s)
         self.render_mode = None
-        self._pending = np.zeros(self.num_envs, dtype=bool)
+        self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: ended, reset by the next step
+        self._ended = np.zeros(self.num_envs, dtype=bool)  # DISABLED: ended, waiting for the caller's reset
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray[np.float32], dict[str, Any]]:
@@ -102,11 +108,15 @@ class CvtRatioVectorEnv(VectorEnv):
             options = {k: v for k, v in options.items() if k != "reset_mask"}
         infos = self.runner.reset(mask, options)
         self._pending &= ~mask
+        self._ended &= ~mask
         return self.runner.observe(), _stack_infos(infos, mask)
 
     def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
                                           NDArray[np.bool_], dict[str, Any]]:
         runner = self.runner
+        if self._ended.any():
+            raise ValueError(f"slot(s) {np.flatnonzero(self._ended).tolist()} ended and were not reset: with "
+                             "autoreset_mode DISABLED, call reset(options={'reset_mask': mask}) first")
         pending = self._pending.copy()
         obs, res = runner.step_raw(actions)
         reward = res["reward"].copy()
@@ -146,4 +156,6 @@ class CvtRatioVectorEnv(VectorEnv):
                     infos[k] = v
         infos.update(extra)
         self._pending = done.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(done)
+        if self.autoreset_mode == AutoresetMode.DISABLED:
+            self._ended = done.copy()
         return obs, reward.astype(np.float64), term.copy(), trunc.copy(), infos

@@ -244,6 +244,31 @@ def test_lockup_agent_and_ratio_target_modes():
     assert max(locked) == 1.0
 
 
+@pytest.mark.parametrize("make", [
+    lambda kw: gym.make("cvtgym/CVT-TC-v2", **kw),
+    lambda kw: gym.make("cvtgym:cvtgym/CVPST-v2", **kw),
+    lambda kw: gym.make_vec("cvtgym/CVT-TC-v2", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+    lambda kw: __import__("cvtgym.envs.sb3_vec", fromlist=["x"]).make_sb3_vec_env("cvtgym/CVT-TC-v2", 2, **kw),
+], ids=["single", "module-prefixed", "vector", "sb3"])
+def test_an_unknown_constructor_keyword_is_a_type_error_as_python_raises(make):
+    """Tools probe ``gym.make`` with optional keywords and drop the ones that raise ``TypeError``
+    (TorchRL's GymEnv passes ``frameskip``); ours says so as Python does, with a suggestion, and is
+    still a ConfigError for the CLI's one line. A config file's unknown key stays a ConfigError."""
+    with pytest.raises(TypeError, match=r"__init__\(\) got an unexpected keyword argument 'frameskip'; valid: ") as e:
+        make({"frameskip": 4})
+    assert isinstance(e.value, ConfigError) and "\n" not in str(e.value)
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'preveiw_s' \(did you mean 'preview_s'\?\)"):
+        make({"preveiw_s": 3})
+
+
+def test_a_config_files_unknown_key_is_a_config_error_not_a_type_error(tmp_path):
+    bad = tmp_path / "env.yaml"
+    bad.write_text("frameskip: 4\n")
+    with pytest.raises(ConfigError, match=r"env\.yaml: unknown key 'frameskip'") as e:
+        gym.make("cvtgym/CVT-TC-v2", config=str(bad))
+    assert not isinstance(e.value, TypeError)
+
+
 def test_preview_horizon_changes_the_observation():
     env = gym.make("cvtgym/CVT-TC-v2", preview_s=10)
     assert env.observation_space.shape == (23,)
@@ -251,7 +276,8 @@ def test_preview_horizon_changes_the_observation():
 
 
 def test_bad_env_config_is_refused_with_a_suggestion():
-    with pytest.raises(ConfigError, match=r"unknown key 'contol_period_s' \(did you mean 'control_period_s'\?\)"):
+    with pytest.raises(ConfigError, match=r"unexpected keyword argument 'contol_period_s' "
+                                          r"\(did you mean 'control_period_s'\?\)"):
         gym.make("cvtgym/CVT-TC-v2", contol_period_s=0.5)
     with pytest.raises(ConfigError, match=r"reward\.fule \(did you mean 'fuel'\?\)"):
         gym.make("cvtgym/CVT-TC-v2", reward={"fule": 2.0})

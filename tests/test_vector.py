@@ -102,6 +102,30 @@ def test_next_step_autoreset_contract_is_the_default():
     assert np.all(r2 == 0.0) and not (te2 | tr2).any() and np.all(obs2[:, 0] == 0.0)
 
 
+def test_disabled_autoreset_contract_resets_only_what_the_caller_asks():
+    """DISABLED (TorchRL's preferred mode): step never resets; ``reset(options={"reset_mask": m})``
+    starts the masked slots over and leaves the others where they are; an ended slot stepped again
+    without that reset is refused in one line."""
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point",
+                       autoreset_mode="DISABLED")
+    assert vec.metadata["autoreset_mode"] == AutoresetMode.DISABLED
+    vec.reset(seed=0)
+    a = np.ones((2, 1), dtype=np.float32)
+    for _ in range(20):
+        obs, r, te, tr, info = vec.step(a)
+    assert tr.all() and "final_obs" not in info and np.all(obs[:, 0] > 0.5)  # the last observation, not a reset
+    with pytest.raises(ValueError, match=r"slot\(s\) \[0, 1\] ended and were not reset: with autoreset_mode "
+                                         r"DISABLED, call reset\(options=\{'reset_mask': mask\}\) first"):
+        vec.step(a)
+    obs2, info2 = vec.reset(options={"reset_mask": np.array([True, False])})
+    assert obs2[0, 0] == 0.0 and obs2[1, 0] == obs[1, 0] and list(info2["_cycle"]) == [True, False]
+    with pytest.raises(ValueError, match=r"slot\(s\) \[1\] ended"):
+        vec.step(a)
+    vec.reset(options={"reset_mask": np.array([False, True])})
+    _, r3, te3, tr3, _ = vec.step(a)
+    assert not (te3 | tr3).any() and np.all(r3 > 0)
+
+
 def test_vector_returns_fresh_arrays_and_batched_infos():
     vec = gym.make_vec("cvtgym/CVPST-v2", num_envs=3, vectorization_mode="vector_entry_point")
     o1, info0 = vec.reset(seed=1, options={"cycle": "EUDC"})
