@@ -31,8 +31,8 @@ BASELINE_NAMES = ("ool-economy", "ool-economy-engine", "ool-performance", "speed
                   "ool-economy+lockup", "optimum")
 ENV_HELP = f"env id: {', '.join(SCORED_ENV_IDS)}"
 POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v2 only), "
-               "agent:NAME (a shipped agent: cvtgym list agents) or PATH.zip (an SB3 model; vecnormalize.pkl and "
-               "meta.json beside it)")
+               "agent:NAME (a shipped agent: cvtgym list agents), PATH.zip (an SB3 model; vecnormalize.pkl and "
+               "meta.json beside it) or rllib:RUN_DIR (a run of train --engine rllib)")
 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
@@ -240,6 +240,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import train
 
+    if args.engine == "rllib":
+        return _train_rllib(args)
+    for flag, value in (("--env-runners", args.env_runners), ("--ray-address", args.ray_address)):
+        if value is not None:
+            raise ValueError(f"{flag} is an RLlib setting: add --engine rllib (SB3 trains on the native VecEnv here)")
     if args.resume is None and (args.algo is None or args.env is None or args.out is None):
         raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
     if args.resume is not None and args.force:
@@ -252,6 +257,39 @@ def cmd_train(args: argparse.Namespace) -> int:
                 total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
                 progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
                 torch_threads=args.torch_threads, force=args.force)
+    print(json.dumps(jsonable(res), indent=2))
+    return 0
+
+
+def _train_rllib(args: argparse.Namespace) -> int:
+    from .rllib import require_rllib, train_rllib
+
+    if args.resume is None and (args.algo is None or args.env is None or args.out is None):
+        raise ValueError("train --engine rllib needs --algo ppo, --env and --out (or --resume DIR)")
+    if args.algo not in (None, "ppo"):
+        raise ValueError(f"--algo {args.algo} with --engine rllib: valid: ppo")
+    for flag, value in (("--torch-threads", args.torch_threads), ("--force", args.force or None)):
+        if value is not None:
+            raise ValueError(f"{flag} is an SB3 setting; with --engine rllib leave it out")
+    if args.ray_address is not None and not args.ray_address.strip():
+        raise ValueError("--ray-address '': empty; give HOST:PORT (or leave it out: a local Ray)")
+    require_rllib("train --engine rllib")
+    run = args.resume or args.out
+    if args.resume is None:
+        out = writable_dir(args.out, "--out")
+        if (out / "meta.json").exists():
+            raise ValueError(f"--out {args.out!r} holds a run already: --resume it or give another --out")
+    else:
+        writable_dir(args.resume, "--resume")
+
+    def progress(row: dict[str, Any]) -> None:
+        if not args.no_progress:
+            print(f"rllib: iteration {row['iteration']}, {row['env_steps']:,} env steps, "
+                  f"{row['wall_time_s']:.0f} s, episode return {row['episode_return_mean']}", file=sys.stderr)
+
+    res = train_rllib(args.env or "", run, seed=args.seed, total_timesteps=args.total_timesteps, config=args.config,
+                      num_env_runners=args.env_runners, ray_address=args.ray_address, resume=args.resume is not None,
+                      command="cvtgym " + " ".join(sys.argv[1:]), progress=progress)
     print(json.dumps(jsonable(res), indent=2))
     return 0
 
@@ -454,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("train", help="train an SB3 agent (PPO, SAC, TD3) on the native batched env",
+    p = sub.add_parser("train", help="train an SB3 agent (PPO, SAC, TD3) on the native batched env, or RLlib PPO",
                        description="Train on the native batched VecEnv with VecNormalize saved beside every "
                        "checkpoint and every new best, validation-cycle evaluation and TensorBoard logs. "
                        "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
@@ -471,6 +509,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--torch-threads", type=int, default=None, metavar="N",
                    help="torch threads (default: min(2, cores); use 1 per run when running two runs at once)")
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3",
+                   help="sb3 (default) or rllib: Ray RLlib PPO with EnvRunner processes (the [rllib] extra; "
+                   "config configs/agents/rllib_ppo.yaml)")
+    p.add_argument("--env-runners", type=int, default=None, metavar="N",
+                   help="rllib: EnvRunner processes sampling the env (default 2; 0 samples in the driver)")
+    p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
+                   help="rllib: join this Ray cluster (started with `ray start --head`); default a local Ray")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",

@@ -254,6 +254,11 @@ def agent_env_kwargs(spec: str, declared: dict[str, Any] | None = None) -> dict[
     env when it learnt another action mode gives a wrong number silently."""
     if spec.startswith("baseline:"):
         return dict(declared or {})
+    if spec.startswith("rllib:"):
+        from .rllib import _read_run_meta
+
+        run = Path(spec.split(":", 1)[1])
+        return {**_env_kwargs_of(_read_run_meta(run), run / "meta.json"), **(declared or {})}
     check_model_file(Path(spec))
     meta = read_meta(Path(spec).parent / "meta.json")
     if meta is None:
@@ -375,7 +380,7 @@ def cycle_specific(spec: str) -> bool:
 
 
 def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
-    """``baseline:NAME`` or a path to a saved model."""
+    """``baseline:NAME``, ``rllib:RUN_DIR`` (:mod:`cvtgym.agents.rllib`) or a path to a saved model."""
     if spec.startswith("baseline:"):
         name = spec.split(":", 1)[1]
         if name == "optimum":
@@ -390,10 +395,14 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         if name not in RULE_BASED:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
         return make_baseline(name, env)
+    if spec.startswith("rllib:"):
+        from .rllib import RLlibPolicy
+
+        return RLlibPolicy(spec.split(":", 1)[1], env)
     if spec.endswith(".zip") or Path(spec).exists():
         return SavedAgent(spec, env)
     raise ValueError(f"policy {spec!r}: expected baseline:NAME ({', '.join(BASELINES)}), agent:NAME (a shipped "
-                     "agent) or a model .zip path")
+                     "agent), rllib:RUN_DIR (an RLlib run) or a model .zip path")
 
 
 def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
