@@ -230,6 +230,8 @@ def test_unwritable_place_and_full_disk_are_one_line(capsys, tmp_path, monkeypat
     def full(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "t.csv"))
 
+    # the same run once first, so that nothing compiles (and numba saves no cache) under the patch
+    assert run(capsys, "accel", "--transmission", "cvt-tc", "--dt", "0.05", "--trace", tmp_path / "warm.csv")[0] == 0
     monkeypatch.setattr(os, "replace", full)
     code, _, err = run(capsys, "accel", "--transmission", "cvt-tc", "--dt", "0.05", "--trace", tmp_path / "t.csv")
     one_line_error(code, err, "t.csv: No space left on device")

@@ -74,31 +74,35 @@ def test_sb3_adapter_equals_single_env():
     assert d[1]
 
 
-def test_same_step_autoreset_contract():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point",
-                       autoreset_mode="SAME_STEP")
-    assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+FULL_PEDAL = np.ones((2, 1), dtype=np.float32)
+
+
+def _launch_to_its_end(mode=None):
+    """Two launch cars at full pedal through their whole 20-step episode, in autoreset ``mode``
+    (the default when None): the vector env and its last step's returns."""
+    kw = {} if mode is None else {"autoreset_mode": mode}
+    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    assert vec.metadata["autoreset_mode"] == AutoresetMode[mode or "NEXT_STEP"]
     vec.reset(seed=0)
-    a = np.ones((2, 1), dtype=np.float32)
     for _ in range(20):
-        obs, r, te, tr, info = vec.step(a)
+        last = vec.step(FULL_PEDAL)
+    return vec, last
+
+
+def test_same_step_autoreset_contract():
+    vec, (obs, r, te, tr, info) = _launch_to_its_end("SAME_STEP")
     assert tr.all() and not te.any()
     assert info["_final_obs"].all() and info["final_obs"].shape == obs.shape
     # the returned observation is the new episode's first: the car stands still again
     assert np.all(obs[:, 0] == 0.0) and np.all(info["final_obs"][:, 0] > 0.5)
-    obs2, r2, te2, tr2, _ = vec.step(a)
+    obs2, r2, te2, tr2, _ = vec.step(FULL_PEDAL)
     assert not (te2 | tr2).any() and np.all(r2 > 0)
 
 
 def test_next_step_autoreset_contract_is_the_default():
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point")
-    assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    vec.reset(seed=0)
-    a = np.ones((2, 1), dtype=np.float32)
-    for _ in range(20):
-        obs, r, te, tr, info = vec.step(a)
+    vec, (obs, r, te, tr, info) = _launch_to_its_end()
     assert tr.all() and obs[0, 0] > 0.5 and "final_obs" not in info
-    obs2, r2, te2, tr2, _ = vec.step(a)  # the reset step: action ignored
+    obs2, r2, te2, tr2, _ = vec.step(FULL_PEDAL)  # the reset step: action ignored
     assert np.all(r2 == 0.0) and not (te2 | tr2).any() and np.all(obs2[:, 0] == 0.0)
 
 
@@ -106,13 +110,8 @@ def test_disabled_autoreset_contract_resets_only_what_the_caller_asks():
     """DISABLED (TorchRL's preferred mode): step never resets; ``reset(options={"reset_mask": m})``
     starts the masked slots over and leaves the others where they are; an ended slot stepped again
     without that reset is refused in one line."""
-    vec = gym.make_vec("cvtgym/CVT-TC-Launch-v2", num_envs=2, vectorization_mode="vector_entry_point",
-                       autoreset_mode="DISABLED")
-    assert vec.metadata["autoreset_mode"] == AutoresetMode.DISABLED
-    vec.reset(seed=0)
-    a = np.ones((2, 1), dtype=np.float32)
-    for _ in range(20):
-        obs, r, te, tr, info = vec.step(a)
+    vec, (obs, r, te, tr, info) = _launch_to_its_end("DISABLED")
+    a = FULL_PEDAL
     assert tr.all() and "final_obs" not in info and np.all(obs[:, 0] > 0.5)  # the last observation, not a reset
     with pytest.raises(ValueError, match=r"slot\(s\) \[0, 1\] ended and were not reset: with autoreset_mode "
                                          r"DISABLED, call reset\(options=\{'reset_mask': mask\}\) first"):
