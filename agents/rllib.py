@@ -184,7 +184,7 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
             meta = {"engine": "rllib", "algo": "ppo", "env_id": env_id, "seed": seed, "total_timesteps": total,
                     "iterations": it + 1, "env_steps": steps, "num_env_runners": num_env_runners,
                     "num_envs_per_env_runner": int(cfg["num_envs_per_env_runner"]),
-                    "train_batch_size_per_learner": batch, "config_file": str(config) if config else None,
+                    "train_batch_size_per_learner": batch, "config_file": _config_ref(config),
                     "env_kwargs": dict(cfg.get("env") or {}), "command": command, "history": history}
             atomic_write_text(meta_file, json.dumps(meta, indent=2))
             if progress is not None:
@@ -198,6 +198,14 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
             "env_steps": int(last["env_steps"]), "wall_time_s": round(wall, 3),
             "env_steps_per_s": round(sampled / wall, 1) if wall > 0 else None,
             "num_env_runners": num_env_runners, "episode_return_mean": last.get("episode_return_mean")}
+
+
+def _config_ref(config: str | Path | None) -> str | None:
+    """How ``meta.json`` names the config for a resume from any directory: a file's absolute path,
+    a shipped config's name as given."""
+    if config is None:
+        return None
+    return str(Path(config).resolve()) if Path(config).is_file() else str(config)
 
 
 def _finite(x: Any) -> float | None:
