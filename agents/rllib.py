@@ -134,7 +134,7 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
     require_rllib("train --engine rllib")
     out = Path(out)
     meta_file = out / "meta.json"
-    done_iterations = 0
+    done_iterations, steps_before, history = 0, 0, []
     if resume:
         meta = _read_run_meta(out)
         env_id, seed = meta["env_id"], int(meta["seed"])
@@ -142,7 +142,8 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
         if total_timesteps is None:
             total_timesteps = int(meta["total_timesteps"])
         num_env_runners = int(meta["num_env_runners"]) if num_env_runners is None else num_env_runners
-        done_iterations = int(meta["iterations"])
+        done_iterations, steps_before = int(meta["iterations"]), int(meta["env_steps"])
+        history = list(meta.get("history", []))
     if num_env_runners is None:
         num_env_runners = 2
     check_env_id(env_id, "training")
@@ -168,9 +169,11 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
     algo = _algo_config(env_id, cfg, num_env_runners, seed).build_algo()
     if resume:
         algo.restore_from_path(str((out / "checkpoint").resolve()))
-    history: list[dict[str, Any]] = list(_read_run_meta(out).get("history", [])) if resume else []
+    run_meta = {"engine": "rllib", "algo": "ppo", "env_id": env_id, "seed": seed, "total_timesteps": total,
+                "num_env_runners": num_env_runners, "num_envs_per_env_runner": int(cfg["num_envs_per_env_runner"]),
+                "train_batch_size_per_learner": batch, "config_file": _config_ref(config),
+                "env_kwargs": dict(cfg.get("env") or {}), "command": command}
     t0 = time.perf_counter()
-    steps_before = done_iterations * batch
     try:
         for it in range(done_iterations, iterations):
             result = algo.train()
@@ -181,12 +184,8 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
                    "episode_return_mean": _finite(runners.get("episode_return_mean"))}
             history.append(row)
             _save(algo, out)
-            meta = {"engine": "rllib", "algo": "ppo", "env_id": env_id, "seed": seed, "total_timesteps": total,
-                    "iterations": it + 1, "env_steps": steps, "num_env_runners": num_env_runners,
-                    "num_envs_per_env_runner": int(cfg["num_envs_per_env_runner"]),
-                    "train_batch_size_per_learner": batch, "config_file": _config_ref(config),
-                    "env_kwargs": dict(cfg.get("env") or {}), "command": command, "history": history}
-            atomic_write_text(meta_file, json.dumps(meta, indent=2))
+            atomic_write_text(meta_file, json.dumps({**run_meta, "iterations": it + 1, "env_steps": steps,
+                                                     "history": history}, indent=2))
             if progress is not None:
                 progress(row)
     finally:

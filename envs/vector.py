@@ -92,8 +92,9 @@ class CvtRatioVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_names = observation_names(self.runner.cfg.preview_s)
         self.render_mode = None
-        self._pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: ended, reset by the next step
-        self._ended = np.zeros(self.num_envs, dtype=bool)  # DISABLED: ended, waiting for the caller's reset
+        # slots whose episode ended at the last step and were not reset since: NEXT_STEP resets them in
+        # the next step, DISABLED refuses to step them until the caller resets them (SAME_STEP has none)
+        self._ended = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray[np.float32], dict[str, Any]]:
@@ -107,17 +108,16 @@ class CvtRatioVectorEnv(VectorEnv):
             mask = np.asarray(options["reset_mask"], dtype=bool)
             options = {k: v for k, v in options.items() if k != "reset_mask"}
         infos = self.runner.reset(mask, options)
-        self._pending &= ~mask
         self._ended &= ~mask
         return self.runner.observe(), _stack_infos(infos, mask)
 
     def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
                                           NDArray[np.bool_], dict[str, Any]]:
         runner = self.runner
-        if self._ended.any():
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
             raise ValueError(f"slot(s) {np.flatnonzero(self._ended).tolist()} ended and were not reset: with "
                              "autoreset_mode DISABLED, call reset(options={'reset_mask': mask}) first")
-        pending = self._pending.copy()
+        pending = self._ended.copy()
         obs, res = runner.step_raw(actions)
         reward = res["reward"].copy()
         term, trunc = res["terminated"].copy(), res["truncated"].copy()
@@ -155,7 +155,5 @@ class CvtRatioVectorEnv(VectorEnv):
                 else:
                     infos[k] = v
         infos.update(extra)
-        self._pending = done.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(done)
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            self._ended = done.copy()
+        self._ended = np.zeros_like(done) if self.autoreset_mode == AutoresetMode.SAME_STEP else done.copy()
         return obs, reward.astype(np.float64), term.copy(), trunc.copy(), infos
