@@ -52,6 +52,7 @@ QUICK_CYCLES = ("ECE", "EUDC")
 # "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
 SERVO_LABEL = "ool-economy (speed servo)"
 LOCKUP_ID = "cvtgym/CVT-TC-LockUp-v2"
+MPC_HORIZONS_S = (2, 5, 10)  # the MPC rows (baselines/mpc.py; the reference known over the env's 5 s preview)
 
 
 def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
@@ -85,7 +86,8 @@ def _policies(env_id: str, agents: list[tuple[str, str]]) -> list[tuple[str, str
     policies = [(f"baseline:{n}", n) for n in baselines_for(env_id)]
     if env_id != LOCKUP_ID:  # there the open-converter rows would repeat the CVT-TC's
         policies.append(("baseline:ool-economy", SERVO_LABEL))
-    return policies + [(path, name) for name, path in agents] + [("baseline:optimum", "optimum")]
+    mpc = [(f"baseline:mpc@{h}", f"mpc H={h} s") for h in MPC_HORIZONS_S]
+    return policies + [(path, name) for name, path in agents] + mpc + [("baseline:optimum", "optimum")]
 
 
 def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]) -> list[dict[str, Any]]:
@@ -204,7 +206,10 @@ def _markdown(result: dict[str, Any]) -> str:
              f"brackets (the automatic against the CVT-TC optimum). The optimum is solved on the env's own "
              f"dynamics (dynamic programming whose stages run the env; its row is its replay). Tracking: share "
              f"of 1 Hz samples within 2 km/h. Agents are scored in the env they were trained in; `{SERVO_LABEL}` "
-             f"is the economy OOL through the same per-substep speed servo as theirs. Agents found: "
+             f"is the economy OOL through the same per-substep speed servo as theirs. `mpc H=h s`: model-predictive "
+             f"control from the env's exact state, planning h s ahead with the optimum's DP on the env's own core, "
+             f"knowing the reference only over the env's 5 s preview (beyond it the speed is assumed held): the gap "
+             f"between it and the optimum is what foresight of the whole cycle is worth. Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
              "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
              "|---|---|" + "---|" * (len(cycles) + 1)]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -28,9 +29,10 @@ REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES
 # tests/test_cli.py checks they are the same)
 SCORED_ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
 BASELINE_NAMES = ("ool-economy", "ool-economy-engine", "ool-performance", "speed-envelope", "off-the-beaten-track",
-                  "ool-economy+lockup", "optimum")
+                  "ool-economy+lockup", "optimum", "mpc")
 ENV_HELP = f"env id: {', '.join(SCORED_ENV_IDS)}"
-POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v2 only), "
+POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup on cvtgym/CVT-TC-LockUp-v2 only; "
+               "mpc: model-predictive control over the env's preview, mpc@H over H s, or --horizon-s), "
                "agent:NAME (a shipped agent: cvtgym list agents), PATH.zip (an SB3 model; vecnormalize.pkl and "
                "meta.json beside it) or rllib:RUN_DIR (a run of train --engine rllib)")
 
@@ -213,7 +215,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
     if not cycles:
         raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
-    res = evaluate(args.policy, args.env, cycles, with_optimum=not args.no_optimum,
+    policy = args.policy
+    if args.horizon_s is not None:
+        if policy != "baseline:mpc":
+            raise ValueError(f"--horizon-s {args.horizon_s:g}: only baseline:mpc plans over a horizon; the policy is "
+                             f"{policy!r}")
+        if not (math.isfinite(args.horizon_s) and args.horizon_s > 0.0):
+            raise ValueError(f"--horizon-s {args.horizon_s:g}: need a number of seconds > 0 (or leave it out: the "
+                             "env's preview_s)")
+        policy = f"baseline:mpc@{args.horizon_s!r}"
+    res = evaluate(policy, args.env, cycles, with_optimum=not args.no_optimum,
                    env_kwargs=parse_env_kwargs(args.env_kwargs))
     for cycle, m in res.items():
         _warn_run(cycle, m)
@@ -476,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", required=True, help=ENV_HELP)
     p.add_argument("--cycles", default="ECE,EUDC", help="comma-separated cycle names or CSV paths (default ECE,EUDC)")
     p.add_argument("--no-optimum", action="store_true", help="skip the optimum (no gap_to_optimum_frac)")
+    p.add_argument("--horizon-s", type=float, default=None, metavar="H",
+                   help="baseline:mpc: plan over H seconds (default the env's preview_s; the reference beyond the "
+                   "preview is assumed held)")
     p.add_argument("--env-kwargs", default=None, metavar="JSON",
                    help="env settings on top of the id's, e.g. '{\"action_mode\": \"ool_residual\"}'; required for a "
                    "model without meta.json ('{}' for the id's defaults)")

@@ -26,7 +26,23 @@ from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv
 from cvtgym.envs.physics import Cycle, load_cycle
 
-BASELINES = (*RULE_BASED, "optimum")
+BASELINES = (*RULE_BASED, "optimum", "mpc")
+
+
+def mpc_horizon_s(name: str) -> float | None:
+    """The horizon of ``mpc@H`` (seconds), None for ``mpc`` (the env's preview); a one-line error
+    for anything else after the ``@``."""
+    if name == "mpc":
+        return None
+    text = name.split("@", 1)[1]
+    try:
+        h = float(text)
+    except ValueError:
+        h = float("nan")
+    if not (np.isfinite(h) and h > 0.0):
+        raise ValueError(f"baseline:{name}: the horizon after '@' must be a number of seconds > 0 (e.g. "
+                         "baseline:mpc@10); baseline:mpc plans over the env's preview_s")
+    return h
 
 
 class NoOptimumWarning(UserWarning):
@@ -392,8 +408,12 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
         if name == "dp-optimal":
             raise ValueError("baseline:dp-optimal is gone: baseline:optimum is the optimum on the env's own dynamics "
                              "(the backward DP stays as cvtgym.baselines.dp.solve_dp)")
+        if name == "mpc" or name.startswith("mpc@"):
+            from cvtgym.baselines.mpc import MpcPolicy
+
+            return MpcPolicy(env, horizon_s=mpc_horizon_s(name))
         if name not in RULE_BASED:
-            raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)}")
+            raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(BASELINES)} (mpc@H: the MPC over H s)")
         return make_baseline(name, env)
     if spec.startswith("rllib:"):
         from .rllib import RLlibPolicy

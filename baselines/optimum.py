@@ -101,6 +101,96 @@ def action_levels(n_actions: int, lock: bool) -> Array:
     return np.array([(a, c) for c in (-1.0, 1.0) for a in rates])
 
 
+class DpGrid:
+    """One forward DP with state aggregation over the env's compiled period (module doc): the
+    cells (overall ratio bins x lock states), the selection cost and the stage loop. The optimum
+    runs it from the reset state over the whole cycle; the MPC (:mod:`baselines.mpc`) from the
+    env's current state over its horizon."""
+
+    def __init__(self, pt: Any, cfg: Any, n_bins: int, beam: int, band_penalty_g: float, lag_g_per_j: float,
+                 levels: Array, lost_cost_g: float = np.inf) -> None:
+        """``lost_cost_g``: what a child that lost the trace (more than the env's
+        ``max_tracking_error_kmh`` off it) costs on top; ``inf`` drops it (the optimum), a finite
+        value keeps it as a last resort (the MPC, whose car may be lost already)."""
+        self.pt, self.n_bins, self.beam, self.levels = pt, n_bins, beam, levels
+        self.band_penalty_g, self.lag_g_per_j, self.lost_cost_g = band_penalty_g, lag_g_per_j, lost_cost_g
+        self.lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
+        self.agent_lock = cfg.lockup == "agent"
+        self.m_eff = float(effective_mass_kg(pt.params.vehicle))
+        self.dead_at = 0  # the stage at which every branch ended (run returned None)
+
+    @staticmethod
+    def slots_needed(pt: Any, cfg: Any, n_bins: int, beam: int, n_act: int) -> int:
+        """Slots of the widest stage: every cell's nodes, each branched on every action. Lock states
+        of a cell: open, locked, and (the agent commanding it) closing: a clutch that is still
+        slipping is not the open converter's state."""
+        n_lock = (3 if cfg.lockup == "agent" else 2) if pt.lockup_mode != "never" else 1
+        return n_bins * n_lock * beam * n_act
+
+    def plain_cost(self, slots: NDArray[np.void]) -> Array:
+        """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
+        return np.asarray(slots["fuel_g"] + self.band_penalty_g * (slots["samples"] - slots["within_band_samples"]))
+
+    def run(self, core: TaskCore, steps: int, progress: Callable[[int, int], None] | None = None
+            ) -> tuple[NDArray[np.int64], Array, int] | None:
+        """``steps`` stages from the state in ``core``'s first ``len(levels)`` slots (all the same),
+        every slot driving the same trace. Returns (each stage's action index, the overall ratio
+        after it, the winning slot) of the cheapest path to the last stage (fewer stages when the
+        episode ends first), or None when every branch ended (``dead_at``)."""
+        pt, levels, n_bins, beam = self.pt, self.levels, self.n_bins, self.beam
+        n_act = levels.shape[0]
+        lo, hi = pt.unit.overall_ratio_span
+        kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
+        kept_ratio: list[Array] = []
+        m = 1  # nodes of the stage: one, the start state
+        for k in range(steps):
+            active = m * n_act  # slot s = node * n_act + action
+            _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
+            sl, st = core.slots[:active], core.state.data[:active]
+            cost = self.plain_cost(sl) + np.where(sl["lost"], self.lost_cost_g, 0.0)
+            cost[res["terminated"]] = np.inf  # a stalled engine
+            r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
+            cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
+            if self.lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
+                v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
+                cost = cost + self.lag_g_per_j * 0.5 * self.m_eff * (v_ref**2 - st["v_mps"] ** 2)
+            if self.lockable:
+                lock_state = st["locked"].astype(np.int64)
+                if self.agent_lock:
+                    lock_state = np.where(st["locked"], 1, np.where(sl["lock_cmd"], 2, 0))
+                cell += n_bins * lock_state
+            order = np.lexsort((cost, cell))
+            sorted_cell = cell[order]
+            group_start = np.flatnonzero(np.r_[True, sorted_cell[1:] != sorted_cell[:-1]])
+            rank = np.arange(active) - np.repeat(group_start, np.diff(np.r_[group_start, active]))
+            kept = order[(rank < beam) & np.isfinite(cost[order])]
+            if kept.size == 0:
+                self.dead_at = k + 1
+                return None
+            kept_slots.append(kept)
+            kept_ratio.append(r[kept])
+            if progress is not None:
+                progress(k + 1, steps)
+            if bool(res["truncated"][kept].any()) or k == steps - 1:
+                break
+            m = kept.size
+            core.gather(np.repeat(kept, n_act), ref=False)  # every node branches again
+        # the cheapest node of the last stage, traced back through its parents
+        last = kept_slots[-1]
+        final = self.plain_cost(core.slots[last]) + np.where(core.slots["lost"][last], self.lost_cost_g, 0.0)
+        j = int(np.argmin(final))
+        win = int(last[j])
+        stages = len(kept_slots)
+        seq_idx = np.empty(stages, dtype=np.int64)
+        ratios = np.empty(stages)
+        for k in range(stages - 1, -1, -1):
+            s = int(kept_slots[k][j])
+            seq_idx[k] = s % n_act
+            ratios[k] = kept_ratio[k][j]
+            j = s // n_act  # the parent's node index at stage k - 1
+        return seq_idx, ratios, win
+
+
 def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
                   band_penalty_g: float = 5.0, lag_g_per_j: float | None = None,
                   progress: Callable[[int, int], None] | None = None, **env_kwargs: Any) -> OptimumResult:
@@ -126,74 +216,20 @@ def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 1
         raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
     if lag_g_per_j is None:
         lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
-    lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
-    agent_lock = cfg.lockup == "agent"
-    levels = action_levels(n_actions, agent_lock)
-    n_act = levels.shape[0]
-    # lock states of a cell: open, locked, and (the agent commanding it) closing: a clutch that is
-    # still slipping is not the open converter's state
-    n_lock = (3 if agent_lock else 2) if lockable else 1
-    n_cells = n_bins * n_lock
-    m_eff = float(effective_mass_kg(pt.params.vehicle))
-    n = n_cells * beam * n_act  # at most: every cell's nodes, each branched on every action
+    levels = action_levels(n_actions, cfg.lockup == "agent")
+    n = DpGrid.slots_needed(pt, cfg, n_bins, beam, levels.shape[0])
     core = TaskCore(pt, cfg, "cycle", n)
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
     core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
-    lo, hi = pt.unit.overall_ratio_span
     k_sub = core.tk.substeps  # the episode's control steps, in whole substeps as the env counts them
     steps = -(-int(core.slots["horizon_substeps"][0]) // k_sub)
-    kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
-    kept_ratio: list[Array] = []
-
-    def plain_cost(slots: NDArray[np.void]) -> Array:
-        """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
-        return np.asarray(slots["fuel_g"] + band_penalty_g * (slots["samples"] - slots["within_band_samples"]))
-
-    m = 1  # nodes of the stage: one, the reset state
-    for k in range(steps):
-        active = m * n_act  # slot s = node * n_act + action
-        _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
-        sl, st = core.slots[:active], core.state.data[:active]
-        cost = plain_cost(sl)
-        cost[res["terminated"] | sl["lost"]] = np.inf  # (a stalled engine; a lost trace ends no episode now)
-        r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
-        cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-        if lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
-            v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
-            cost = cost + lag_g_per_j * 0.5 * m_eff * (v_ref**2 - st["v_mps"] ** 2)
-        if lockable:
-            lock_state = st["locked"].astype(np.int64)
-            if agent_lock:
-                lock_state = np.where(st["locked"], 1, np.where(sl["lock_cmd"], 2, 0))
-            cell += n_bins * lock_state
-        order = np.lexsort((cost, cell))
-        sorted_cell = cell[order]
-        group_start = np.flatnonzero(np.r_[True, sorted_cell[1:] != sorted_cell[:-1]])
-        rank = np.arange(active) - np.repeat(group_start, np.diff(np.r_[group_start, active]))
-        kept = order[(rank < beam) & np.isfinite(cost[order])]
-        if kept.size == 0:
-            raise OptimumInfeasible(f"optimum on {load_cycle(cycle).name}: every branch ended at step {k + 1} (the "
-                                    "trace is lost or the engine stalls whatever the ratio does)")
-        kept_slots.append(kept)
-        kept_ratio.append(r[kept])
-        if progress is not None:
-            progress(k + 1, steps)
-        if bool(res["truncated"][kept].any()):
-            steps = k + 1
-            break
-        m = kept.size
-        core.gather(np.repeat(kept, n_act), ref=False)  # every node branches again
-    # the cheapest finished node, traced back through its parents
-    last = kept_slots[-1]
-    j = int(np.argmin(plain_cost(core.slots[last])))
-    win = int(last[j])
-    seq_idx = np.empty(steps, dtype=np.int64)
-    ratios = np.empty(steps)
-    for k in range(steps - 1, -1, -1):
-        s = int(kept_slots[k][j])
-        seq_idx[k] = s % n_act
-        ratios[k] = kept_ratio[k][j]
-        j = s // n_act  # the parent's node index at stage k - 1
+    dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, levels)
+    path = dp.run(core, steps, progress)
+    if path is None:
+        raise OptimumInfeasible(f"optimum on {load_cycle(cycle).name}: every branch ended at step {dp.dead_at} (the "
+                                "trace is lost or the engine stalls whatever the ratio does)")
+    seq_idx, ratios, win = path
+    steps = seq_idx.size
     fuel = float(core.slots["fuel_g"][win])
     dist = float(core.slots["distance_m"][win])
     met = core.metrics()

@@ -252,21 +252,26 @@ class TaskCore:
                              wind_mps=setup.wind_mps, drag_coeff=setup.drag_coeff)
         return dist, distance_price_g_per_m(ideal, dist)
 
-    def gather(self, idx: NDArray[np.int64], ref: bool = True) -> None:
-        """Make slot ``i`` a copy of slot ``idx[i]`` for ``i < len(idx)``: state, ledger, last
-        outputs, bookkeeping and (``ref``) reference trace and grade. A search over the env's own dynamics
-        branches from chosen slots this way (with ``ref=False`` when every slot drives one trace)."""
+    def gather(self, idx: NDArray[np.int64], ref: bool = True, source: TaskCore | None = None) -> None:
+        """Make slot ``i`` a copy of slot ``idx[i]`` of ``source`` (default: this core) for
+        ``i < len(idx)``: state, ledger, last outputs, bookkeeping and (``ref``) reference trace and
+        grade. A search over the env's own dynamics branches from chosen slots this way (with
+        ``ref=False`` when every slot drives one trace); the MPC clones the env's car into its own
+        core with a ``source`` (the same powertrain and config; the trace is its own business)."""
+        src = self if source is None else source
         idx = np.asarray(idx, dtype=np.int64)
         m = idx.size
-        if idx.ndim != 1 or m > self.n or (m and (idx.min() < 0 or idx.max() >= self.n)):
-            raise ValueError(f"gather: need at most {self.n} slot indices in [0, {self.n}), got shape {idx.shape}")
-        self.state.data[:m] = self.state.data[idx]
-        self.state.ledger.data[:m] = self.state.ledger.data[idx]
-        self._last.data[:m] = self._last.data[idx]
-        self.slots[:m] = self.slots[idx]
+        if idx.ndim != 1 or m > self.n or (m and (idx.min() < 0 or idx.max() >= src.n)):
+            raise ValueError(f"gather: need at most {self.n} slot indices in [0, {src.n}), got shape {idx.shape}")
+        self.state.data[:m] = src.state.data[idx]
+        self.state.ledger.data[:m] = src.state.ledger.data[idx]
+        self._last.data[:m] = src._last.data[idx]
+        self.slots[:m] = src.slots[idx]
+        if source is not None:
+            self._has_last = src._has_last
         if ref:
-            self.ref[:m] = self.ref[idx]
-            self.grade[:m] = self.grade[idx]
+            self.ref[:m] = src.ref[idx]
+            self.grade[:m] = src.grade[idx]
 
     # ------------------------------------------------------------------ reference
     def ref_speed(self, t_s: Array) -> Array:
