@@ -18,9 +18,12 @@ optimum differ in one thing only, what they know of the future:
 
 Why a short DP and not sampling MPC: the DP explores every reachable ratio cell at every stage,
 so its plan is the optimum's over the horizon, and with the horizon and the knowledge of the whole
-cycle it reproduces the optimum (tested within 0.3 %); a sampling MPC (random or CEM action
-sequences over a batch of cloned cars) of the same cost per step found no plan as good on ECE in
-our measurement (README "The causal optimum").
+cycle it reproduces the optimum (tested within 0.3 %). Random shooting warm-started from its last
+plan, on the same clone, reference and cost (``bench/mpc_sampling.py``, CVT-TC, H = 5 s, beside a
+training run): at the DP's number of simulated periods it lands +0.38 % (ECE) and +0.34 % (EUDC)
+above the optimum against the DP's +0.06 % and +0.17 %; at the DP's wall time (about twice the
+periods: the DP pays for gathering and sorting) +0.22 % and +0.28 %; it needs four times the
+periods and 2.5-4 times the time to come level.
 
 The selection cost is the optimum's (fuel so far, 5 g per 1 Hz sample outside 2 km/h, and the
 kinetic energy the car is short of the trace priced at the engine's least BSFC), evaluated at
@@ -140,17 +143,22 @@ class MpcPolicy:
             g = np.full(hi - lo, float(np.interp(t, cols, row)) if hi - lo > 1 else float(row[0]))
         return lo, v, g
 
-    def plan(self, i: int = 0) -> NDArray[np.float64]:
-        """The first action of the best plan for car ``i`` of the env's core."""
+    def clone(self, i: int, m: int) -> None:
+        """Car ``i`` of the env's core into the first ``m`` slots of the MPC's own, on the
+        reference as the MPC knows it (:meth:`_window`)."""
         src, core = self.src, self.core
         if core.ref.shape[1] < src.ref.shape[1]:
             core.ref = np.zeros((core.n, src.ref.shape[1]))
             core.grade = np.zeros((core.n, src.ref.shape[1]))
-        n_act = self.levels.shape[0]
-        core.gather(np.full(n_act, i), ref=False, source=src)
+        core.gather(np.full(m, i), ref=False, source=src)
         lo, v, g = self._window(i)
         core.ref[:, lo:lo + v.size] = v
         core.grade[:, lo:lo + v.size] = 0.0 if g is None else g
+
+    def plan(self, i: int = 0) -> NDArray[np.float64]:
+        """The first action of the best plan for car ``i`` of the env's core."""
+        core = self.core
+        self.clone(i, self.levels.shape[0])
         path = self.dp.run(core, self.stages)
         self.plans += 1
         if path is None:

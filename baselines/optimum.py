@@ -131,6 +131,18 @@ class DpGrid:
         """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
         return np.asarray(slots["fuel_g"] + self.band_penalty_g * (slots["samples"] - slots["within_band_samples"]))
 
+    def selection_cost(self, core: TaskCore, active: int, res: NDArray[np.void]) -> Array:
+        """The cost that picks a cell's node, of the first ``active`` slots after a step whose
+        results are ``res``: the plain cost, the lost-trace charge, and the kinetic energy the car
+        is short of the trace priced in fuel; ``inf`` for a stalled engine."""
+        sl, st = core.slots[:active], core.state.data[:active]
+        cost = self.plain_cost(sl) + np.where(sl["lost"], self.lost_cost_g, 0.0)
+        cost[res["terminated"]] = np.inf  # a stalled engine
+        if self.lag_g_per_j > 0.0:
+            v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
+            cost = cost + self.lag_g_per_j * 0.5 * self.m_eff * (v_ref**2 - st["v_mps"] ** 2)
+        return np.asarray(cost)
+
     def run(self, core: TaskCore, steps: int, progress: Callable[[int, int], None] | None = None
             ) -> tuple[NDArray[np.int64], Array, int] | None:
         """``steps`` stages from the state in ``core``'s first ``len(levels)`` slots (all the same),
@@ -147,13 +159,9 @@ class DpGrid:
             active = m * n_act  # slot s = node * n_act + action
             _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
             sl, st = core.slots[:active], core.state.data[:active]
-            cost = self.plain_cost(sl) + np.where(sl["lost"], self.lost_cost_g, 0.0)
-            cost[res["terminated"]] = np.inf  # a stalled engine
+            cost = self.selection_cost(core, active, res)
             r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
             cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-            if self.lag_g_per_j > 0.0:  # the kinetic energy the car is short of the trace, priced in fuel
-                v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
-                cost = cost + self.lag_g_per_j * 0.5 * self.m_eff * (v_ref**2 - st["v_mps"] ** 2)
             if self.lockable:
                 lock_state = st["locked"].astype(np.int64)
                 if self.agent_lock:

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from cvtgym.agents.benchmark import baselines_for, find_agents
+from cvtgym.agents.benchmark import MPC_HORIZONS_S, baselines_for, find_agents
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import TRANSMISSION_OF
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
@@ -185,7 +185,13 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             assert opt[0]["fuel_g"] == pytest.approx(opt[0]["optimum_fuel_g"], rel=1e-3)
             others = [r for r in mine if r["policy"] != "optimum"]
             servo = int(env_id != "cvtgym/CVT-TC-LockUp-v2")  # ool-economy through the agents' servo
-            assert len(others) == len(baselines_for(env_id)) + servo + n_agents[env_id]
+            assert len(others) == len(baselines_for(env_id)) + servo + n_agents[env_id] + len(MPC_HORIZONS_S)
+            # the MPC rows, on the trace, after the agents and before the optimum
+            mpc = [r for r in mine if r["policy"].startswith("mpc H=")]
+            assert [r["policy"] for r in mpc] == [f"mpc H={h} s" for h in MPC_HORIZONS_S]
+            assert all(r["within_2kmh_frac"] >= 0.99 for r in mpc)
+            assert mine.index(mpc[0]) > max(mine.index(r) for r in mine if r["policy"].startswith("agent:")) \
+                if n_agents[env_id] else True
             # no row of the board below the optimum beyond its tolerance
             assert all(r["fuel_g"] >= opt[0]["fuel_g"] * (1 - OPTIMUM_TOLERANCE) for r in others), \
                 [(r["policy"], r["gap_to_optimum_frac"]) for r in others]

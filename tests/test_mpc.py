@@ -43,12 +43,15 @@ def test_with_the_whole_cycle_known_and_its_length_as_horizon_it_is_the_optimum(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env_id", ENVS)
-def test_on_a_whole_ece_the_cycle_long_horizon_reproduces_the_optimum(env_id):
-    cycle = load_cycle("ECE")
+@pytest.mark.parametrize(("env_id", "seconds"), [("cvtgym/CVT-TC-LockUp-v2", 60), ("cvtgym/CVT-TC-v2", 120)])
+def test_the_cycle_long_horizon_reproduces_the_optimum_with_lockup_and_over_two_hills(env_id, seconds):
+    """The same with the lock-up clutch as an action (three lock states, twice the levels), and
+    over ECE's first two hills (every plan a DP of the rest of the cycle: the cost grows with the
+    square of its length)."""
+    cycle = _head("ECE", seconds)
+    opt = solve_optimum(env_id, cycle)
     env = gym.make(env_id)
-    m = run_episode(env, MpcPolicy(env, horizon_s=cycle.duration_s, known_s=math.inf, **OPTIMUM_GRID), "ECE")
-    opt = optimum_solution(env_id, "ECE", progress=False)
+    m = run_episode(env, MpcPolicy(env, horizon_s=cycle.duration_s, known_s=math.inf, **OPTIMUM_GRID), cycle)
     assert not m["terminated"] and m["within_2kmh_frac"] == 1.0
     assert abs(m["fuel_g"] / opt.fuel_g - 1.0) <= OPTIMUM_TOLERANCE
 
