@@ -53,11 +53,14 @@ from cvtgym.envs.task import TaskCore
 
 Array = NDArray[np.float64]
 
-# the MPC's grid, coarser than the optimum's (120 bins, 17 levels), measured at H = 5 s beside a
-# training run (README "The causal optimum"): on the CVT-TC ECE +0.06 % / EUDC +0.17 % above the
-# optimum at 8.3 / 9.4 ms a step (40 bins: +0.06 / +0.22 %, 10.1 / 11.4 ms; the optimum's grid
-# ECE +0.00 % at 34.6 ms); 7 levels (no rate of 1/8) cost +0.3 %
-MPC_GRID: dict[str, Any] = {"n_bins": 30, "n_actions": 9}
+# the MPC's grid, coarser than the optimum's (120 bins, 17 levels), and move blocking: the 9 levels
+# over the first two stages, then 3 (-1, 0, +1 of the rate limit). Measured at H = 5 s beside two
+# training runs (README "The causal optimum"): CVT-TC ECE +0.06 % / EUDC +0.17 % above the optimum
+# at 3.5 / 5.6 ms a step, against +0.06 / +0.17 % at 8.0 / 10.1 ms with 9 levels throughout (and
+# the optimum's grid: ECE +0.00 % at 34.6 ms); lock-up as a control ECE +0.25 % / EUDC +0.11 % at
+# 8.7 / 10.9 ms against +0.23 / +0.13 % at 22.4 / 25.4 ms. 5 late levels from the second stage cost
+# +0.5 % on ECE; 7 levels (no rate of 1/8) at the first +0.3 %; 40 bins instead of 30 nothing.
+MPC_GRID: dict[str, Any] = {"n_bins": 30, "n_actions": 9, "late_actions": 3, "full_stages": 2}
 
 
 def _task_core(env: Any) -> TaskCore:
@@ -82,11 +85,14 @@ class MpcPolicy:
     read: the MPC knows the exact state and what the module doc says of the future).
     ``horizon_s``: the planning horizon (default the env's ``preview_s``), whole control periods
     (rounded up). ``known_s``: how far ahead the reference is known (default ``preview_s``;
-    ``math.inf``: the whole trace)."""
+    ``math.inf``: the whole trace). ``n_bins``, ``n_actions``: the DP's grid (ratio cells, levels
+    per node); ``late_actions`` levels from stage ``full_stages`` on (move blocking; ``None``: the
+    ``n_actions`` levels at every stage, as the optimum)."""
 
     def __init__(self, env: Any, horizon_s: float | None = None, known_s: float | None = None,
-                 n_bins: int = MPC_GRID["n_bins"], n_actions: int = MPC_GRID["n_actions"], beam: int = 1,
-                 band_penalty_g: float = 5.0, lag_g_per_j: float | None = None) -> None:
+                 n_bins: int = MPC_GRID["n_bins"], n_actions: int = MPC_GRID["n_actions"],
+                 late_actions: int | None = MPC_GRID["late_actions"], full_stages: int = MPC_GRID["full_stages"],
+                 beam: int = 1, band_penalty_g: float = 5.0, lag_g_per_j: float | None = None) -> None:
         self.src = _task_core(env)
         pt, cfg = self.src.pt, self.src.cfg
         if self.src.task != "cycle":
@@ -105,11 +111,17 @@ class MpcPolicy:
             raise ValueError(f"known_s = {known_s!r}: need seconds >= 0 (math.inf: the whole trace)")
         if n_bins < 10:
             raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
-        if n_actions < 3 or n_actions % 2 == 0:
-            raise ValueError(f"n_actions = {n_actions}: need an odd number >= 3 (0, hold, is a level)")
+        for name, n in (("n_actions", n_actions), ("late_actions", 3 if late_actions is None else late_actions)):
+            if n < 3 or n % 2 == 0:
+                raise ValueError(f"{name} = {n}: need an odd number >= 3 (0, hold, is a level)")
+        if full_stages < 1:
+            raise ValueError(f"full_stages = {full_stages}: need at least 1 (the action applied is the first stage's)")
         self.horizon_s, self.known_s = float(horizon_s), float(known_s)
         self.stages = max(1, math.ceil(round(self.horizon_s / period, 9)))
         self.levels = action_levels(n_actions, cfg.lockup == "agent")
+        # move blocking: the full levels over the first stages, coarser ones after (None: the full ones)
+        self.late_levels = None if late_actions is None else action_levels(late_actions, cfg.lockup == "agent")
+        self.full_stages = int(full_stages)
         if lag_g_per_j is None:
             lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
         self.dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, self.levels, lost_cost_g=1.0e9)
@@ -159,7 +171,7 @@ class MpcPolicy:
         """The first action of the best plan for car ``i`` of the env's core."""
         core = self.core
         self.clone(i, self.levels.shape[0])
-        path = self.dp.run(core, self.stages)
+        path = self.dp.run(core, self.stages, late_levels=self.late_levels, late_from=self.full_stages)
         self.plans += 1
         if path is None:
             self.fallbacks += 1

@@ -143,19 +143,28 @@ class DpGrid:
             cost = cost + self.lag_g_per_j * 0.5 * self.m_eff * (v_ref**2 - st["v_mps"] ** 2)
         return np.asarray(cost)
 
-    def run(self, core: TaskCore, steps: int, progress: Callable[[int, int], None] | None = None
-            ) -> tuple[NDArray[np.int64], Array, int] | None:
+    def run(self, core: TaskCore, steps: int, progress: Callable[[int, int], None] | None = None,
+            late_levels: Array | None = None, late_from: int = 1) -> tuple[NDArray[np.int64], Array, int] | None:
         """``steps`` stages from the state in ``core``'s first ``len(levels)`` slots (all the same),
         every slot driving the same trace. Returns (each stage's action index, the overall ratio
         after it, the winning slot) of the cheapest path to the last stage (fewer stages when the
-        episode ends first), or None when every branch ended (``dead_at``)."""
-        pt, levels, n_bins, beam = self.pt, self.levels, self.n_bins, self.beam
-        n_act = levels.shape[0]
+        episode ends first), or None when every branch ended (``dead_at``). ``late_levels``: the
+        candidate actions from stage ``late_from`` on (default ``levels`` throughout); the indices
+        returned for those stages index them."""
+        pt, n_bins, beam = self.pt, self.n_bins, self.beam
+
+        def stage_levels(k: int) -> Array:
+            return self.levels if late_levels is None or k < late_from else late_levels
+
         lo, hi = pt.unit.overall_ratio_span
+        n_acts: list[int] = []
         kept_slots: list[NDArray[np.int64]] = []  # per stage: the slots that became its nodes (in node order)
         kept_ratio: list[Array] = []
         m = 1  # nodes of the stage: one, the start state
         for k in range(steps):
+            levels = stage_levels(k)
+            n_act = levels.shape[0]
+            n_acts.append(n_act)
             active = m * n_act  # slot s = node * n_act + action
             _, res = core.step_raw(np.tile(levels, (m, 1)), n_active=active)
             sl, st = core.slots[:active], core.state.data[:active]
@@ -182,7 +191,7 @@ class DpGrid:
             if bool(res["truncated"][kept].any()) or k == steps - 1:
                 break
             m = kept.size
-            core.gather(np.repeat(kept, n_act), ref=False)  # every node branches again
+            core.gather(np.repeat(kept, stage_levels(k + 1).shape[0]), ref=False)  # every node branches again
         # the cheapest node of the last stage, traced back through its parents
         last = kept_slots[-1]
         final = self.plain_cost(core.slots[last]) + np.where(core.slots["lost"][last], self.lost_cost_g, 0.0)
@@ -193,9 +202,9 @@ class DpGrid:
         ratios = np.empty(stages)
         for k in range(stages - 1, -1, -1):
             s = int(kept_slots[k][j])
-            seq_idx[k] = s % n_act
+            seq_idx[k] = s % n_acts[k]
             ratios[k] = kept_ratio[k][j]
-            j = s // n_act  # the parent's node index at stage k - 1
+            j = s // n_acts[k]  # the parent's node index at stage k - 1
         return seq_idx, ratios, win
 
 

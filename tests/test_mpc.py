@@ -20,7 +20,7 @@ from cvtgym.baselines.optimum import solve_optimum
 from cvtgym.envs.physics import Cycle, load_cycle
 
 ENVS = ["cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2"]
-OPTIMUM_GRID = {"n_bins": 120, "n_actions": 17}  # solve_optimum's defaults
+OPTIMUM_GRID = {"n_bins": 120, "n_actions": 17, "late_actions": None}  # solve_optimum's grid at every stage
 
 
 def _head(cycle: str, seconds: int) -> Cycle:
@@ -155,6 +155,10 @@ def test_bad_settings_are_refused_in_one_line():
             MpcPolicy(env, known_s=bad)
     with pytest.raises(ValueError, match="control='ratio\\+throttle'"):
         MpcPolicy(gym.make("cvtgym/CVT-TC-v2", control="ratio+throttle"))
+    with pytest.raises(ValueError, match="late_actions = 4: need an odd number"):
+        MpcPolicy(env, late_actions=4)
+    with pytest.raises(ValueError, match="full_stages = 0: need at least 1"):
+        MpcPolicy(env, full_stages=0)
     with pytest.raises(ValueError, match="launch task"):
         MpcPolicy(gym.make("cvtgym/CVT-TC-Launch-v2"))
     with pytest.raises(ValueError, match="not a cvtgym ratio-control env"):
