@@ -20,10 +20,9 @@ Why a short DP and not sampling MPC: the DP explores every reachable ratio cell 
 so its plan is the optimum's over the horizon, and with the horizon and the knowledge of the whole
 cycle it reproduces the optimum (tested within 0.3 %). Random shooting warm-started from its last
 plan, on the same clone, reference and cost (``bench/mpc_sampling.py``, CVT-TC, H = 5 s, beside a
-training run): at the DP's number of simulated periods it lands +0.38 % (ECE) and +0.34 % (EUDC)
-above the optimum against the DP's +0.06 % and +0.17 %; at the DP's wall time (about twice the
-periods: the DP pays for gathering and sorting) +0.22 % and +0.28 %; it needs four times the
-periods and 2.5-4 times the time to come level.
+training run): at the DP's number of simulated periods it lands +0.32 % (ECE) and +0.45 % (EUDC)
+above the optimum against the DP's +0.06 % and +0.17 %; with twice and four times the periods (and
+more wall time than the DP) +0.21 to +0.46 %, still behind.
 
 The selection cost is the optimum's (fuel so far, 5 g per 1 Hz sample outside 2 km/h, and the
 kinetic energy the car is short of the trace priced at the engine's least BSFC), evaluated at

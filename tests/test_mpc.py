@@ -91,7 +91,7 @@ def test_it_does_not_see_beyond_the_preview():
 
 @pytest.mark.parametrize("env_id", ENVS)
 def test_with_the_agents_preview_it_tracks_and_lands_just_above_the_optimum(env_id):
-    """Measured at H = 5 s: ECE +0.06 % (CVT-TC), +0.06 % (CVPST), +0.21 % (lock-up) above the
+    """Measured at H = 5 s: ECE +0.06 % (CVT-TC), +0.08 % (CVPST), +0.25 % (lock-up) above the
     optimum. Below the optimum by more than its tolerance would mean the optimum is no floor."""
     env = gym.make(env_id)
     m = run_episode(env, make_policy("baseline:mpc", env, env_id, "ECE"), "ECE")
