@@ -30,7 +30,7 @@ def env_step_us(env_id: str, steps: int = 2000) -> float:
     """A plain env step (ratio held), microseconds."""
     env = gym.make(env_id)
     env.reset(seed=0, options={"cycle": "WLTC"})
-    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    a = np.zeros(int(np.prod(env.action_space.shape or (1,))), dtype=np.float32)
     t0 = time.perf_counter()
     for _ in range(steps):
         _, _, te, tr, _ = env.step(a)
