@@ -87,6 +87,17 @@ def test_it_does_not_see_beyond_the_preview():
     assert np.array_equal(v[:6], base.speed_mps[19:25]) and np.all(v[6:] == base.speed_mps[24])
     lo, v, _ = MpcPolicy(env, horizon_s=10.0, known_s=math.inf)._window(0)
     assert np.array_equal(v, base.speed_mps[19:31])
+    # on a hilly road the grade ahead is not observed: the MPC holds the grade under the car now
+    hilly = Cycle(name="hilly", time_s=base.time_s.copy(), speed_mps=base.speed_mps.copy(),
+                  grade_pct=4.0 * np.sin(base.time_s / 10.0))
+    env.reset(seed=0, options={"cycle": hilly})
+    for _ in range(19):
+        env.step(np.zeros(1, dtype=np.float32))
+    pol = MpcPolicy(env, horizon_s=10.0)
+    lo, _, g = pol._window(0)
+    assert g is not None and np.allclose(g, 4.0 * np.sin(1.9)) and g.size == 12
+    m = run_episode(env, pol, hilly)
+    assert not m["terminated"] and m["within_2kmh_frac"] >= 0.99
 
 
 @pytest.mark.parametrize("env_id", ENVS)
