@@ -36,10 +36,10 @@ REPORT_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC")
 BUNDLE_FILES = ("model.zip", "vecnormalize.pkl", "meta.json")
 
 
-def _run_meta(run_dir: Path) -> dict[str, Any]:
-    meta = run_dir / "best" / "meta.json"
+def _run_meta(run_dir: Path, which: str = "best") -> dict[str, Any]:
+    meta = run_dir / which / "meta.json"
     if not meta.is_file():
-        raise ValueError(f"run {str(run_dir)!r} has no best/meta.json (no validation best saved yet)")
+        raise ValueError(f"run {str(run_dir)!r} has no {which}/meta.json (no validation best saved yet)")
     try:
         data: dict[str, Any] = json.loads(meta.read_text())
     except json.JSONDecodeError as exc:
@@ -129,7 +129,11 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
     for d in run_dirs:
         run = Path(d)
-        meta = _run_meta(run)
+        # a finished run whose checkpoints never all tracked the validation cycles has no best: its
+        # final model is scored and the seed is named as untracked (a seed table hides no seed)
+        which = "best" if (run / "best" / "meta.json").is_file() or not (run / "final" / "meta.json").is_file() \
+            else "final"
+        meta = {**_run_meta(run, which), "scored_model": which}
         groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
     from .evaluation import SavedAgent
@@ -138,7 +142,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     for by_label in groups.values():  # every model is checked against its env before any work
         for runs in by_label.values():
             for r, meta in runs:
-                model = str(r / "best" / "model.zip")
+                model = str(r / meta["scored_model"] / "model.zip")
                 SavedAgent(model, make_policy_env(meta["env_id"], model))
 
     # per env: every seed, every baseline, the optimum and the OOL through the agents' servo
@@ -158,9 +162,12 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
         bar.update(len(cycles))
         servo_modes: set[str] = set()
         for label, runs in by_label.items():
-            per_seed = {int(m["seed"]): scored(str(r / "best" / "model.zip"), env_id) for r, m in runs}
+            per_seed = {int(m["seed"]): scored(str(r / m["scored_model"] / "model.zip"), env_id) for r, m in runs}
             entry["seeds"][label] = sorted(per_seed)
-            mode = agent_env_kwargs(str(runs[0][0] / "best" / "model.zip")).get("action_mode", "ratio_rate")
+            entry.setdefault("untracked_seeds", {})[label] = sorted(int(m["seed"]) for _, m in runs
+                                                                   if m["scored_model"] == "final")
+            mode = agent_env_kwargs(str(runs[0][0] / runs[0][1]["scored_model"] / "model.zip")).get(
+                "action_mode", "ratio_rate")
             if mode in ("engine_speed", "ool_residual"):
                 servo_modes.add(mode)
             entry["agents"][label] = {}
@@ -204,6 +211,14 @@ def _cell(v: Any, pct: bool = False, digits: int = 2) -> str:
     return f"{100 * v:+.1f} %" if pct else f"{v:.{digits}f}"
 
 
+def _agent_row(entry: dict[str, Any], label: str) -> str:
+    """An agent group's row label: its seeds, and those scored on their final model."""
+    untracked = entry.get("untracked_seeds", {}).get(label, [])
+    note = (f" (seed{'s' if len(untracked) > 1 else ''} {', '.join(map(str, untracked))}: no checkpoint "
+            "tracked the validation cycles, the final model scored)") if untracked else ""
+    return f"{label}, {len(entry['seeds'][label])} seeds{note}"
+
+
 def seed_table_markdown(table: dict[str, Any]) -> str:
     """One row per agent group (mean ± std of its seeds) and per baseline; each cycle's cell is
     the fuel with the gap to the optimum in brackets (over the seeds that drove the whole trace;
@@ -211,7 +226,7 @@ def seed_table_markdown(table: dict[str, Any]) -> str:
     cycles = table["cycles"]
     lines = ["| env | policy | " + " | ".join(cycles) + " | min within 2 km/h |", "|" + "---|" * (len(cycles) + 3)]
     for env_id, entry in table["envs"].items():
-        rows = [(f"{label}, {len(entry['seeds'][label])} seeds", m, True) for label, m in entry["agents"].items()]
+        rows = [(_agent_row(entry, label), m, True) for label, m in entry["agents"].items()]
         rows += [(name, m, False) for name, m in entry["baselines"].items()]
         for label, m, is_agent in rows:
             cells, within = [], []

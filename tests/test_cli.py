@@ -8,7 +8,7 @@ import pytest
 
 from cvtgym.agents.benchmark import MPC_HORIZONS_S, baselines_for, find_agents
 from cvtgym.agents.cli import main
-from cvtgym.agents.evaluation import TRANSMISSION_OF
+from cvtgym.agents.evaluation import PRETRAINED_DIR, TRANSMISSION_OF
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
 
 EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_accel_mps2"}
@@ -251,6 +251,30 @@ def test_seed_table_markdown_groups_agents_and_lists_every_baseline():
     assert "| cvtgym/CVT-TC-v2 | PPO (residual on the OOL), 3 seeds | 9.32 ± 0.02 (+2.0 ± 0.2 %) | 0.995 |" in md
     assert "| cvtgym/CVT-TC-v2 | ool-economy | 9.40 (+2.9 %) | 0.990 |" in md
     assert "| cvtgym/CVT-TC-v2 | optimum | **9.13** | 1.000 |" in md
+    # a seed whose checkpoints never all tracked the validation cycles is scored on its final model, and named
+    table["envs"]["cvtgym/CVT-TC-v2"]["untracked_seeds"] = {"PPO (residual on the OOL)": [2]}
+    assert ("| PPO (residual on the OOL), 3 seeds (seed 2: no checkpoint tracked the validation cycles, the final "
+            "model scored) |") in seed_table_markdown(table)
+
+
+def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_final_model(tmp_path):
+    import shutil
+
+    from cvtgym.agents.results import _run_meta, seed_table
+
+    run = tmp_path / "run"
+    (run / "final").mkdir(parents=True)
+    src = PRETRAINED_DIR / "ppo-cvt-tc"
+    for f in ("model.zip", "vecnormalize.pkl", "meta.json"):
+        shutil.copy(src / f, run / "final" / f)
+    with pytest.raises(ValueError, match="has no best/meta.json"):
+        _run_meta(run)  # shipping still needs a tracked best
+    table = seed_table([run], ("ECE",))
+    entry = table["envs"]["cvtgym/CVT-TC-v2"]
+    assert entry["untracked_seeds"] == {"PPO (from scratch, ratio_rate)": [0]}
+    scored = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["fuel_l_per_100km"]
+    mean, _ = entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["fuel_l_per_100km"]
+    assert mean == pytest.approx(scored, rel=1e-6)
 
 
 def test_seed_table_refuses_an_empty_cycle_list(capsys):
