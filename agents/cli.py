@@ -365,12 +365,12 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
         out = Path(args.out)
         atomic_write_text(out, md)
         atomic_write_text(out.with_suffix(".json"), json.dumps(jsonable(table), indent=2))
-        from .results import plot_agent_operating_points
+        from .results import plot_agent_operating_points, scored_model_dir
 
         # the first run of each env and agent group, on the table's first cycle, beside the OOL and the optimum
         firsts: dict[tuple[str, str], str] = {}
         for r in args.runs:
-            meta = json.loads((Path(r) / "best" / "meta.json").read_text())
+            meta = json.loads((Path(r) / scored_model_dir(r) / "meta.json").read_text())
             firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"))), r)
         for (env_id, mode), r in firsts.items():
             name = f"{out.stem}_ops_{env_id.split('/')[-1]}_{mode}_{cycles[0]}.png"

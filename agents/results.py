@@ -36,6 +36,16 @@ REPORT_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC")
 BUNDLE_FILES = ("model.zip", "vecnormalize.pkl", "meta.json")
 
 
+def scored_model_dir(run_dir: str | Path) -> str:
+    """Which bundle of a run a seed table scores: ``best`` (the best tracked validation checkpoint),
+    or ``final`` for a finished run whose checkpoints never all tracked the validation cycles (a
+    seed table hides no seed; shipping still needs ``best``)."""
+    run = Path(run_dir)
+    if (run / "best" / "meta.json").is_file() or not (run / "final" / "meta.json").is_file():
+        return "best"
+    return "final"
+
+
 def _run_meta(run_dir: Path, which: str = "best") -> dict[str, Any]:
     meta = run_dir / which / "meta.json"
     if not meta.is_file():
@@ -104,8 +114,9 @@ def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Pat
     from .plots import plot_operating_points
 
     run = Path(run_dir)
-    meta = _run_meta(run)
-    env_id, model = meta["env_id"], str(run / "best" / "model.zip")
+    which = scored_model_dir(run)
+    meta = _run_meta(run, which)
+    env_id, model = meta["env_id"], str(run / which / "model.zip")
 
     def points(env: Any, spec: str) -> History:
         rec: list[tuple[float, float]] = []
@@ -129,10 +140,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
     for d in run_dirs:
         run = Path(d)
-        # a finished run whose checkpoints never all tracked the validation cycles has no best: its
-        # final model is scored and the seed is named as untracked (a seed table hides no seed)
-        which = "best" if (run / "best" / "meta.json").is_file() or not (run / "final" / "meta.json").is_file() \
-            else "final"
+        which = scored_model_dir(run)  # a run without a tracked best: its final model, the seed named
         meta = {**_run_meta(run, which), "scored_model": which}
         groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}

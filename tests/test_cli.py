@@ -275,6 +275,10 @@ def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_fi
     scored = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["fuel_l_per_100km"]
     mean, _ = entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["fuel_l_per_100km"]
     assert mean == pytest.approx(scored, rel=1e-6)
+    # the command too, with its operating-point figure of the run
+    assert main(["seed-table", str(run), "--cycles", "ECE", "--out", str(tmp_path / "t.md")]) == 0
+    assert "seed 0: no checkpoint tracked" in (tmp_path / "t.md").read_text()
+    assert (tmp_path / "t_ops_CVT-TC-v2_ratio_rate_ECE.png").is_file()
 
 
 def test_seed_table_refuses_an_empty_cycle_list(capsys):
