@@ -178,3 +178,18 @@ def test_bad_settings_are_refused_in_one_line():
         make_policy("baseline:mpc@x", env, "cvtgym/CVT-TC-v2", "ECE")
     assert "mpc" in BASELINES
     assert make_policy("baseline:mpc@2.5", env, "cvtgym/CVT-TC-v2", "ECE").stages == 3
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--policy", "baseline:mpc", "--horizon-s", "-3"], "--horizon-s -3: need a number of seconds > 0"),
+    (["--policy", "baseline:mpc", "--horizon-s", "nan"], "--horizon-s nan: need a number of seconds > 0"),
+    (["--policy", "baseline:ool-economy", "--horizon-s", "3"], "--horizon-s 3: only baseline:mpc plans over a horizon"),
+    (["--policy", "baseline:mpc@-2"], "baseline:mpc@-2: the horizon after '@' must be a number of seconds > 0"),
+])
+def test_the_cli_refuses_a_bad_horizon_in_one_line(capsys, argv, message):
+    from cvtgym.agents.cli import main
+
+    code = main(["evaluate", *argv, "--env", "cvtgym/CVT-TC-v2", "--cycles", "ECE"])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
