@@ -47,7 +47,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from cvtgym.baselines.optimum import DpGrid, action_levels
+from cvtgym.baselines.optimum import DpGrid, action_levels, check_grid
 from cvtgym.envs.task import TaskCore
 
 Array = NDArray[np.float64]
@@ -108,11 +108,8 @@ class MpcPolicy:
         known_s = float(cfg.preview_s) if known_s is None else known_s
         if isinstance(known_s, bool) or not isinstance(known_s, (int, float)) or math.isnan(known_s) or known_s < 0:
             raise ValueError(f"known_s = {known_s!r}: need seconds >= 0 (math.inf: the whole trace)")
-        if n_bins < 10:
-            raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
-        for name, n in (("n_actions", n_actions), ("late_actions", 3 if late_actions is None else late_actions)):
-            if n < 3 or n % 2 == 0:
-                raise ValueError(f"{name} = {n}: need an odd number >= 3 (0, hold, is a level)")
+        check_grid(n_bins, {"n_actions": n_actions, "late_actions": 3 if late_actions is None else late_actions},
+                   beam, band_penalty_g, lag_g_per_j)
         if full_stages < 1:
             raise ValueError(f"full_stages = {full_stages}: need at least 1 (the action applied is the first stage's)")
         self.horizon_s, self.known_s = float(horizon_s), float(known_s)
@@ -121,8 +118,6 @@ class MpcPolicy:
         # move blocking: the full levels over the first stages, coarser ones after (None: the full ones)
         self.late_levels = None if late_actions is None else action_levels(late_actions, cfg.lockup == "agent")
         self.full_stages = int(full_stages)
-        if lag_g_per_j is None:
-            lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
         self.dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, self.levels, lost_cost_g=1.0e9)
         # the widest stage: every cell's nodes, or all paths of the horizon when those are fewer
         n_act = self.levels.shape[0]
@@ -141,17 +136,13 @@ class MpcPolicy:
         lo = min(int(math.floor(t)), n - 1)
         hi = min(int(math.floor(t + self.horizon_s)) + 2, n)  # the interpolation reads one sample past it
         v = src.ref[i, lo:hi].copy()
-        if math.isfinite(self.known_s):
-            edge = t + self.known_s
-            cols = np.arange(lo, hi, dtype=np.float64)
-            if edge < hi - 1:
-                held = float(np.interp(edge, cols, v))
-                v[cols > edge] = held
+        cols = np.arange(lo, hi, dtype=np.float64)
+        edge = t + self.known_s
+        if edge < hi - 1:  # (never with known_s = inf)
+            v[cols > edge] = float(np.interp(edge, cols, v))
         g = None
         if bool(src.slots["hilly"][i]):
-            row = src.grade[i, lo:hi]
-            cols = np.arange(lo, hi, dtype=np.float64)
-            g = np.full(hi - lo, float(np.interp(t, cols, row)) if hi - lo > 1 else float(row[0]))
+            g = np.full(hi - lo, float(np.interp(t, cols, src.grade[i, lo:hi])))
         return lo, v, g
 
     def clone(self, i: int, m: int) -> None:

@@ -101,17 +101,38 @@ def action_levels(n_actions: int, lock: bool) -> Array:
     return np.array([(a, c) for c in (-1.0, 1.0) for a in rates])
 
 
+def check_grid(n_bins: int, levels: dict[str, int], beam: int, band_penalty_g: float,
+               lag_g_per_j: float | None) -> None:
+    """One-line errors for a DP grid's settings (the optimum's and the MPC's): ``levels`` maps each
+    level count's name to its value."""
+    if n_bins < 10:
+        raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
+    for name, n in levels.items():
+        if n < 3 or n % 2 == 0:
+            raise ValueError(f"{name} = {n}: need an odd number >= 3 (0, hold, is a level)")
+    if beam < 1:
+        raise ValueError(f"beam = {beam}: need at least 1 node per cell")
+    if lag_g_per_j is not None and not (np.isfinite(lag_g_per_j) and lag_g_per_j >= 0.0):
+        raise ValueError(f"lag_g_per_j = {lag_g_per_j}: need a finite value >= 0 (g per J), or None for the "
+                         "engine's least BSFC")
+    if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
+        raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
+
+
 class DpGrid:
     """One forward DP with state aggregation over the env's compiled period (module doc): the
     cells (overall ratio bins x lock states), the selection cost and the stage loop. The optimum
     runs it from the reset state over the whole cycle; the MPC (:mod:`baselines.mpc`) from the
     env's current state over its horizon."""
 
-    def __init__(self, pt: Any, cfg: Any, n_bins: int, beam: int, band_penalty_g: float, lag_g_per_j: float,
+    def __init__(self, pt: Any, cfg: Any, n_bins: int, beam: int, band_penalty_g: float, lag_g_per_j: float | None,
                  levels: Array, lost_cost_g: float = np.inf) -> None:
-        """``lost_cost_g``: what a child that lost the trace (more than the env's
-        ``max_tracking_error_kmh`` off it) costs on top; ``inf`` drops it (the optimum), a finite
-        value keeps it as a last resort (the MPC, whose car may be lost already)."""
+        """``lag_g_per_j``: None for the engine's least BSFC. ``lost_cost_g``: what a child that
+        lost the trace (more than the env's ``max_tracking_error_kmh`` off it) costs on top;
+        ``inf`` drops it (the optimum), a finite value keeps it as a last resort (the MPC, whose
+        car may be lost already)."""
+        if lag_g_per_j is None:
+            lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
         self.pt, self.n_bins, self.beam, self.levels = pt, n_bins, beam, levels
         self.band_penalty_g, self.lag_g_per_j, self.lost_cost_g = band_penalty_g, lag_g_per_j, lost_cost_g
         self.lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
@@ -131,12 +152,16 @@ class DpGrid:
         """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
         return np.asarray(slots["fuel_g"] + self.band_penalty_g * (slots["samples"] - slots["within_band_samples"]))
 
+    def charged_cost(self, slots: NDArray[np.void]) -> Array:
+        """The plain cost plus the lost-trace charge (what picks the winner at the last stage)."""
+        return self.plain_cost(slots) + np.where(slots["lost"], self.lost_cost_g, 0.0)
+
     def selection_cost(self, core: TaskCore, active: int, res: NDArray[np.void]) -> Array:
         """The cost that picks a cell's node, of the first ``active`` slots after a step whose
-        results are ``res``: the plain cost, the lost-trace charge, and the kinetic energy the car
-        is short of the trace priced in fuel; ``inf`` for a stalled engine."""
+        results are ``res``: the charged cost and the kinetic energy the car is short of the trace
+        priced in fuel; ``inf`` for a stalled engine."""
         sl, st = core.slots[:active], core.state.data[:active]
-        cost = self.plain_cost(sl) + np.where(sl["lost"], self.lost_cost_g, 0.0)
+        cost = self.charged_cost(sl)
         cost[res["terminated"]] = np.inf  # a stalled engine
         if self.lag_g_per_j > 0.0:
             v_ref = float(core.ref_speed(core.state.t_s)[0])  # every slot drives the same trace in step
@@ -194,8 +219,7 @@ class DpGrid:
             core.gather(np.repeat(kept, stage_levels(k + 1).shape[0]), ref=False)  # every node branches again
         # the cheapest node of the last stage, traced back through its parents
         last = kept_slots[-1]
-        final = self.plain_cost(core.slots[last]) + np.where(core.slots["lost"][last], self.lost_cost_g, 0.0)
-        j = int(np.argmin(final))
+        j = int(np.argmin(self.charged_cost(core.slots[last])))
         win = int(last[j])
         stages = len(kept_slots)
         seq_idx = np.empty(stages, dtype=np.int64)
@@ -214,25 +238,13 @@ def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 1
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
     ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
     (the cheapest ``beam`` children). ``progress(stage, stages)`` is called after every stage."""
-    if n_bins < 10:
-        raise ValueError(f"n_bins = {n_bins}: need at least 10 ratio cells")
-    if n_actions < 3 or n_actions % 2 == 0:
-        raise ValueError(f"n_actions = {n_actions}: need an odd number >= 3 (0, hold, is a level)")
-    if beam < 1:
-        raise ValueError(f"beam = {beam}: need at least 1 node per cell")
-    if lag_g_per_j is not None and not (np.isfinite(lag_g_per_j) and lag_g_per_j >= 0.0):
-        raise ValueError(f"lag_g_per_j = {lag_g_per_j}: need a finite value >= 0 (g per J), or None for the "
-                         "engine's least BSFC")
-    if not (np.isfinite(band_penalty_g) and band_penalty_g >= 0.0):
-        raise ValueError(f"band_penalty_g = {band_penalty_g}: need a finite value >= 0 (g per sample)")
+    check_grid(n_bins, {"n_actions": n_actions}, beam, band_penalty_g, lag_g_per_j)
     t0 = time.perf_counter()
     kwargs = {**env_kwargs, "action_mode": "ratio_rate"}
     base: Any = gym.make(env_id, **kwargs).unwrapped
     pt, cfg = base.pt, base.cfg
     if base.task != "cycle":
         raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
-    if lag_g_per_j is None:
-        lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
     levels = action_levels(n_actions, cfg.lockup == "agent")
     n = DpGrid.slots_needed(pt, cfg, n_bins, beam, levels.shape[0])
     core = TaskCore(pt, cfg, "cycle", n)
