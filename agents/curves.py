@@ -7,11 +7,17 @@ leaves the 2 km/h band more than 1 % of the time on any of them counts as not so
 time of a checkpoint is the run's ``time/time_elapsed`` at that step (``tb/session_0/progress.csv``,
 whole seconds; resumed runs add their sessions). Only validation cycles are used: a test cycle
 never shapes what is reported as learning.
+
+Scoring a checkpoint is an episode per cycle; a run's scores are kept in ``RUN/learning_curve.json``
+(written atomically) and read back only for a checkpoint whose files hash the same, scored on the
+same cycles, env settings and physics (:func:`cvtgym.envs.paths.physics_fingerprint`): re-drawing
+the curves of finished runs beside a new one scores the new one only.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -20,7 +26,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from cvtgym.envs.paths import physics_fingerprint
+
 from .evaluation import SavedAgent, finished_and_tracked, optimum_solution, run_episode, unwrap_cvt_env
+from .io import atomic_write_text
 
 TARGETS = (0.02, 0.01)  # the gaps time to solution is measured to
 
@@ -57,18 +66,37 @@ def learning_curve(run_dir: str | Path, cycles: list[str] | None = None) -> dict
     cycles = list(cycles or unwrap_cvt_env(env).cfg.validation_cycles)
     opt = {c: optimum_solution(env_id, c).fuel_g for c in cycles}
     steps_log, wall_log = _wall_times(run)
+    cache_file = run / "learning_curve.json"
+    key = json.dumps([physics_fingerprint(), env_id, meta.get("env_kwargs") or {}, cycles, opt], sort_keys=True)
+    cache = _read_cache(cache_file, key)
     points = []
     for model in sorted(run.glob("checkpoints/model_*.zip"), key=lambda p: int(re.findall(r"\d+", p.stem)[0])):
         t = int(re.findall(r"\d+", model.stem)[0])
-        agent = SavedAgent(model, env, stats_path=model.parent / f"vecnormalize_{t}.pkl", meta_path=meta_file)
-        ms = {c: run_episode(env, agent, c) for c in cycles}
-        gap = float(np.mean([ms[c]["fuel_g"] / opt[c] - 1.0 for c in cycles]))
-        tracked = all(finished_and_tracked(m) for m in ms.values())
+        stats = model.parent / f"vecnormalize_{t}.pkl"
+        digest = hashlib.sha256(model.read_bytes() + (stats.read_bytes() if stats.is_file() else b"")).hexdigest()
+        hit = cache.get(str(t))
+        if hit is None or hit.get("sha256") != digest:
+            agent = SavedAgent(model, env, stats_path=stats, meta_path=meta_file)
+            ms = {c: run_episode(env, agent, c) for c in cycles}
+            hit = {"sha256": digest, "gap": float(np.mean([ms[c]["fuel_g"] / opt[c] - 1.0 for c in cycles])),
+                   "tracked": all(finished_and_tracked(m) for m in ms.values())}
+            cache[str(t)] = hit
+            atomic_write_text(cache_file, json.dumps({"key": key, "points": cache}, indent=1))
         wall = float(np.interp(t, steps_log, wall_log)) if steps_log else float("nan")
-        points.append({"steps": t, "wall_s": wall, "gap": gap, "tracked": tracked})
+        points.append({"steps": t, "wall_s": wall, "gap": hit["gap"], "tracked": hit["tracked"]})
     return {"run": run.name, "env_id": env_id, "algo": meta.get("algo", "ppo"), "seed": meta.get("seed"),
             "action_mode": (meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"), "cycles": cycles,
             "points": points}
+
+
+def _read_cache(path: Path, key: str) -> dict[str, Any]:
+    """The checkpoint scores stored for ``key`` (none if the file is missing, unreadable or for
+    other cycles, settings or physics)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return dict(data["points"]) if isinstance(data, dict) and data.get("key") == key else {}
 
 
 def time_to_solution(curve: dict[str, Any], targets: tuple[float, ...] = TARGETS) -> dict[str, Any]:

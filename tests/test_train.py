@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -170,7 +171,7 @@ def test_a_test_cycle_never_selects_a_checkpoint(tmp_path):
         train("ppo", "cvtgym/CVT-TC-v2", tmp_path / "run", config=path, progress_bar=False)
 
 
-def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
+def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path, monkeypatch):
     """Every checkpoint of a run is scored on the validation cycles against the optimum; time to
     solution is the first tracked checkpoint below each gap; the plot is written."""
     from cvtgym.agents.curves import learning_curve, plot_learning_curves, time_to_solution
@@ -179,6 +180,22 @@ def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path):
     curve = learning_curve(tmp_path / "run", ["ECE"])
     assert [p["steps"] for p in curve["points"]] == [256, 512]
     assert all(p["gap"] > 0.0 and np.isfinite(p["wall_s"]) for p in curve["points"])
+    # the scores are kept beside the run: read back while the checkpoint is the same, else re-scored
+    import cvtgym.agents.curves as curves
+
+    episodes = []
+    real = curves.run_episode
+    monkeypatch.setattr(curves, "run_episode", lambda *a, **k: episodes.append(1) or real(*a, **k))
+    assert learning_curve(tmp_path / "run", ["ECE"]) == curve and episodes == []
+    ckpt = tmp_path / "run" / "checkpoints"
+    shutil.copy(ckpt / "model_512.zip", ckpt / "model_256.zip")
+    shutil.copy(ckpt / "vecnormalize_512.pkl", ckpt / "vecnormalize_256.pkl")
+    again = learning_curve(tmp_path / "run", ["ECE"])
+    assert len(episodes) == 1 and again["points"][0]["gap"] == pytest.approx(curve["points"][1]["gap"], rel=1e-12)
+    learning_curve(tmp_path / "run", ["EUDC"])  # other cycles: scored afresh
+    assert len(episodes) == 3
+    (tmp_path / "run" / "learning_curve.json").write_text("{not json")
+    assert learning_curve(tmp_path / "run", ["ECE"])["points"] == again["points"] and len(episodes) == 5
     fake = {"points": [{"steps": 1, "wall_s": 1.0, "gap": 0.05, "tracked": True},
                        {"steps": 2, "wall_s": 2.0, "gap": 0.015, "tracked": False},
                        {"steps": 3, "wall_s": 3.0, "gap": 0.015, "tracked": True}]}
