@@ -18,18 +18,32 @@ def configs_dir() -> Path:
     return path
 
 
+# what the simulation is made of, under the package root: the training side (configs/agents, the
+# algorithms' hyperparameters; configs/sweeps, their search spaces) is not, so a tuned config never
+# throws away the solved optima
+PHYSICS_FILES = (("envs", ("*.py", "*.csv", "*.json")), ("baselines", ("*.py",)), ("configs", ("*.yaml",)))
+NOT_PHYSICS = ("configs/agents", "configs/sweeps")
+
+
 @lru_cache(maxsize=1)
 def physics_fingerprint() -> str:
     """A hash of everything the simulation is made of: every source and data file under
-    ``cvtgym/envs`` and ``cvtgym/baselines`` and the YAML under ``configs/``. Results cached on
-    disk carry it, so a cache written by other physics (another version, a local edit) is never
-    read back."""
-    root = Path(str(resources.files("cvtgym")))
+    ``cvtgym/envs`` and ``cvtgym/baselines`` and the env and vehicle YAML under ``configs/`` (not
+    the agents' and sweeps' YAML). Results cached on disk carry it, so a cache written by other
+    physics (another version, a local edit) is never read back."""
+    return fingerprint_of(Path(str(resources.files("cvtgym"))))
+
+
+def fingerprint_of(root: Path) -> str:
+    """:func:`physics_fingerprint` of the package tree at ``root``."""
     h = hashlib.sha256()
-    for folder, patterns in (("envs", ("*.py", "*.csv", "*.json")), ("baselines", ("*.py",)), ("configs", ("*.yaml",))):
+    for folder, patterns in PHYSICS_FILES:
         files = sorted({f for pat in patterns for f in (root / folder).rglob(pat)})
         for f in files:
-            h.update(str(f.relative_to(root)).encode())
+            rel = f.relative_to(root).as_posix()
+            if rel.startswith(tuple(d + "/" for d in NOT_PHYSICS)):
+                continue
+            h.update(rel.encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
 

@@ -571,3 +571,23 @@ def test_a_run_that_ends_early_has_no_gap_and_never_selects_a_checkpoint():
         "fuel_l_per_100km": (6.5, 0.1), "within_2kmh_frac": (0.9, 0.1), "gap_to_optimum_frac": (0.02, 0.0),
         "lost_seeds": 1}}}, "baselines": {}}}}
     assert "(+2.0 ± 0.0 %; 1 seed lost the trace)" in seed_table_markdown(table)
+
+
+def test_the_physics_fingerprint_ignores_the_training_side(tmp_path):
+    """The solved optima are cached under the physics' fingerprint: an env, vehicle, baseline or
+    physics file changes it; the agents' hyperparameters and the sweeps' search spaces do not."""
+    from cvtgym.envs.paths import fingerprint_of
+
+    for rel in ("envs/physics/engine.py", "envs/data/map.csv", "baselines/optimum.py", "configs/envs/default.yaml",
+                "configs/vehicles/thesis.yaml", "configs/agents/ppo.yaml", "configs/sweeps/ppo.yaml"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x: 1\n")
+    base = fingerprint_of(tmp_path)
+    for rel, changes in (("configs/agents/ppo.yaml", False), ("configs/sweeps/ppo.yaml", False),
+                         ("configs/envs/default.yaml", True), ("configs/vehicles/thesis.yaml", True),
+                         ("envs/physics/engine.py", True), ("envs/data/map.csv", True), ("baselines/optimum.py", True)):
+        (tmp_path / rel).write_text("x: 2\n")
+        assert (fingerprint_of(tmp_path) != base) == changes, rel
+        (tmp_path / rel).write_text("x: 1\n")
+    (tmp_path / "configs/agents/new.yaml").write_text("y: 1\n")
+    assert fingerprint_of(tmp_path) == base
