@@ -1,4 +1,4 @@
-# PPO from scratch (action_mode ratio_rate), tuned by `cvtgym sweep` on the CVT-TC: study
+# PPO from scratch (action_mode ratio_rate; on the CVPST engine_speed, below), tuned by `cvtgym sweep` on the CVT-TC: study
 # tc-ppo-scratch, 10 trials of 3M steps over configs/sweeps/ppo.yaml with ppo_scratch.yaml as the
 # base (docs/results/sweep_tc-ppo-scratch/: trial 2 won, validation gap +0.80 % at 2.25M steps
 # against +1.2-1.6 % for the hand-tuned recipe). Its parameters, rounded; 3M steps on env v2 (the shipped ppo-cvt-tc).
@@ -21,5 +21,9 @@ default:
   eval_every: 500000
   env: {randomize: true, action_mode: ratio_rate}
 cvtgym/CVT-TC-v2: {}
-cvtgym/CVPST-v2: {}
+# the CVPST commands the engine speed (the env's variator servo turns it into a rate): its step-up
+# switch makes one unit of ratio_rate worth 0.13-1.93 /s of overall ratio, and the tuned recipe on
+# ratio_rate lands +2.1-2.4 % above the optimum on WLTC against +1.2-1.3 % commanding the engine speed
+# (issue 24 item 3, seeds 0 and 1 of each: README "Shipped agents and how they were trained")
+cvtgym/CVPST-v2: {env: {action_mode: engine_speed}}
 cvtgym/CVT-TC-LockUp-v2: {}
