@@ -186,7 +186,8 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
                 done = [g for g in gaps if np.isfinite(g)]  # a seed that lost the trace has no gap
                 entry["agents"][label][c] = {"fuel_l_per_100km": _stats(fuels), "within_2kmh_frac": _stats(within),
                                              "gap_to_optimum_frac": _stats(done) if done else (math.nan, math.nan),
-                                             "lost_seeds": len(gaps) - len(done), "per_seed_fuel": fuels}
+                                             "lost_seeds": len(gaps) - len(done), "per_seed_fuel": fuels,
+                                             "per_seed_within_2kmh_frac": within}
         for name in baselines_for(env_id):
             res = scored(f"baseline:{name}", env_id)
             entry["baselines"][name] = {c: {k: res[c][k] for k in ("fuel_l_per_100km", "within_2kmh_frac",

@@ -275,6 +275,8 @@ def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_fi
     scored = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["fuel_l_per_100km"]
     mean, _ = entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["fuel_l_per_100km"]
     assert mean == pytest.approx(scored, rel=1e-6)
+    within = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["within_2kmh_frac"]
+    assert entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["per_seed_within_2kmh_frac"] == [within]
     # the command too, with its operating-point figure of the run
     assert main(["seed-table", str(run), "--cycles", "ECE", "--out", str(tmp_path / "t.md")]) == 0
     assert "seed 0: no checkpoint tracked" in (tmp_path / "t.md").read_text()
