@@ -1,4 +1,4 @@
-# PPO from scratch (action_mode ratio_rate; on the CVPST engine_speed, below), tuned by `cvtgym sweep` on the CVT-TC: study
+# PPO from scratch (action_mode ratio_rate; on the CVPST and with lock-up engine_speed, below), tuned by `cvtgym sweep` on the CVT-TC: study
 # tc-ppo-scratch, 10 trials of 3M steps over configs/sweeps/ppo.yaml with ppo_scratch.yaml as the
 # base (docs/results/sweep_tc-ppo-scratch/: trial 2 won, validation gap +0.80 % at 2.25M steps
 # against +1.2-1.6 % for the hand-tuned recipe). Its parameters, rounded; 3M steps on env v2 (the shipped ppo-cvt-tc).
@@ -26,4 +26,6 @@ cvtgym/CVT-TC-v2: {}
 # ratio_rate lands +2.1-2.4 % above the optimum on WLTC against +1.2-1.3 % commanding the engine speed
 # (issue 24 item 3, seeds 0 and 1 of each: README "Shipped agents and how they were trained")
 cvtgym/CVPST-v2: {env: {action_mode: engine_speed}}
-cvtgym/CVT-TC-LockUp-v2: {}
+# with the lock-up clutch as a second action, too: WLTC +1.2-1.3 % above the optimum commanding the
+# engine speed (seeds 0 and 1) against +1.8-3.9 % on the ratio rate (the v2 agent shipped before, ppo_scratch.yaml, and two seeds of this recipe)
+cvtgym/CVT-TC-LockUp-v2: {env: {action_mode: engine_speed}}
