@@ -271,7 +271,8 @@ def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_fi
         _run_meta(run)  # shipping still needs a tracked best
     table = seed_table([run], ("ECE",))
     entry = table["envs"]["cvtgym/CVT-TC-v2"]
-    assert entry["untracked_seeds"] == {"PPO (from scratch, ratio_rate)": [0]}
+    seed = json.loads((src / "meta.json").read_text())["seed"]
+    assert entry["untracked_seeds"] == {"PPO (from scratch, ratio_rate)": [seed]}
     scored = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["fuel_l_per_100km"]
     mean, _ = entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["fuel_l_per_100km"]
     assert mean == pytest.approx(scored, rel=1e-6)
@@ -279,7 +280,7 @@ def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_fi
     assert entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["per_seed_within_2kmh_frac"] == [within]
     # the command too, with its operating-point figure of the run
     assert main(["seed-table", str(run), "--cycles", "ECE", "--out", str(tmp_path / "t.md")]) == 0
-    assert "seed 0: no checkpoint tracked" in (tmp_path / "t.md").read_text()
+    assert f"seed {seed}: no checkpoint tracked" in (tmp_path / "t.md").read_text()
     assert (tmp_path / "t_ops_CVT-TC-v2_ratio_rate_ECE.png").is_file()
 
 
