@@ -121,17 +121,21 @@ def plot_learning_curves(curves: list[dict[str, Any]], out_png: str | Path) -> N
     for c in curves:
         groups.setdefault(f"{c['env_id'].split('/')[-1]} {c['algo'].upper()} {c['action_mode']}", []).append(c)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    for label, runs in sorted(groups.items()):
+    colours = plt.get_cmap("tab20")
+    for i, (label, runs) in enumerate(sorted(groups.items())):
         n = min(len(r["points"]) for r in runs)
         if n == 0:
             continue
         gaps = np.array([[100 * p["gap"] for p in r["points"][:n]] for r in runs])
         steps = np.array([p["steps"] for p in runs[0]["points"][:n]]) / 1e6
         wall = np.mean([[p["wall_s"] for p in r["points"][:n]] for r in runs], axis=0)
+        style = {"SAC": "--", "TD3": ":"}.get(str(runs[0]["algo"]).upper(), "-")  # PPO solid
         for ax, x in ((axes[0], steps), (axes[1], wall)):
-            line, = ax.plot(x, gaps.mean(axis=0), lw=1.5, label=f"{label} ({len(runs)} seeds)")
+            line, = ax.plot(x, gaps.mean(axis=0), lw=1.5, ls=style, color=colours(i % 20),
+                            label=f"{label} ({len(runs)} seeds)")
             ax.fill_between(x, gaps.min(axis=0), gaps.max(axis=0), color=line.get_color(), alpha=0.2)
-    for ax, xl in ((axes[0], "env steps (millions)"), (axes[1], "wall time (s, 2 cores)")):
+    axes[0].set_xscale("log")  # off-policy runs end at 0.3M steps, on-policy ones at millions
+    for ax, xl in ((axes[0], "env steps (millions, log scale)"), (axes[1], "wall time (s, 2 cores)")):
         ax.set_xlabel(xl)
         ax.set_ylabel("validation gap to the optimum (%)")
         ax.axhline(1.0, color="k", lw=0.6, ls=":")
