@@ -121,8 +121,9 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
     """A validated search space (``configs/sweeps/ALGO.yaml`` by default): ``KEY: {type: float,
     low, high[, log]} | {type: int, low, high[, log, step]} | {type: categorical, choices: [...]}``
     where KEY is an agent config key, or ``policy_kwargs.K`` / ``normalize.K`` / ``env.K`` for
-    one entry of a mapping. Every bound and every choice is checked against the agent config's
-    own validation before any trial starts."""
+    one entry of a mapping, or ``learning_rate.initial`` / ``learning_rate.schedule`` for the
+    learning-rate schedule's fields (:func:`apply_params`). Every bound and every choice is
+    checked against the agent config's own validation before any trial starts."""
     from .train import check_agent_config
 
     file = config_file(path, "search space", "sweeps") if path else configs_dir() / "sweeps" / f"{algo}.yaml"
@@ -132,6 +133,9 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
         raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"{file.name}: expected a mapping of parameter names to {{type: ...}} entries")
+    if "learning_rate" in data and any(k.startswith("learning_rate.") for k in data):
+        raise ConfigError(f"{file.name}: learning_rate and learning_rate.* both given; search either the number or "
+                          f"the schedule's fields (learning_rate.initial, learning_rate.schedule)")
     for key, spec in data.items():
         where = f"{file.name}: {key}"
         if not isinstance(spec, dict) or spec.get("type") not in PARAM_TYPES:
@@ -160,12 +164,18 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
 
 
 def apply_params(cfg: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
-    """``cfg`` with each ``KEY`` / ``MAPPING.KEY`` of ``params`` set (a fresh dict)."""
+    """``cfg`` with each ``KEY`` / ``MAPPING.KEY`` of ``params`` set (a fresh dict).
+    ``learning_rate.schedule`` / ``learning_rate.initial`` set one field of the learning-rate
+    schedule (``{schedule: linear|constant, initial: NUMBER}``; a plain number in ``cfg`` is the
+    constant schedule), so a search space can decay the learning rate or not."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in cfg.items()}
     for key, value in params.items():
         if "." in key:
             head, sub = key.split(".", 1)
-            out[head] = {**(out.get(head) or {}), sub: value}
+            now = out.get(head)
+            if head == "learning_rate" and not isinstance(now, dict):
+                now = {"schedule": "constant", "initial": now}
+            out[head] = {**(now or {}), sub: value}
         else:
             out[key] = value
     return out

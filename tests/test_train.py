@@ -217,3 +217,41 @@ def test_the_config_checker_knows_sb3s_own_parameters():
         params = {k: v for k, v in inspect.signature(cls.__init__).parameters.items() if k != "self"}
         assert SB3_PARAMS[algo] == tuple(params), algo
         assert SB3_BOOL_PARAMS[algo] == tuple(k for k, v in params.items() if isinstance(v.default, bool)), algo
+
+
+def test_a_search_space_can_decay_the_learning_rate(tmp_path):
+    """The shipped spaces search the learning rate's initial value and whether it decays
+    (learning_rate.initial / learning_rate.schedule); each trial's config is a valid schedule, and
+    a space giving both the number and the schedule's fields is refused in one line."""
+    optuna = pytest.importorskip("optuna", reason="the sweep extra is not installed")
+
+    from cvtgym.agents.sweep import apply_params, load_space, sample
+    from cvtgym.agents.train import ConfigError, _sb3_kwargs, check_agent_config, load_agent_config
+
+    for algo in ("ppo", "sac", "td3"):
+        base = load_agent_config(algo, "cvtgym/CVT-TC-v2")
+        space = load_space(algo, "cvtgym/CVT-TC-v2", None, base)
+        assert space["learning_rate.schedule"]["choices"] == ["constant", "linear"], algo
+        fixed = {k: _fixed(v) for k, v in space.items() if not k.startswith("learning_rate")}
+        fixed.update({"learning_rate.initial": 2e-4, "learning_rate.schedule": json.dumps("linear")})
+        trial = optuna.trial.FixedTrial(fixed)
+        cfg = apply_params(base, sample(trial, space))
+        assert cfg["learning_rate"] == {"schedule": "linear", "initial": 2e-4}, algo
+        check_agent_config(algo, "cvtgym/CVT-TC-v2", cfg, "trial")
+        lr = _sb3_kwargs(cfg)["learning_rate"]
+        assert lr(1.0) == pytest.approx(2e-4) and lr(0.5) == pytest.approx(1e-4), algo
+    # one field over a plain number keeps the number as the constant schedule's initial value
+    assert apply_params({"learning_rate": 3e-4}, {"learning_rate.schedule": "linear"})["learning_rate"] == {
+        "schedule": "linear", "initial": 3e-4}
+    bad = tmp_path / "both.yaml"
+    bad.write_text("learning_rate: {type: float, low: 1.0e-4, high: 1.0e-3}\n"
+                   "learning_rate.schedule: {type: categorical, choices: [constant, linear]}\n")
+    with pytest.raises(ConfigError, match="learning_rate and learning_rate.\\* both given"):
+        load_space("ppo", "cvtgym/CVT-TC-v2", bad, load_agent_config("ppo", "cvtgym/CVT-TC-v2"))
+
+
+def _fixed(spec):
+    """A value of a search-space entry as Optuna's FixedTrial takes it (categoricals as JSON text)."""
+    if spec["type"] == "categorical":
+        return json.dumps(spec["choices"][0])
+    return spec["low"]

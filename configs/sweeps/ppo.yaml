@@ -6,7 +6,9 @@
 #   KEY: {type: categorical, choices: [...]}      (lists and mappings allowed as choices)
 # Ranges are around the hand-tuned values (configs/agents/ppo_scratch.yaml): a ratio decision pays
 # off within seconds, so short horizons (gamma 0.8-0.97) are the interesting region.
-learning_rate: {type: float, low: 5.0e-5, high: 1.0e-3, log: true}
+# the learning rate: its initial value, and whether it decays linearly to 0 over the run
+learning_rate.initial: {type: float, low: 5.0e-5, high: 1.0e-3, log: true}
+learning_rate.schedule: {type: categorical, choices: [constant, linear]}
 gamma: {type: float, low: 0.8, high: 0.97}
 gae_lambda: {type: float, low: 0.8, high: 0.98}
 n_epochs: {type: int, low: 3, high: 10}
