@@ -46,6 +46,7 @@ from cvtgym.envs.paths import configs_dir
 
 from .exploit import OPTIMUM_TOLERANCE
 from .io import atomic_save_figure, atomic_write_text, check_folder_name
+from .train import SCHEDULE_KEYS
 
 SWEEPS_DIR = Path("runs") / "sweeps"
 PRUNERS = ("median", "halving", "none")
@@ -133,9 +134,10 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
         raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"{file.name}: expected a mapping of parameter names to {{type: ...}} entries")
-    if "learning_rate" in data and any(k.startswith("learning_rate.") for k in data):
-        raise ConfigError(f"{file.name}: learning_rate and learning_rate.* both given; search either the number or "
-                          f"the schedule's fields (learning_rate.initial, learning_rate.schedule)")
+    for key in SCHEDULE_KEYS:
+        if key in data and any(k.startswith(key + ".") for k in data):
+            raise ConfigError(f"{file.name}: {key} and {key}.* both given; search either the number or the "
+                              f"schedule's fields ({key}.initial, {key}.schedule)")
     for key, spec in data.items():
         where = f"{file.name}: {key}"
         if not isinstance(spec, dict) or spec.get("type") not in PARAM_TYPES:
@@ -165,15 +167,15 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
 
 def apply_params(cfg: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
     """``cfg`` with each ``KEY`` / ``MAPPING.KEY`` of ``params`` set (a fresh dict).
-    ``learning_rate.schedule`` / ``learning_rate.initial`` set one field of the learning-rate
-    schedule (``{schedule: linear|constant, initial: NUMBER}``; a plain number in ``cfg`` is the
+    ``learning_rate.schedule`` / ``learning_rate.initial`` (and ``clip_range.*``) set one field of
+    the schedule (``{schedule: linear|constant, initial: NUMBER}``; a plain number in ``cfg`` is the
     constant schedule), so a search space can decay the learning rate or not."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in cfg.items()}
     for key, value in params.items():
         if "." in key:
             head, sub = key.split(".", 1)
             now = out.get(head)
-            if head == "learning_rate" and not isinstance(now, dict):
+            if head in SCHEDULE_KEYS and not isinstance(now, dict):
                 now = {"schedule": "constant", "initial": now}
             out[head] = {**(now or {}), sub: value}
         else:

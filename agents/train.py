@@ -44,6 +44,7 @@ ALGOS = ("ppo", "sac", "td3")
 EXTRA_KEYS = ("n_envs", "total_timesteps", "normalize", "env", "checkpoint_every", "eval_every",
               "validation_cycles")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+SCHEDULE_KEYS = ("learning_rate", "clip_range")  # a number, or {schedule: linear|constant, initial: NUMBER}
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
@@ -304,7 +305,7 @@ def _sb3_kwargs(cfg: dict[str, Any], action_dim: int = 1) -> dict[str, Any]:
         dim = int(action_dim)
         cls = NormalActionNoise if noise["type"] == "normal" else OrnsteinUhlenbeckActionNoise
         kw["action_noise"] = cls(mean=np.zeros(dim), sigma=float(noise["sigma"]) * np.ones(dim))
-    for key in ("learning_rate", "clip_range"):
+    for key in SCHEDULE_KEYS:
         sched = kw.get(key)
         if isinstance(sched, dict):
             initial = float(sched["initial"])

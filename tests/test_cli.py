@@ -271,13 +271,13 @@ def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_fi
         _run_meta(run)  # shipping still needs a tracked best
     table = seed_table([run], ("ECE",))
     entry = table["envs"]["cvtgym/CVT-TC-v2"]
-    seed = json.loads((src / "meta.json").read_text())["seed"]
+    meta = json.loads((src / "meta.json").read_text())
+    seed, scored = meta["seed"], meta["scored"]["ECE"]
     assert entry["untracked_seeds"] == {"PPO (from scratch, ratio_rate)": [seed]}
-    scored = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["fuel_l_per_100km"]
     mean, _ = entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["fuel_l_per_100km"]
-    assert mean == pytest.approx(scored, rel=1e-6)
-    within = json.loads((src / "meta.json").read_text())["scored"]["ECE"]["within_2kmh_frac"]
-    assert entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["per_seed_within_2kmh_frac"] == [within]
+    assert mean == pytest.approx(scored["fuel_l_per_100km"], rel=1e-6)
+    assert entry["agents"]["PPO (from scratch, ratio_rate)"]["ECE"]["per_seed_within_2kmh_frac"] == [
+        scored["within_2kmh_frac"]]
     # the command too, with its operating-point figure of the run
     assert main(["seed-table", str(run), "--cycles", "ECE", "--out", str(tmp_path / "t.md")]) == 0
     assert f"seed {seed}: no checkpoint tracked" in (tmp_path / "t.md").read_text()

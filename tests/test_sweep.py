@@ -265,4 +265,3 @@ def test_a_new_study_of_the_same_name_never_resumes_the_old_runs(tmp_path):
     assert first["trial"] == second["trial"] == 0 and first["study_uid"] != second["study_uid"]
     meta = json.loads((tmp_path / "runs" / "sweeps" / study / "trial_0" / "final" / "meta.json").read_text())
     assert meta["resumed_from"] is None and meta["num_timesteps"] >= 1024
-

@@ -240,9 +240,12 @@ def test_a_search_space_can_decay_the_learning_rate(tmp_path):
         check_agent_config(algo, "cvtgym/CVT-TC-v2", cfg, "trial")
         lr = _sb3_kwargs(cfg)["learning_rate"]
         assert lr(1.0) == pytest.approx(2e-4) and lr(0.5) == pytest.approx(1e-4), algo
-    # one field over a plain number keeps the number as the constant schedule's initial value
+    # one field over a plain number keeps the number as the constant schedule's initial value (PPO's
+    # clip_range is a schedule too)
     assert apply_params({"learning_rate": 3e-4}, {"learning_rate.schedule": "linear"})["learning_rate"] == {
         "schedule": "linear", "initial": 3e-4}
+    assert apply_params({"clip_range": 0.2}, {"clip_range.schedule": "linear"})["clip_range"] == {
+        "schedule": "linear", "initial": 0.2}
     bad = tmp_path / "both.yaml"
     bad.write_text("learning_rate: {type: float, low: 1.0e-4, high: 1.0e-3}\n"
                    "learning_rate.schedule: {type: categorical, choices: [constant, linear]}\n")
