@@ -330,7 +330,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     res = run_sweep(args.algo, args.env, args.study, storage_url=args.storage, n_trials=args.n_trials,
                     n_timesteps=args.n_timesteps, timeout_s=args.timeout, space_path=args.space, config=args.config,
                     enqueue=args.enqueue, pruner=args.pruner, seed=args.seed, heartbeat_s=args.heartbeat_interval,
-                    grace_s=args.grace_period, torch_threads=args.torch_threads)
+                    grace_s=args.grace_period, torch_threads=args.torch_threads, trial_seeds=args.trial_seeds,
+                    seed_objective_name=args.seed_objective)
     print(json.dumps(jsonable(res), indent=2))
     return 0
 
@@ -571,6 +572,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "(the config as is), shared by the workers")
     p.add_argument("--pruner", default="median", choices=("median", "halving", "none"), help="default median")
     p.add_argument("--seed", type=int, default=0, help="training seed of a search's trials (default 0)")
+    p.add_argument("--trial-seeds", type=int, default=1, metavar="N", help="seed-aware search: each trial trains "
+                   "on N seeds (--seed, --seed + 1, ...) and is scored by --seed-objective over them (default 1)")
+    p.add_argument("--seed-objective", default="mean", choices=("mean", "worst"), help="a trial's value over its "
+                   "seeds: the mean of their best validation gaps or the worst one (default mean)")
     p.add_argument("--heartbeat-interval", type=float, default=10.0, metavar="S", help="default 10 s")
     p.add_argument("--grace-period", type=float, default=60.0, metavar="S",
                    help="a running trial whose heartbeat is older than this is failed and re-queued (default 60 s)")

@@ -6,9 +6,17 @@ Each trial is one :func:`cvtgym.agents.train.train` run in its own run directory
 shipped ``configs/agents/ALGO.yaml`` with ``--config`` merged over it and the trial's sampled
 parameters on top (search mode), or that configuration with an enqueued seed (seed mode,
 ``--enqueue seeds=0-9``). The objective is the validation cycles' mean fuel gap to the optimum
-on the env's own dynamics (``fuel / optimum - 1``), reported after every evaluation so the pruner
-can stop a bad trial early. A trial fails (state ``FAIL``, its reason in the user attribute
-``fail_reason``, never retried) when no evaluation tracked the trace (``within_2kmh_frac <
+on the env's own dynamics (``fuel / optimum - 1``) of the run's best evaluation, reported after
+every evaluation so the pruner can stop a bad trial early.
+
+Seed-aware search (``--trial-seeds N``): each trial trains its parameters on N seeds (``--seed``,
+``--seed`` + 1, ...; one after the other, in ``trial_<N>/seed_<S>``) and its value is the mean of
+the seeds' best gaps (``--seed-objective mean``) or the worst one (``worst``), so a recipe that is
+lucky on one seed does not win. Seed i's evaluations are reported at step ``i * total_timesteps +
+steps``, so the pruner compares a trial's seed i with the other trials' seed i. A seed that lost
+the trace fails the whole trial. A retried trial keeps the seeds it finished (``sweep_result.json``
+in the seed's folder) and resumes the one it was training. A trial fails (state ``FAIL``, its
+reason in the user attribute ``fail_reason``, never retried) when no evaluation tracked the trace (``within_2kmh_frac <
 0.99`` on a validation cycle) or when a tracked evaluation lands below the optimum by more than
 :data:`cvtgym.agents.exploit.OPTIMUM_TOLERANCE` (a leak, not a result).
 
@@ -286,6 +294,16 @@ def _pruner(name: str) -> Any:
     return optuna.pruners.NopPruner()
 
 
+SEED_OBJECTIVES = ("mean", "worst")
+
+
+def seed_objective(gaps: list[float], how: str) -> float:
+    """A trial's value from its seeds' best validation gaps: their mean, or the worst (largest)."""
+    if how not in SEED_OBJECTIVES:
+        raise ValueError(f"--seed-objective {how!r}; valid: {', '.join(SEED_OBJECTIVES)}")
+    return float(max(gaps)) if how == "worst" else float(sum(gaps) / len(gaps))
+
+
 def _gap(metrics: dict[str, Any], optimum_g: dict[str, float]) -> tuple[float, bool]:
     """The mean gap over the validation cycles, and whether every one was driven to its end and
     tracked (an early end has no gap: :func:`cvtgym.agents.evaluation.gap_to_optimum`)."""
@@ -302,7 +320,8 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
               n_timesteps: int | None = None, timeout_s: float | None = None, space_path: str | None = None,
               config: str | None = None, enqueue: str | None = None, pruner: str = "median", seed: int = 0,
               heartbeat_s: float = DEFAULT_HEARTBEAT_S, grace_s: float = DEFAULT_GRACE_S,
-              torch_threads: int | None = None, poll_s: float = 2.0) -> dict[str, Any]:
+              torch_threads: int | None = None, poll_s: float = 2.0, trial_seeds: int = 1,
+              seed_objective_name: str = "mean") -> dict[str, Any]:
     """One worker of study ``study_name`` (module doc); returns what it ran and the study's counts."""
     optuna = _optuna()
     from .evaluation import check_env_id, optimum_solution
@@ -314,6 +333,12 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
     for name, value in (("--n-trials", n_trials), ("--n-timesteps", n_timesteps)):
         if value is not None and value < 1:
             raise ValueError(f"{name} = {value}: must be at least 1")
+    if trial_seeds < 1:
+        raise ValueError(f"--trial-seeds = {trial_seeds}: must be at least 1")
+    if trial_seeds > 1 and enqueue:
+        raise ValueError(f"--trial-seeds {trial_seeds} with --enqueue {enqueue}: a seed sweep runs one seed per trial; "
+                         "--trial-seeds is for a search")
+    seed_objective([0.0], seed_objective_name)  # a bad name fails here, in one line
     if not (0 < heartbeat_s < grace_s):
         raise ValueError(f"heartbeat {heartbeat_s} s and grace {grace_s} s: need 0 < heartbeat < grace")
     check_folder_name(study_name, "--study")  # it names the journal file and the run folders
@@ -324,15 +349,16 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
     storage = open_storage(storage_url, study_name)
     study = optuna.create_study(study_name=study_name, storage=storage, direction="minimize",
                                 load_if_exists=True, pruner=_pruner(pruner))
-    want = {"algo": algo, "env_id": env_id, "mode": mode}
+    want: dict[str, Any] = {"algo": algo, "env_id": env_id, "mode": mode, "trial_seeds": trial_seeds,
+                            "seed_objective": seed_objective_name}
     for k, v in want.items():
         have = study.user_attrs.get(k)
         if have is None:
             study.set_user_attr(k, v)
         elif have != v:
-            raise ValueError(f"study {study_name!r} is a {study.user_attrs.get('mode')} sweep of "
-                             f"{study.user_attrs.get('algo')} on {study.user_attrs.get('env_id')}; this worker asked "
-                             f"for a {mode} sweep of {algo} on {env_id}")
+            raise ValueError(f"study {study_name!r} has {k} = {have!r}; this worker asked for {v!r} (a "
+                             f"{study.user_attrs.get('mode')} sweep of {study.user_attrs.get('algo')} on "
+                             f"{study.user_attrs.get('env_id')})")
     if "uid" not in study.user_attrs:  # tells this study's run dirs from an earlier study of the same name
         import uuid
 
@@ -352,25 +378,41 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
 
     def objective(trial: Any) -> float:
         root = int(trial.user_attrs.get("retry_of", trial.number))
-        run_dir = root_dir / f"trial_{root}"
+        trial_dir = root_dir / f"trial_{root}"
         if seeds:
             if "fixed_params" not in storage.get_trial(trial._trial_id).system_attrs:  # not one of the enqueued
                 raise optuna.TrialPruned("seed sweep: no enqueued seed left")
             params: dict[str, Any] = {}
-            trial_seed = int(trial.suggest_int("seed", 0, 2**31 - 1))
+            run_seeds = [int(trial.suggest_int("seed", 0, 2**31 - 1))]
         else:
             assert space is not None
             params = sample(trial, space)
-            trial_seed = seed
+            run_seeds = [seed + i for i in range(trial_seeds)]
         cfg = apply_params(base, params)
         if n_timesteps is not None:
             cfg["total_timesteps"] = int(n_timesteps)
         total = int(cfg["total_timesteps"])
         every = max(1, min(int(cfg.get("eval_every", total)), total // 4 or 1))
         cfg["eval_every"] = cfg["checkpoint_every"] = every
-        trial.set_user_attr("run_dir", str(run_dir))
-        trial.set_user_attr("seed", trial_seed)
+        # one seed runs in the trial's folder (as before seed-aware search), several in trial_N/seed_S
+        run_dirs = [trial_dir] if len(run_seeds) == 1 else [trial_dir / f"seed_{s}" for s in run_seeds]
+        trial.set_user_attr("run_dir", str(trial_dir))
+        if len(run_seeds) > 1:
+            trial.set_user_attr("run_dirs", [str(d) for d in run_dirs])
+        trial.set_user_attr("seed", run_seeds[0])
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        cfg_file = root_dir / f"trial_{root}.yaml"
+        atomic_write_text(cfg_file, yaml.safe_dump({"default": cfg}, sort_keys=False))
+        gaps: dict[int, float] = {}
+        with heartbeat(storage, trial._trial_id, heartbeat_s):
+            for i, (run_seed, run_dir) in enumerate(zip(run_seeds, run_dirs, strict=True)):
+                gaps[run_seed] = run_one(trial, root, i * total, run_seed, run_dir, cfg_file)
+                trial.set_user_attr("seed_gaps", {str(k): v for k, v in gaps.items()})
+        ran.append(trial.number)
+        return seed_objective(list(gaps.values()), seed_objective_name)
+
+    def run_one(trial: Any, root: int, offset: int, run_seed: int, run_dir: Path, cfg_file: Path) -> float:
+        """Train one seed of a trial; its best tracked validation gap (or TrialFailure)."""
         best = {"gap": math.inf}
         reported: set[int] = set()
 
@@ -382,41 +424,44 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
             if not tracked:
                 return
             best["gap"] = min(best["gap"], gap)
-            if steps in reported:  # the final validation repeats the last periodic one
+            if offset + steps in reported:  # the final validation repeats the last periodic one
                 return
-            reported.add(steps)
-            trial.report(gap, steps)
+            reported.add(offset + steps)
+            trial.report(gap, offset + steps)
             if trial.should_prune():
-                raise optuna.TrialPruned(f"pruned at {steps} steps (gap {100 * gap:+.2f} %)")
+                raise optuna.TrialPruned(f"pruned at {steps} steps of seed {run_seed} (gap {100 * gap:+.2f} %)")
 
-        cfg_file = root_dir / f"trial_{root}.yaml"
-        atomic_write_text(cfg_file, yaml.safe_dump({"default": cfg}, sort_keys=False))
-        # resume only this study's own run of this trial (a retry); anything else in the folder is replaced
-        marker = run_dir / "sweep_trial.json"
-        mine = marker.is_file() and json.loads(marker.read_text()) == {"study_uid": uid, "trial": root}
+        # resume only this study's own run of this trial and seed (a retry); anything else in the folder is replaced
+        marker, result = run_dir / "sweep_trial.json", run_dir / "sweep_result.json"
+        own = {"study_uid": uid, "trial": root, "seed": run_seed}
+        mine = marker.is_file() and json.loads(marker.read_text()) == own
+        if mine and result.is_file():  # a retried trial: this seed was finished before its worker died
+            return float(json.loads(result.read_text())["best_gap"])
         resume = mine and (run_dir / "config.yaml").is_file() and any((run_dir / "checkpoints").glob("model_*.zip"))
         if not resume:
             import shutil
 
             shutil.rmtree(run_dir, ignore_errors=True)
-            atomic_write_text(marker, json.dumps({"study_uid": uid, "trial": root}))
-        with heartbeat(storage, trial._trial_id, heartbeat_s):
-            try:
-                train(algo, env_id, run_dir, seed=trial_seed, config=None if resume else cfg_file, resume=resume,
-                      progress_bar=False, command=f"cvtgym sweep --study {study_name} (trial {trial.number})",
-                      torch_threads=torch_threads, on_evaluate=on_evaluate, allow_files=("sweep_trial.json",))
-            except TrialFailure as exc:
-                trial.set_user_attr("fail_reason", str(exc))
-                raise
-            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: train saved a checkpoint; a worker resumes it in place
-                trial.set_user_attr("fail_reason", "interrupted")
-                study.enqueue_trial(trial.params, user_attrs={"retry_of": root})
-                raise
-        ran.append(trial.number)
+            atomic_write_text(marker, json.dumps(own))
+        try:
+            train(algo, env_id, run_dir, seed=run_seed, config=None if resume else cfg_file, resume=resume,
+                  progress_bar=False,
+                  command=f"cvtgym sweep --study {study_name} (trial {trial.number}, seed {run_seed})",
+                  torch_threads=torch_threads, on_evaluate=on_evaluate, allow_files=("sweep_trial.json",))
+        except TrialFailure as exc:
+            trial.set_user_attr("fail_reason", str(exc))
+            raise
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: train saved a checkpoint; a worker resumes it in place
+            trial.set_user_attr("fail_reason", "interrupted")
+            study.enqueue_trial(trial.params, user_attrs={"retry_of": root})
+            raise
         if not math.isfinite(best["gap"]):
             reason = "no evaluation tracked the trace (within 2 km/h < 0.99 on a validation cycle)"
+            if trial_seeds > 1:
+                reason += f" with seed {run_seed}"
             trial.set_user_attr("fail_reason", reason)
             raise TrialFailure(reason)
+        atomic_write_text(result, json.dumps({"best_gap": best["gap"]}))
         return best["gap"]
 
     t0 = time.perf_counter()
@@ -462,8 +507,8 @@ def load_study(study_name: str, storage_url: str | None) -> Iterator[Any]:
 def study_run_dirs(study_name: str, storage_url: str | None) -> list[str]:
     """The run directories of a study's COMPLETE trials (for ``cvtgym seed-table --study``)."""
     with load_study(study_name, storage_url) as study:
-        return [str(t.user_attrs["run_dir"]) for t in study.get_trials(deepcopy=False)
-                if t.state.name == "COMPLETE" and "run_dir" in t.user_attrs]
+        return [str(d) for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"
+                for d in t.user_attrs.get("run_dirs", [t.user_attrs["run_dir"]] if "run_dir" in t.user_attrs else [])]
 
 
 def trial_rows(study: Any) -> list[dict[str, Any]]:
@@ -475,7 +520,8 @@ def trial_rows(study: Any) -> list[dict[str, Any]]:
         rows.append({"number": t.number, "state": t.state.name, "value": t.value, "duration_s": dur,
                      "params": params, "retry_of": t.user_attrs.get("retry_of"),
                      "fail_reason": t.user_attrs.get("fail_reason"), "worker": t.user_attrs.get("worker"),
-                     "run_dir": t.user_attrs.get("run_dir")})
+                     "run_dir": t.user_attrs.get("run_dir"),
+                     "seed_gaps": t.user_attrs.get("seed_gaps")})
     return rows
 
 
@@ -487,8 +533,10 @@ def _table(rows: list[dict[str, Any]]) -> str:
         dur = f"{r['duration_s']:.1f}" if r["duration_s"] is not None else ""
         retry = "" if r["retry_of"] is None else str(r["retry_of"])
         params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
-        lines.append(f"| {r['number']} | {r['state']} | {value} | {dur} | {retry} | {params} | "
-                     f"{r['fail_reason'] or ''} |")
+        seeds = r.get("seed_gaps") or {}
+        note = "; ".join(x for x in (", ".join(f"seed {s}: {100 * g:+.2f} %" for s, g in seeds.items())
+                                     if len(seeds) > 1 else "", r["fail_reason"] or "") if x)
+        lines.append(f"| {r['number']} | {r['state']} | {value} | {dur} | {retry} | {params} | {note} |")
     return "\n".join(lines) + "\n"
 
 
@@ -516,7 +564,8 @@ def _report(study: Any, study_name: str, out: Path) -> dict[str, Any]:
     if complete:
         best = study.best_trial
         cfg_file = SWEEPS_DIR / study_name / f"trial_{int(best.user_attrs.get('retry_of', best.number))}.yaml"
-        run_cfg = Path(str(best.user_attrs.get("run_dir", ""))) / "config.yaml"
+        run_dir = best.user_attrs.get("run_dirs", [best.user_attrs.get("run_dir", "")])[0]
+        run_cfg = Path(str(run_dir)) / "config.yaml"
         source = run_cfg if run_cfg.is_file() else cfg_file
         if source.is_file():
             cfg = yaml.safe_load(source.read_text())

@@ -231,6 +231,8 @@ def test_sweep_report_of_a_search_writes_the_best_config_and_the_figures(tmp_pat
     (["--space", "{space_bad}"], "unknown key 'learning_rat' for ppo (did you mean 'learning_rate'?)"),
     (["--space", "{space_type}"], "expected {type: float|int|categorical"),
     (["--enqueue", "seeds=5-1"], "runs backwards"),
+    (["--trial-seeds", "0"], "--trial-seeds = 0: must be at least 1"),
+    (["--trial-seeds", "2", "--enqueue", "seeds=0-1"], "a seed sweep runs one seed per trial"),
 ])
 def test_sweep_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, needle):
     cfg, _ = _files(tmp_path)
@@ -248,6 +250,43 @@ def test_sweep_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, needle)
         os.chdir(cwd)
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+
+
+def test_seed_aware_search_scores_a_trial_by_its_worst_seed_and_a_retry_keeps_finished_seeds(tmp_path, capsys):
+    """Issue 24 item 1: ``--trial-seeds 2 --seed-objective worst`` trains each trial's parameters on
+    seeds 0 and 1 and its value is the larger of their best gaps; a retry of the trial (what a dead
+    worker's trial becomes) re-trains no seed that finished."""
+    study = "seedaware"
+    [(code, _, err)] = _wait([_worker(tmp_path, study, None, 1, "--pruner", "none", "--trial-seeds", "2",
+                                      "--seed-objective", "worst")])
+    assert code == 0, err[-2000:]
+    [trial] = _trials(tmp_path, study, None)
+    gaps = trial.user_attrs["seed_gaps"]
+    assert trial.state.name == "COMPLETE" and sorted(gaps) == ["0", "1"]
+    assert trial.value == pytest.approx(max(gaps.values())) and gaps["0"] != gaps["1"]
+    dirs = [tmp_path / d for d in trial.user_attrs["run_dirs"]]
+    metas = [json.loads((d / "final" / "meta.json").read_text()) for d in dirs]
+    assert [m["seed"] for m in metas] == [0, 1] and [d.name for d in dirs] == ["seed_0", "seed_1"]
+    stamps = [(d / "final" / "meta.json").stat().st_mtime_ns for d in dirs]
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        assert main(["seed-table", "--study", study, "--cycles", "ECE"]) == 0
+        assert "2 seeds" in capsys.readouterr().out
+        store = open_storage(None, study)
+        optuna.load_study(study_name=study, storage=store).enqueue_trial(trial.params, user_attrs={"retry_of": 0})
+        close_storage(store)
+    finally:
+        os.chdir(cwd)
+    [(code, _, err)] = _wait([_worker(tmp_path, study, None, 2, "--pruner", "none", "--trial-seeds", "2",
+                                      "--seed-objective", "worst")])
+    assert code == 0, err[-2000:]
+    retry = _trials(tmp_path, study, None)[1]
+    assert retry.state.name == "COMPLETE" and retry.value == pytest.approx(trial.value)
+    assert [(d / "final" / "meta.json").stat().st_mtime_ns for d in dirs] == stamps
+    # a worker asking the same study for another objective is refused in one line
+    [(code, _, err)] = _wait([_worker(tmp_path, study, None, 3, "--trial-seeds", "2")])
+    assert code == 2 and "seed_objective = 'worst'; this worker asked for 'mean'" in err, err[-2000:]
 
 
 def test_a_new_study_of_the_same_name_never_resumes_the_old_runs(tmp_path):
