@@ -225,7 +225,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                              "env's preview_s)")
         policy = f"baseline:mpc@{args.horizon_s!r}"
     res = evaluate(policy, args.env, cycles, with_optimum=not args.no_optimum,
-                   env_kwargs=parse_env_kwargs(args.env_kwargs))
+                   env_kwargs=parse_env_kwargs(args.env_kwargs), phases=args.phases)
     for cycle, m in res.items():
         _warn_run(cycle, m)
     if args.json:
@@ -233,7 +233,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         for cycle, m in res.items():
             print(f"[{cycle}]")
+            mine, best = m.pop("fuel_by_phase_g", None), m.pop("optimum_fuel_by_phase_g", None)
             _emit(m, False)
+            if mine is not None:
+                print("fuel by phase (g)    policy   optimum    excess")
+                for phase, g in mine.items():
+                    o = "" if best is None else f"{best[phase]:9.2f} {g - best[phase]:+9.2f}"
+                    print(f"  {phase:<16} {g:9.2f} {o}")
     return 0
 
 
@@ -494,6 +500,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", default=None, metavar="JSON",
                    help="env settings on top of the id's, e.g. '{\"action_mode\": \"ool_residual\"}'; required for a "
                    "model without meta.json ('{}' for the id's defaults)")
+    p.add_argument("--phases", action="store_true", help="also the fuel burnt standing, accelerating, cruising "
+                   "and braking (the reference's change over a step beyond +-0.1 m/s2), beside the optimum's")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
 

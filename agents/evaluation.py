@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import warnings
 import zipfile
@@ -425,16 +426,39 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
                      "agent), rllib:RUN_DIR (an RLlib run) or a model .zip path")
 
 
+PHASES = ("stand", "accel", "cruise", "decel")
+PHASE_ACCEL_MPS2 = 0.1  # the reference's change over a control step that makes it an acceleration or a braking
+PHASE_STAND_MPS = 0.1  # the reference below this at both ends of a step: standing
+
+
+def trace_phase(v0_mps: float, v1_mps: float, dt_s: float) -> str:
+    """The phase of a control step from the reference speed at its start and end (``PHASES``):
+    ``stand`` (both below 0.1 m/s), ``accel`` / ``decel`` (the reference changes by more than
+    0.1 m/s² either way), else ``cruise``."""
+    if v0_mps < PHASE_STAND_MPS and v1_mps < PHASE_STAND_MPS:
+        return "stand"
+    a = (v1_mps - v0_mps) / dt_s
+    return "accel" if a > PHASE_ACCEL_MPS2 else "decel" if a < -PHASE_ACCEL_MPS2 else "cruise"
+
+
 def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
-                record: list[tuple[float, float]] | None = None) -> dict[str, Any]:
+                record: list[tuple[float, float]] | None = None, phases: bool = False) -> dict[str, Any]:
     """One deterministic episode on ``cycle``: the ``simulate`` metrics, the return and the tracking
     term's charge (``tracking_g``, grams: minus the sum of the reward's tracking term); ``record``
-    collects (engine speed rad/s, engine torque N m) at every control step when given."""
+    collects (engine speed rad/s, engine torque N m) at every control step when given;
+    ``phases`` adds ``fuel_by_phase_g``, the fuel burnt in each phase of the trace
+    (:func:`trace_phase`: standing, accelerating, cruising, braking), and ``decel_cutoff_frac``, the
+    share of the braking steps that burnt no fuel at all (the overrun fuel cut-off held for the
+    whole step)."""
     obs, _ = env.reset(seed=seed, options={"cycle": cycle})
     state, start = None, True
     total = tracking = 0.0
     core = unwrap_cvt_env(env).core
+    by_phase = dict.fromkeys(PHASES, 0.0)
+    braking = cut = 0
     while True:
+        if phases:
+            t0, f0 = core.state.t_s.copy(), float(core.state.fuel_g[0])
         action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
         start = False
         obs, reward, te, tr, info = env.step(action)
@@ -442,6 +466,14 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
         tracking -= float(info["reward_terms"]["tracking"])
         if record is not None and core.last is not None:
             record.append((float(core.state.engine_speed_radps[0]), float(core.last.engine_torque_nm[0])))
+        if phases:
+            t1 = core.state.t_s.copy()
+            v0, v1 = float(core.ref_speed(t0)[0]), float(core.ref_speed(t1)[0])
+            phase, burnt = trace_phase(v0, v1, float(t1[0] - t0[0])), float(core.state.fuel_g[0]) - f0
+            by_phase[phase] += burnt
+            if phase == "decel":
+                braking += 1
+                cut += burnt == 0.0
         if te or tr:
             break
     keys = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "trace_deviation_m")
@@ -453,18 +485,24 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
     out["terminated"] = bool(te)
     out["trace_lost"] = bool(info["trace_lost"])
     out["engine_stalled"] = bool(info["engine_stalled"])
+    if phases:
+        out["fuel_by_phase_g"] = by_phase
+        out["decel_cutoff_frac"] = cut / braking if braking else math.nan
     return out
 
 
 def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True,
-             env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, dict[str, Any]]:
+             env_kwargs: dict[str, Any] | None = None, progress: bool = True,
+             phases: bool = False) -> dict[str, dict[str, Any]]:
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys, the return, the tracking term's charge
     ``tracking_g``, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
     scored in; NaN for a run that ended early, :func:`gap_to_optimum`; both ``None``, with a
     :class:`NoOptimumWarning`, where no action sequence finishes the cycle). ``env_kwargs``: env
     settings on top of the id's (a model without ``meta.json`` needs them, see
-    :func:`agent_env_kwargs`)."""
+    :func:`agent_env_kwargs`). ``phases``: also ``fuel_by_phase_g`` (:func:`run_episode`) and,
+    with the optimum, ``optimum_fuel_by_phase_g``: the optimum's replay split the same way, so
+    the gap can be located (standing, accelerating, cruising or braking)."""
     check_env_id(env_id)
     spec = resolve_policy(spec)
     if (env_kwargs or {}).get("randomize"):
@@ -481,15 +519,22 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
             bar.set_note(name)
             if policy is None or cycle_specific(spec):
                 policy = make_policy(spec, env, env_id, cycle)
-            m = run_episode(env, policy, cycle)
+            m = run_episode(env, policy, cycle, phases=phases)
             if with_optimum:
                 try:
-                    opt_fuel: float | None = optimum_solution(env_id, cycle, env, progress).fuel_g
+                    opt = optimum_solution(env_id, cycle, env, progress)
+                    opt_fuel: float | None = opt.fuel_g
                 except OptimumInfeasible as exc:  # the policy's own result stands; there is nothing to compare with
                     warnings.warn(NoOptimumWarning(f"{exc}: gap_to_optimum_frac is null"), stacklevel=2)
                     opt_fuel = None
                 m["optimum_fuel_g"] = opt_fuel
                 m["gap_to_optimum_frac"] = None if opt_fuel is None else gap_to_optimum(m, opt_fuel)
+                if phases and opt_fuel is not None:
+                    opt_env = gym.make(opt.env_id, **opt.env_kwargs)
+                    replay = run_episode(opt_env, OptimumReplayPolicy(opt), cycle, phases=True)
+                    m["optimum_fuel_by_phase_g"] = replay["fuel_by_phase_g"]
+                    m["optimum_decel_cutoff_frac"] = replay["decel_cutoff_frac"]
+                    opt_env.close()
             results[name] = m
             bar.update()
     return results

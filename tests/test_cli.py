@@ -140,6 +140,41 @@ def test_evaluate_baseline_json_with_gap_to_the_optimum(capsys):
     assert data["ECE"]["within_2kmh_frac"] >= 0.99
 
 
+def test_evaluate_phases_split_the_fuel_and_locate_the_ece_gap_in_braking(capsys):
+    """``--phases`` splits every gram of the run and of the optimum's replay into standing,
+    accelerating, cruising and braking. The finding it was built for (issue 24): on ECE the economy
+    OOL never holds the overrun fuel cut-off while braking and the optimum does, so braking is
+    where ECE's gap is (ool-economy on the CVT-TC: +1.0 of its +1.8 g)."""
+    code, out, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
+                       "--cycles", "ECE", "--phases", "--json")
+    assert code == 0
+    m = json.loads(out)["ECE"]
+    assert set(m) == EVAL_KEYS | {"fuel_by_phase_g", "decel_cutoff_frac", "optimum_fuel_by_phase_g",
+                                  "optimum_decel_cutoff_frac"}
+    mine, best = m["fuel_by_phase_g"], m["optimum_fuel_by_phase_g"]
+    assert list(mine) == list(best) == ["stand", "accel", "cruise", "decel"]
+    assert sum(mine.values()) == pytest.approx(m["fuel_g"], rel=1e-9)
+    assert sum(best.values()) == pytest.approx(m["optimum_fuel_g"], rel=1e-9)
+    assert all(g >= 0.0 for g in (*mine.values(), *best.values()))
+    excess = {k: mine[k] - best[k] for k in mine}
+    assert max(excess, key=excess.__getitem__) == "decel", excess
+    assert m["decel_cutoff_frac"] < 0.05 < 0.3 < m["optimum_decel_cutoff_frac"] <= 1.0
+    code, text, _ = run(capsys, "evaluate", "--policy", "baseline:ool-economy", "--env", "cvtgym/CVT-TC-v2",
+                        "--cycles", "ECE", "--phases")
+    assert code == 0 and "fuel by phase (g)" in text
+    assert [line.split()[0] for line in text.splitlines()[-4:]] == ["stand", "accel", "cruise", "decel"]
+
+
+def test_trace_phase_classifies_a_step_by_the_reference():
+    from cvtgym.agents.evaluation import trace_phase
+
+    assert trace_phase(0.0, 0.05, 1.0) == "stand"
+    assert trace_phase(0.0, 0.5, 1.0) == "accel"
+    assert trace_phase(10.0, 10.05, 1.0) == "cruise"
+    assert trace_phase(10.0, 9.5, 1.0) == "decel"
+    assert trace_phase(10.0, 9.95, 0.1) == "decel"  # -0.5 m/s2 over a short period
+
+
 @pytest.mark.parametrize(
     "argv,msg",
     [
