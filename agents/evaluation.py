@@ -477,7 +477,7 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
         if te or tr:
             break
     keys = ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh", "within_2kmh_frac", "trace_deviation_m")
-    out = {k: float(info[k]) for k in keys}
+    out: dict[str, Any] = {k: float(info[k]) for k in keys}
     if unwrap_cvt_env(env).cfg.control == "ratio+throttle":  # the pedal task's score charges the distance
         out["scored_fuel_g"] = out["fuel_g"] + float(info["distance_charge_g"])
     out["episode_return"] = total
