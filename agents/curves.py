@@ -30,6 +30,7 @@ from cvtgym.envs.paths import physics_fingerprint
 
 from .evaluation import SavedAgent, finished_and_tracked, optimum_solution, run_episode, unwrap_cvt_env
 from .io import atomic_write_text
+from .results import learning_rate_schedule
 
 TARGETS = (0.02, 0.01)  # the gaps time to solution is measured to
 
@@ -86,7 +87,7 @@ def learning_curve(run_dir: str | Path, cycles: list[str] | None = None) -> dict
         points.append({"steps": t, "wall_s": wall, "gap": hit["gap"], "tracked": hit["tracked"]})
     return {"run": run.name, "env_id": env_id, "algo": meta.get("algo", "ppo"), "seed": meta.get("seed"),
             "action_mode": (meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"), "cycles": cycles,
-            "points": points}
+            "learning_rate_schedule": learning_rate_schedule(run), "points": points}
 
 
 def _read_cache(path: Path, key: str) -> dict[str, Any]:
@@ -97,6 +98,15 @@ def _read_cache(path: Path, key: str) -> dict[str, Any]:
     except (OSError, ValueError):
         return {}
     return dict(data["points"]) if isinstance(data, dict) and data.get("key") == key else {}
+
+
+def curve_group(curve: dict[str, Any], short: bool = False) -> str:
+    """The group a curve is pooled in: env, algorithm, action mode and (when it decays) the learning
+    rate's schedule; ``short`` drops the ``cvtgym/`` namespace (the plot's legend)."""
+    env = curve["env_id"].split("/")[-1] if short else curve["env_id"]
+    sched = curve.get("learning_rate_schedule", "constant")
+    tail = "" if sched == "constant" else f" lr {sched}"
+    return f"{env} {str(curve['algo']).upper()} {curve['action_mode']}{tail}"
 
 
 def time_to_solution(curve: dict[str, Any], targets: tuple[float, ...] = TARGETS) -> dict[str, Any]:
@@ -119,7 +129,7 @@ def plot_learning_curves(curves: list[dict[str, Any]], out_png: str | Path) -> N
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for c in curves:
-        groups.setdefault(f"{c['env_id'].split('/')[-1]} {c['algo'].upper()} {c['action_mode']}", []).append(c)
+        groups.setdefault(curve_group(c, short=True), []).append(c)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     colours = plt.get_cmap("tab20")
     for i, (label, runs) in enumerate(sorted(groups.items())):

@@ -96,10 +96,27 @@ def _stats(values: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def _agent_label(meta: dict[str, Any]) -> str:
-    """A group's name: the algorithm and how it acts (a residual on the OOL or from scratch)."""
+def learning_rate_schedule(run_dir: str | Path) -> str:
+    """How a run's learning rate moved: ``constant`` or ``linear`` (its ``config.yaml``; constant
+    when the run has none)."""
+    import yaml
+
+    file = Path(run_dir) / "config.yaml"
+    try:
+        cfg = yaml.safe_load(file.read_text(encoding="utf-8")) if file.is_file() else {}
+    except (OSError, yaml.YAMLError):
+        cfg = {}
+    lr = (cfg or {}).get("learning_rate")
+    return str(lr.get("schedule", "constant")) if isinstance(lr, dict) else "constant"
+
+
+def _agent_label(meta: dict[str, Any], run_dir: str | Path | None = None) -> str:
+    """A group's name: the algorithm, how it acts (a residual on the OOL or from scratch) and,
+    when it decays, the learning rate's schedule (so two recipes are never pooled as one)."""
     mode = (meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate")
     how = "residual on the OOL" if mode == "ool_residual" else f"from scratch, {mode}"
+    if run_dir is not None and (sched := learning_rate_schedule(run_dir)) != "constant":
+        how += f", {sched} learning rate"
     return f"{str(meta.get('algo', 'ppo')).upper()} ({how})"
 
 
@@ -125,7 +142,7 @@ def plot_agent_operating_points(run_dir: str | Path, cycle: str, path: str | Pat
 
     env = gym.make(env_id)
     base = "baseline:ool-economy+lockup" if "ool-economy+lockup" in baselines_for(env_id) else "baseline:ool-economy"
-    label = f"{_agent_label(meta)} seed {meta['seed']}"
+    label = f"{_agent_label(meta, run)} seed {meta['seed']}"
     others = [(base.split(":")[1], points(env, base)), ("optimum", points(env, "baseline:optimum"))]
     plot_operating_points(unwrap_cvt_env(env).pt, points(make_policy_env(env_id, model), model),
                           f"{env_id} / {cycle}", Path(path), stride=1, label=label, overlays=others)
@@ -142,7 +159,7 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
         run = Path(d)
         which = scored_model_dir(run)  # a run without a tracked best: its final model, the seed named
         meta = {**_run_meta(run, which), "scored_model": which}
-        groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta), []).append((run, meta))
+        groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta, run), []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
     from .evaluation import SavedAgent
     from .progress import Progress

@@ -292,6 +292,27 @@ def test_seed_table_markdown_groups_agents_and_lists_every_baseline():
             "model scored) |") in seed_table_markdown(table)
 
 
+def test_runs_with_a_decaying_learning_rate_are_a_group_of_their_own(tmp_path):
+    """Two recipes of one algorithm and action mode (a constant and a linearly decaying learning
+    rate) are never pooled as seeds of one group, in the seed table nor the learning curves."""
+    from cvtgym.agents.curves import curve_group
+    from cvtgym.agents.results import _agent_label, learning_rate_schedule
+
+    const, lin, bare = tmp_path / "const", tmp_path / "lin", tmp_path / "bare"
+    for d, text in ((const, "learning_rate: 0.0003\n"), (lin, "learning_rate: {schedule: linear, initial: 0.001}\n")):
+        d.mkdir()
+        (d / "config.yaml").write_text(text)
+    bare.mkdir()
+    assert [learning_rate_schedule(d) for d in (const, lin, bare)] == ["constant", "linear", "constant"]
+    meta = {"algo": "td3", "env_kwargs": {}}
+    assert _agent_label(meta, const) == "TD3 (from scratch, ratio_rate)"
+    assert _agent_label(meta, lin) == "TD3 (from scratch, ratio_rate, linear learning rate)"
+    curve = {"env_id": "cvtgym/CVT-TC-v2", "algo": "td3", "action_mode": "ratio_rate"}
+    assert curve_group(curve) == "cvtgym/CVT-TC-v2 TD3 ratio_rate"
+    lin_curve = {**curve, "learning_rate_schedule": "linear"}
+    assert curve_group(lin_curve, short=True) == "CVT-TC-v2 TD3 ratio_rate lr linear"
+
+
 def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_final_model(tmp_path):
     import shutil
 
