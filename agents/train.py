@@ -134,7 +134,7 @@ def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
     for key in ("default", env_id):
         if not isinstance(data.get(key) or {}, dict):
             raise ConfigError(f"{file.name}: {key}: must be a mapping of hyperparameters, found {data[key]!r}")
-    return {**(data.get("default") or {}), **(data.get(env_id) or {})}
+    return _merge(data.get("default") or {}, data.get(env_id) or {})  # an env entry's env: adds to default's
 
 
 def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:

@@ -107,6 +107,20 @@ def test_bad_agent_config_is_refused(tmp_path):
         assert load_agent_config(algo, "cvtgym/CVPST-v2")["total_timesteps"] > 0
 
 
+def test_an_env_entry_adds_to_its_files_default_mappings(tmp_path):
+    """Regression: inside one config file an env id's ``env:`` (or ``policy_kwargs:``) replaced the
+    file's own ``default`` mapping, so ``cvtgym/CVT-TC-v2: {env: {train_cycles: [ECE]}}`` under a
+    default of ``action_mode: ratio_rate`` trained the shipped ``ppo.yaml``'s ``ool_residual``."""
+    user = tmp_path / "mine.yaml"
+    user.write_text("default:\n  env: {action_mode: ratio_rate}\n  policy_kwargs: {net_arch: [32, 32]}\n"
+                    "cvtgym/CVT-TC-v2:\n  env: {train_cycles: [ECE]}\n  policy_kwargs: {log_std_init: -1.0}\n")
+    cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v2", user)
+    assert cfg["env"]["action_mode"] == "ratio_rate" and cfg["env"]["train_cycles"] == ["ECE"]
+    assert cfg["env"]["randomize"] is True  # from the shipped ppo.yaml beneath
+    assert cfg["policy_kwargs"]["net_arch"] == [32, 32] and cfg["policy_kwargs"]["log_std_init"] == -1.0
+    assert load_agent_config("ppo", "cvtgym/CVPST-v2", user)["env"] == {"randomize": True, "action_mode": "ratio_rate"}
+
+
 @pytest.mark.slow
 def test_sigkill_then_resume_continues_the_step_count(tmp_path):
     cfg = _config(tmp_path, "ppo", total=6144, ckpt=512, n_envs=8)
