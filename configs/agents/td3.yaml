@@ -22,4 +22,8 @@ default:
   env: {randomize: true}
 cvtgym/CVT-TC-v2: {}
 cvtgym/CVPST-v2: {}
-cvtgym/CVT-TC-LockUp-v2: {}
+# with the lock-up clutch TD3 commands the engine speed (the env's variator servo turns it into a
+# rate), as PPO does: 3 seeds each, gap to the optimum, mean: ECE +5.2 against +7.0 %, EUDC +2.0
+# against +3.6 %, WLTC +3.6 against +4.1 % on the ratio rate; every seed beats the scheduled OOL on
+# validation (README "Shipped agents and how they were trained", docs/results/seeds_v2_offpolicy.md)
+cvtgym/CVT-TC-LockUp-v2: {env: {action_mode: engine_speed}}
