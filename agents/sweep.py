@@ -15,9 +15,11 @@ the seeds' best gaps (``--seed-objective mean``) or the worst one (``worst``), s
 lucky on one seed does not win. Seed i's evaluations are reported at step ``i * total_timesteps +
 steps``, so the pruner compares a trial's seed i with the other trials' seed i. A seed that lost
 the trace fails the whole trial. A retried trial keeps the seeds it finished (``sweep_result.json``
-in the seed's folder) and resumes the one it was training. A trial fails (state ``FAIL``, its
-reason in the user attribute ``fail_reason``, never retried) when no evaluation tracked the trace (``within_2kmh_frac <
-0.99`` on a validation cycle) or when a tracked evaluation lands below the optimum by more than
+in the seed's folder) and resumes the one it was training.
+
+A trial fails (state ``FAIL``, its reason in the user attribute ``fail_reason``, never retried)
+when no evaluation tracked the trace (``within_2kmh_frac < 0.99`` on a validation cycle) or when a
+tracked evaluation lands below the optimum by more than
 :data:`cvtgym.agents.exploit.OPTIMUM_TOLERANCE` (a leak, not a result).
 
 Workers and liveness. Every running trial carries a heartbeat: the user attribute ``heartbeat``
