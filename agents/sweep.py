@@ -509,8 +509,16 @@ def load_study(study_name: str, storage_url: str | None) -> Iterator[Any]:
 def study_run_dirs(study_name: str, storage_url: str | None) -> list[str]:
     """The run directories of a study's COMPLETE trials (for ``cvtgym seed-table --study``)."""
     with load_study(study_name, storage_url) as study:
-        return [str(d) for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"
-                for d in t.user_attrs.get("run_dirs", [t.user_attrs["run_dir"]] if "run_dir" in t.user_attrs else [])]
+        return [d for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE" for d in trial_run_dirs(t)]
+
+
+def trial_run_dirs(trial: Any) -> list[str]:
+    """A trial's run directories: one per seed of a seed-aware trial (``run_dirs``), else its
+    ``run_dir`` (none for a trial that never started one)."""
+    dirs = trial.user_attrs.get("run_dirs")
+    if dirs is None:
+        dirs = [trial.user_attrs["run_dir"]] if "run_dir" in trial.user_attrs else []
+    return [str(d) for d in dirs]
 
 
 def trial_rows(study: Any) -> list[dict[str, Any]]:
@@ -566,8 +574,7 @@ def _report(study: Any, study_name: str, out: Path) -> dict[str, Any]:
     if complete:
         best = study.best_trial
         cfg_file = SWEEPS_DIR / study_name / f"trial_{int(best.user_attrs.get('retry_of', best.number))}.yaml"
-        run_dir = best.user_attrs.get("run_dirs", [best.user_attrs.get("run_dir", "")])[0]
-        run_cfg = Path(str(run_dir)) / "config.yaml"
+        run_cfg = Path((trial_run_dirs(best) or [""])[0]) / "config.yaml"
         source = run_cfg if run_cfg.is_file() else cfg_file
         if source.is_file():
             cfg = yaml.safe_load(source.read_text())
