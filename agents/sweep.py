@@ -327,7 +327,7 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
     """One worker of study ``study_name`` (module doc); returns what it ran and the study's counts."""
     optuna = _optuna()
     from .evaluation import check_env_id, optimum_solution
-    from .train import _validation_cycles, load_agent_config, train
+    from .train import _validation_cycles, best_metrics, load_agent_config, train
 
     check_env_id(env_id, "sweeps")
     if pruner not in PRUNERS:
@@ -445,6 +445,11 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
 
             shutil.rmtree(run_dir, ignore_errors=True)
             atomic_write_text(marker, json.dumps(own))
+        before = best_metrics(run_dir) if resume else None  # the best this seed had before its worker stopped
+        if before is not None and sorted(before) == sorted(optimum_g):
+            gap, tracked = _gap(before, optimum_g)
+            if tracked:
+                best["gap"] = gap
         try:
             train(algo, env_id, run_dir, seed=run_seed, config=None if resume else cfg_file, resume=resume,
                   progress_bar=False,

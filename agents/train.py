@@ -15,7 +15,8 @@ Run directory layout (``--out DIR``):
   (re)start (``eval/fuel_l_per_100km_<cycle>``, ``eval/within_2kmh_frac_<cycle>``).
 
 ``--resume DIR`` loads the newest checkpoint and its statistics and continues counting steps
-from there (a SIGKILL loses at most one checkpoint interval).
+from there (a SIGKILL loses at most one checkpoint interval). The resumed run keeps the ``best/``
+bundle it had (:func:`best_metrics`) until a later evaluation beats it.
 """
 
 from __future__ import annotations
@@ -344,6 +345,19 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
     return best
 
 
+def best_metrics(run_dir: Path) -> dict[str, Any] | None:
+    """The validation metrics recorded with a run's ``best/`` bundle (``None`` when it has none),
+    so a resumed run (or a resumed sweep trial) measures its later evaluations against the best it
+    already had instead of replacing it with the first one after the restart."""
+    from .evaluation import read_meta
+
+    meta = read_meta(run_dir / "best" / "meta.json")
+    if meta is None or not (run_dir / "best" / "model.zip").is_file():
+        return None
+    metrics = meta.get("metrics")
+    return metrics if isinstance(metrics, dict) and metrics else None
+
+
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
           command: str = "", torch_threads: int | None = None, force: bool = False,
@@ -455,6 +469,10 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         def __init__(self) -> None:
             super().__init__()
             self.best = float(np.inf)
+            before = best_metrics(run_dir) if ckpt is not None else None  # a resumed run keeps its best
+            if before is not None and sorted(before) == sorted(val_cycles):
+                if all(finished_and_tracked(m) for m in before.values()):
+                    self.best = float(np.mean([m["fuel_l_per_100km"] for m in before.values()]))
             self.next_ckpt = (model.num_timesteps // every_ckpt + 1) * every_ckpt
             self.next_eval = (model.num_timesteps // every_eval + 1) * every_eval
 

@@ -144,6 +144,32 @@ def test_sigkill_then_resume_continues_the_step_count(tmp_path):
     assert meta["num_timesteps"] == res["num_timesteps"]
 
 
+def test_a_resumed_run_keeps_its_best_until_a_later_evaluation_beats_it(tmp_path):
+    """Regression: a resumed run started its best score afresh, so its first evaluation after the
+    restart replaced ``best/`` even when it was worse than the best before (a TD3 run resumed at
+    250k of 300k steps swapped its 150k best, 6.568 L/100 km, for 6.606 at 300k)."""
+    cfg = _config(tmp_path, "td3", total=512, ckpt=256)
+    cfg.write_text(cfg.read_text().replace("eval_every: 100000", "eval_every: 256"))
+    run = tmp_path / "run"
+    train("td3", "cvtgym/CVT-TC-v2", run, config=cfg, progress_bar=False)
+    meta_file = run / "best" / "meta.json"
+
+    def record_best(fuel: float) -> int:  # as if the best so far had burnt ``fuel`` on ECE
+        meta = json.loads(meta_file.read_text())
+        meta["metrics"]["ECE"]["fuel_l_per_100km"] = fuel
+        meta_file.write_text(json.dumps(meta))
+        return int(meta["num_timesteps"])
+
+    steps = record_best(0.5)  # no evaluation of the resumed run can beat it
+    train("", "", run, resume=True, total_timesteps=768, progress_bar=False)
+    meta = json.loads(meta_file.read_text())
+    assert meta["num_timesteps"] == steps and meta["metrics"]["ECE"]["fuel_l_per_100km"] == 0.5
+    record_best(1e6)  # any tracked evaluation beats it
+    train("", "", run, resume=True, total_timesteps=1024, progress_bar=False)
+    meta = json.loads(meta_file.read_text())
+    assert meta["num_timesteps"] > 512 and meta["metrics"]["ECE"]["fuel_l_per_100km"] < 1e6
+
+
 def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
     """An agent trained with env overrides is scored in that env; a different env is refused."""
     cfg = _config(tmp_path, "ppo", total=256, ckpt=256)
