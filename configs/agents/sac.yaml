@@ -29,6 +29,7 @@ default:
 cvtgym/CVT-TC-v2: {}
 cvtgym/CVPST-v2: {}
 # with the lock-up clutch SAC commands the engine speed (the env's variator servo turns it into a
-# rate), as PPO and TD3 do, for 300k env steps (this recipe at 300k with rounded values, 3 seeds:
-# best checkpoints at 200k-300k, validation 5.750-5.794 against the scheduled OOL's 5.832)
+# rate), as PPO and TD3 do, for 300k env steps (3 seeds: best checkpoints at 262k-300k, validation
+# 5.761 / 5.775 / 5.791 against the scheduled OOL's 5.832; the previous recipe on the engine speed
+# 5.837-5.881, on the ratio rate 5.801-5.867)
 cvtgym/CVT-TC-LockUp-v2: {total_timesteps: 300000, env: {action_mode: engine_speed}}
