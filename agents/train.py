@@ -351,11 +351,19 @@ def best_metrics(run_dir: Path) -> dict[str, Any] | None:
     already had instead of replacing it with the first one after the restart."""
     from .evaluation import read_meta
 
-    meta = read_meta(run_dir / "best" / "meta.json")
+    file = run_dir / "best" / "meta.json"
+    meta = read_meta(file)
     if meta is None or not (run_dir / "best" / "model.zip").is_file():
         return None
     metrics = meta.get("metrics")
-    return metrics if isinstance(metrics, dict) and metrics else None
+    if not isinstance(metrics, dict) or not metrics:
+        return None
+    for cycle, m in metrics.items():
+        if not (isinstance(m, dict) and _is_number(m.get("fuel_l_per_100km"))
+                and _is_number(m.get("within_2kmh_frac")) and isinstance(m.get("terminated"), bool)):
+            raise ValueError(f"{file}: metrics[{cycle!r}] is malformed (expected fuel_l_per_100km, within_2kmh_frac "
+                             f"and terminated); restore the file or delete {file.parent} to resume without it")
+    return metrics
 
 
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
@@ -429,6 +437,11 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     ckpt = latest_checkpoint(run_dir) if resume else None
     if resume and ckpt is None:
         raise ValueError(f"--resume {str(run_dir)!r}: no checkpoint with its vecnormalize stats found")
+    best_before = float(np.inf)  # a resumed run keeps its best until an evaluation beats it
+    before = best_metrics(run_dir) if ckpt is not None else None
+    if before is not None and sorted(before) == sorted(val_cycles):
+        if all(finished_and_tracked(m) for m in before.values()):
+            best_before = float(np.mean([m["fuel_l_per_100km"] for m in before.values()]))
     if ckpt is not None:
         venv_n = VecNormalize.load(str(ckpt[1]), venv)
         venv_n.training = True
@@ -468,11 +481,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     class RunCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.best = float(np.inf)
-            before = best_metrics(run_dir) if ckpt is not None else None  # a resumed run keeps its best
-            if before is not None and sorted(before) == sorted(val_cycles):
-                if all(finished_and_tracked(m) for m in before.values()):
-                    self.best = float(np.mean([m["fuel_l_per_100km"] for m in before.values()]))
+            self.best = best_before
             self.next_ckpt = (model.num_timesteps // every_ckpt + 1) * every_ckpt
             self.next_eval = (model.num_timesteps // every_eval + 1) * every_eval
 

@@ -168,6 +168,10 @@ def test_a_resumed_run_keeps_its_best_until_a_later_evaluation_beats_it(tmp_path
     train("", "", run, resume=True, total_timesteps=1024, progress_bar=False)
     meta = json.loads(meta_file.read_text())
     assert meta["num_timesteps"] > 512 and meta["metrics"]["ECE"]["fuel_l_per_100km"] < 1e6
+    meta["metrics"]["ECE"]["fuel_l_per_100km"] = "fast"  # a hand-broken best: one line, nothing replaced
+    meta_file.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"meta.json: metrics\['ECE'\] is malformed"):
+        train("", "", run, resume=True, total_timesteps=1280, progress_bar=False)
 
 
 def test_agent_env_settings_travel_with_the_model(tmp_path, capsys):
