@@ -30,7 +30,7 @@ from cvtgym.envs.paths import physics_fingerprint
 
 from .evaluation import SavedAgent, finished_and_tracked, optimum_solution, run_episode, unwrap_cvt_env
 from .io import atomic_write_text
-from .results import learning_rate_schedule
+from .results import distinct_labels, learning_rate_schedule, recipe_digest
 
 TARGETS = (0.02, 0.01)  # the gaps time to solution is measured to
 
@@ -87,7 +87,7 @@ def learning_curve(run_dir: str | Path, cycles: list[str] | None = None) -> dict
         points.append({"steps": t, "wall_s": wall, "gap": hit["gap"], "tracked": hit["tracked"]})
     return {"run": run.name, "env_id": env_id, "algo": meta.get("algo", "ppo"), "seed": meta.get("seed"),
             "action_mode": (meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"), "cycles": cycles,
-            "learning_rate_schedule": learning_rate_schedule(run), "points": points}
+            "learning_rate_schedule": learning_rate_schedule(run), "recipe": recipe_digest(run), "points": points}
 
 
 def _read_cache(path: Path, key: str) -> dict[str, Any]:
@@ -109,6 +109,12 @@ def curve_group(curve: dict[str, Any], short: bool = False) -> str:
     return f"{env} {str(curve['algo']).upper()} {curve['action_mode']}{tail}"
 
 
+def curve_groups(curves: list[dict[str, Any]], short: bool = False) -> list[str]:
+    """Each curve's group (:func:`curve_group`), with its recipe's digest added where one group
+    name would pool two recipes (:func:`cvtgym.agents.results.distinct_labels`)."""
+    return distinct_labels([(curve_group(c, short=short), str(c.get("recipe", ""))) for c in curves])
+
+
 def time_to_solution(curve: dict[str, Any], targets: tuple[float, ...] = TARGETS) -> dict[str, Any]:
     """Env steps and wall seconds until the validation gap first falls below each target
     (``None``: never within the run)."""
@@ -128,8 +134,8 @@ def plot_learning_curves(curves: list[dict[str, Any]], out_png: str | Path) -> N
     import matplotlib.pyplot as plt
 
     groups: dict[str, list[dict[str, Any]]] = {}
-    for c in curves:
-        groups.setdefault(curve_group(c, short=True), []).append(c)
+    for c, name in zip(curves, curve_groups(curves, short=True), strict=True):
+        groups.setdefault(name, []).append(c)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     colours = plt.get_cmap("tab20")
     for i, (label, runs) in enumerate(sorted(groups.items())):

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -110,6 +111,33 @@ def learning_rate_schedule(run_dir: str | Path) -> str:
     return str(lr.get("schedule", "constant")) if isinstance(lr, dict) else "constant"
 
 
+def recipe_digest(run_dir: str | Path) -> str:
+    """Six hex digits of a run's resolved hyperparameters (its ``config.yaml``, parsed, so layout
+    and comments do not count; the seed is not in it): equal for the seeds of one recipe, different
+    for two recipes; ``""`` when the run has none."""
+    import yaml
+
+    file = Path(run_dir) / "config.yaml"
+    try:
+        cfg = yaml.safe_load(file.read_text(encoding="utf-8")) if file.is_file() else None
+    except (OSError, yaml.YAMLError):
+        cfg = None
+    if cfg is None:
+        return ""
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:6]
+
+
+def distinct_labels(pairs: list[tuple[str, str]]) -> list[str]:
+    """Group names for runs given as (label, :func:`recipe_digest`): the label itself, or, where one
+    label covers runs of more than one recipe (two configs of one algorithm and action mode), the
+    label with ``recipe <digest>`` added, so two recipes are never pooled as seeds of one."""
+    digests: dict[str, set[str]] = {}
+    for label, digest in pairs:
+        digests.setdefault(label, set()).add(digest)
+    return [label if len(digests[label]) == 1 else f"{label}, recipe {digest or 'unknown'}"
+            for label, digest in pairs]
+
+
 def _agent_label(meta: dict[str, Any], run_dir: str | Path | None = None) -> str:
     """A group's name: the algorithm, how it acts (a residual on the OOL or from scratch) and,
     when it decays, the learning rate's schedule (so two recipes are never pooled as one)."""
@@ -155,11 +183,16 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     import gymnasium as gym
 
     groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
+    found = []
     for d in run_dirs:
         run = Path(d)
         which = scored_model_dir(run)  # a run without a tracked best: its final model, the seed named
         meta = {**_run_meta(run, which), "scored_model": which}
-        groups.setdefault(meta["env_id"], {}).setdefault(_agent_label(meta, run), []).append((run, meta))
+        found.append((run, meta, (f"{meta['env_id']} {_agent_label(meta, run)}", recipe_digest(run))))
+    names = distinct_labels([key for _, _, key in found])
+    for (run, meta, _), name in zip(found, names, strict=True):
+        label = name.split(" ", 1)[1]  # the env id is its own level
+        groups.setdefault(meta["env_id"], {}).setdefault(label, []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
     from .evaluation import SavedAgent
     from .progress import Progress

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 import cvtgym  # noqa: F401
-from cvtgym.agents.curves import TARGETS, curve_group, learning_curve, plot_learning_curves, time_to_solution
+from cvtgym.agents.curves import TARGETS, curve_groups, learning_curve, plot_learning_curves, time_to_solution
 from cvtgym.agents.io import atomic_write_text
 
 
@@ -38,8 +38,8 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores; {len(runs)} runs")
     curves = [learning_curve(r) for r in runs if (r / "checkpoints").is_dir()]
     groups: dict[str, list[dict[str, object]]] = {}
-    for c in curves:
-        groups.setdefault(curve_group(c), []).append(c)
+    for c, name in zip(curves, curve_groups(curves), strict=True):
+        groups.setdefault(name, []).append(c)
     head = " | ".join(f"gap < {g:.0%}" for g in TARGETS)
     print(f"| group | validation cycles | final gap (mean of seeds) | {head} |")
     print("|---|---|---|" + "---|" * len(TARGETS))

@@ -313,6 +313,29 @@ def test_runs_with_a_decaying_learning_rate_are_a_group_of_their_own(tmp_path):
     assert curve_group(lin_curve, short=True) == "CVT-TC-v2 TD3 ratio_rate lr linear"
 
 
+def test_two_recipes_with_one_label_are_two_groups(tmp_path):
+    """Regression: TD3 with SAC's recipe and TD3 with its sweep's trial 2 (both a linear learning rate
+    on the ratio rate) were pooled as six seeds of one group in the seed table and the time to
+    solution. Runs of one label but different configs get their recipe's digest in the name; the
+    seeds of one recipe stay one group, under the plain label."""
+    from cvtgym.agents.curves import curve_groups
+    from cvtgym.agents.results import distinct_labels, recipe_digest
+
+    runs = {}
+    for name, text in (("a0", "gamma: 0.9\nbatch_size: 128\n"), ("a1", "batch_size: 128\ngamma: 0.9  # same\n"),
+                       ("b0", "gamma: 0.8\nbatch_size: 128\n")):
+        runs[name] = tmp_path / name
+        runs[name].mkdir()
+        (runs[name] / "config.yaml").write_text(text)
+    da, da1, db = (recipe_digest(runs[n]) for n in ("a0", "a1", "b0"))
+    assert da == da1 != db and len(da) == 6 and recipe_digest(tmp_path) == ""
+    names = distinct_labels([("TD3", da), ("TD3", da1), ("TD3", db), ("SAC", da)])
+    assert names == [f"TD3, recipe {da}", f"TD3, recipe {da}", f"TD3, recipe {db}", "SAC"]
+    curve = {"env_id": "cvtgym/CVT-TC-v2", "algo": "td3", "action_mode": "ratio_rate"}
+    assert curve_groups([{**curve, "recipe": da}, {**curve, "recipe": da1}]) == ["cvtgym/CVT-TC-v2 TD3 ratio_rate"] * 2
+    assert len(set(curve_groups([{**curve, "recipe": da}, {**curve, "recipe": db}], short=True))) == 2
+
+
 def test_seed_table_scores_a_finished_run_without_a_tracked_checkpoint_on_its_final_model(tmp_path):
     import shutil
 
