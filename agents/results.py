@@ -97,17 +97,22 @@ def _stats(values: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def learning_rate_schedule(run_dir: str | Path) -> str:
-    """How a run's learning rate moved: ``constant`` or ``linear`` (its ``config.yaml``; constant
-    when the run has none)."""
+def _run_config(run_dir: str | Path) -> Any:
+    """A run's resolved hyperparameters (its ``config.yaml``, parsed; ``None`` when it has none or
+    the file does not read)."""
     import yaml
 
     file = Path(run_dir) / "config.yaml"
     try:
-        cfg = yaml.safe_load(file.read_text(encoding="utf-8")) if file.is_file() else {}
+        return yaml.safe_load(file.read_text(encoding="utf-8")) if file.is_file() else None
     except (OSError, yaml.YAMLError):
-        cfg = {}
-    lr = (cfg or {}).get("learning_rate")
+        return None
+
+
+def learning_rate_schedule(run_dir: str | Path) -> str:
+    """How a run's learning rate moved: ``constant`` or ``linear`` (its ``config.yaml``; constant
+    when the run has none)."""
+    lr = (_run_config(run_dir) or {}).get("learning_rate")
     return str(lr.get("schedule", "constant")) if isinstance(lr, dict) else "constant"
 
 
@@ -115,13 +120,7 @@ def recipe_digest(run_dir: str | Path) -> str:
     """Six hex digits of a run's resolved hyperparameters (its ``config.yaml``, parsed, so layout
     and comments do not count; the seed is not in it): equal for the seeds of one recipe, different
     for two recipes; ``""`` when the run has none."""
-    import yaml
-
-    file = Path(run_dir) / "config.yaml"
-    try:
-        cfg = yaml.safe_load(file.read_text(encoding="utf-8")) if file.is_file() else None
-    except (OSError, yaml.YAMLError):
-        cfg = None
+    cfg = _run_config(run_dir)
     if cfg is None:
         return ""
     return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:6]
@@ -182,17 +181,16 @@ def seed_table(run_dirs: list[str | Path], cycles: tuple[str, ...] = REPORT_CYCL
     also through the agents' own speed servo where they use one), and the optimum."""
     import gymnasium as gym
 
-    groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
-    found = []
+    found: dict[str, list[tuple[Path, dict[str, Any], tuple[str, str]]]] = {}
     for d in run_dirs:
         run = Path(d)
         which = scored_model_dir(run)  # a run without a tracked best: its final model, the seed named
         meta = {**_run_meta(run, which), "scored_model": which}
-        found.append((run, meta, (f"{meta['env_id']} {_agent_label(meta, run)}", recipe_digest(run))))
-    names = distinct_labels([key for _, _, key in found])
-    for (run, meta, _), name in zip(found, names, strict=True):
-        label = name.split(" ", 1)[1]  # the env id is its own level
-        groups.setdefault(meta["env_id"], {}).setdefault(label, []).append((run, meta))
+        found.setdefault(meta["env_id"], []).append((run, meta, (_agent_label(meta, run), recipe_digest(run))))
+    groups: dict[str, dict[str, list[tuple[Path, dict[str, Any]]]]] = {}
+    for env_id, env_runs in found.items():
+        for (run, meta, _), name in zip(env_runs, distinct_labels([key for _, _, key in env_runs]), strict=True):
+            groups.setdefault(env_id, {}).setdefault(name, []).append((run, meta))
     out: dict[str, Any] = {"cycles": list(cycles), "envs": {}}
     from .evaluation import SavedAgent
     from .progress import Progress

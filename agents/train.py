@@ -366,6 +366,16 @@ def best_metrics(run_dir: Path) -> dict[str, Any] | None:
     return metrics
 
 
+def _validation_fuel(metrics: dict[str, Any]) -> float | None:
+    """A validation's score, the mean fuel (L/100 km) over its cycles; ``None`` unless every cycle
+    was driven to its end and tracked (an early end burns less)."""
+    from .evaluation import finished_and_tracked
+
+    if not all(finished_and_tracked(m) for m in metrics.values()):
+        return None
+    return float(np.mean([m["fuel_l_per_100km"] for m in metrics.values()]))
+
+
 def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_timesteps: int | None = None,
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
           command: str = "", torch_threads: int | None = None, force: bool = False,
@@ -389,7 +399,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
 
     from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-    from .evaluation import check_env_id, finished_and_tracked
+    from .evaluation import check_env_id
 
     run_dir = Path(out)
     t_start = time.perf_counter()
@@ -437,11 +447,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     ckpt = latest_checkpoint(run_dir) if resume else None
     if resume and ckpt is None:
         raise ValueError(f"--resume {str(run_dir)!r}: no checkpoint with its vecnormalize stats found")
-    best_before = float(np.inf)  # a resumed run keeps its best until an evaluation beats it
-    before = best_metrics(run_dir) if ckpt is not None else None
-    if before is not None and sorted(before) == sorted(val_cycles):
-        if all(finished_and_tracked(m) for m in before.values()):
-            best_before = float(np.mean([m["fuel_l_per_100km"] for m in before.values()]))
+    before = best_metrics(run_dir) if ckpt is not None else None  # a resumed run keeps its best
+    best_before = _validation_fuel(before) if before is not None and sorted(before) == sorted(val_cycles) else None
     if ckpt is not None:
         venv_n = VecNormalize.load(str(ckpt[1]), venv)
         venv_n.training = True
@@ -481,7 +488,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     class RunCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.best = best_before
+            self.best = float(np.inf) if best_before is None else best_before
             self.next_ckpt = (model.num_timesteps // every_ckpt + 1) * every_ckpt
             self.next_eval = (model.num_timesteps // every_eval + 1) * every_eval
 
@@ -500,9 +507,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             for c, m in metrics.items():
                 self.logger.record(f"eval/fuel_l_per_100km_{c}", m["fuel_l_per_100km"])
                 self.logger.record(f"eval/within_2kmh_frac_{c}", m["within_2kmh_frac"])
-            fuel = float(np.mean([m["fuel_l_per_100km"] for m in metrics.values()]))
-            tracked = all(finished_and_tracked(m) for m in metrics.values())  # an early end burns less
-            if tracked and fuel < self.best:
+            fuel = _validation_fuel(metrics)
+            if fuel is not None and fuel < self.best:
                 self.best = fuel
                 save_bundle(run_dir / "best", metrics)
             if on_evaluate is not None:
