@@ -49,3 +49,27 @@ def test_pretrained_readme_lists_every_agent():
     text = (PRETRAINED_DIR / "README.md").read_text()
     for name, _, _ in AGENTS:
         assert name.split(":", 1)[1] in text
+
+
+def test_the_braking_move_probe_forks_the_agents_own_episode_and_finds_ece_s_cut_off():
+    """bench/braking_move.py (README "Why ECE, measured: braking"): unforced, its episode is the
+    agent's own; forced, one large ratio move at ECE's brakings from 32 and 35 km/h pays (the engine
+    reaches the overrun cut-off) and at the braking from 50 km/h costs fuel."""
+    import importlib.util
+    from pathlib import Path
+
+    from cvtgym.agents.evaluation import make_policy, make_policy_env, resolve_policy, unwrap_cvt_env
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "braking_move.py"
+    spec = importlib.util.spec_from_file_location("braking_move", path)
+    assert spec is not None and spec.loader is not None
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    model = resolve_policy("agent:ppo-cvt-tc")
+    env = make_policy_env("cvtgym/CVT-TC-v2", model)
+    policy = make_policy(model, env, "cvtgym/CVT-TC-v2", "ECE")
+    own = run_episode(env, policy, "ECE")["episode_return"]
+    assert run_episode(env, probe._Forced(policy, unwrap_cvt_env(env).core), "ECE")["episode_return"] == own
+    gains = {round(kmh): g for _, kmh, g in probe.onset_gains(env, model, "cvtgym/CVT-TC-v2", "ECE", 0, 0.55)}
+    assert sorted(gains) == [15, 32, 35, 50]
+    assert gains[32] > 0.03 and gains[35] > 0.05 and gains[50] < -0.05
