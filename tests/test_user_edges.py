@@ -480,11 +480,14 @@ def test_export_zoo_writes_rl_zoo3_hyperparameters(capsys, tmp_path):
     code, _, _ = run(capsys, "export-zoo", "--algo", "td3", "--out", out)
     data = yaml.safe_load(out.read_text())
     assert code == 0 and set(data) == set(evaluation.TRANSMISSION_OF)
-    hp = data["cvtgym/CVT-TC-v2"]
+    hp = data["cvtgym/CVPST-v2"]
     assert hp["n_timesteps"] == 300000 and hp["noise_type"] == "normal" and hp["noise_std"] == 0.1
     assert hp["policy_kwargs"] == "dict(net_arch=[128, 128], activation_fn=nn.ReLU)"
     assert hp["normalize"] == "dict(norm_obs=True, norm_reward=False, clip_obs=10.0)"
     assert "checkpoint_every" not in hp and "env" not in hp and hp["env_kwargs"] == {"randomize": True}
+    tc = data["cvtgym/CVT-TC-v2"]  # td3.yaml's own entry for the CVT-TC: the engine speed, its recipe
+    assert tc["env_kwargs"] == {"randomize": True, "action_mode": "engine_speed"}
+    assert tc["noise_std"] == 0.26425626654434287 and tc["learning_rate"] == "lin_0.00031487308989917515"
     code, _, _ = run(capsys, "export-zoo", "--algo", "ppo", "--config", ROOT / "configs/agents/ppo_scratch.yaml",
                      "--out", tmp_path / "ppo.yml")
     ppo = yaml.safe_load((tmp_path / "ppo.yml").read_text())["cvtgym/CVPST-v2"]

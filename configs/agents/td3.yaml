@@ -20,7 +20,21 @@ default:
   checkpoint_every: 50000
   eval_every: 50000
   env: {randomize: true}
-cvtgym/CVT-TC-v2: {}
+# on the CVT-TC: the TD3 sweep's trial 2 (tc-td3-seedaware), commanding the engine speed and scored
+# every 12.5k steps (its checkpoints' validation fuel moves by about 0.01 L/100 km from one evaluation
+# to the next, so scoring every 37.5k missed the best ones). Seeds 0-5, best validation fuel (L/100 km)
+# 6.5433 / 6.5381 / 6.5586 / 6.5280 / 6.5557 / 6.5317 against the economy OOL's 6.5425 (the ratio-rate
+# default's best seed 6.576); lower mean gap to the optimum on all 12 report cycles (ECE +2.12
+# against +2.18 %, WLTC +1.72 against +2.70 %; README "TD3 on the CVT-TC, commanding the engine speed")
+cvtgym/CVT-TC-v2:
+  learning_rate: {schedule: linear, initial: 0.00031487308989917515}
+  tau: 0.005917631827765696
+  gamma: 0.8133363906376867
+  action_noise: {type: normal, sigma: 0.26425626654434287}
+  policy_kwargs: {net_arch: [256, 256], activation_fn: relu}
+  checkpoint_every: 12500
+  eval_every: 12500
+  env: {action_mode: engine_speed}
 cvtgym/CVPST-v2: {}
 # with the lock-up clutch TD3 commands the engine speed (the env's variator servo turns it into a
 # rate), as PPO does: 3 seeds each, gap to the optimum, mean: ECE +5.2 against +7.0 %, EUDC +2.0
