@@ -151,6 +151,11 @@ def plot_learning_curves(curves: list[dict[str, Any]], out_png: str | Path) -> N
                             label=f"{label} ({len(runs)} seeds)")
             ax.fill_between(x, gaps.min(axis=0), gaps.max(axis=0), color=line.get_color(), alpha=0.2)
     axes[0].set_xscale("log")  # off-policy runs end at 0.3M steps, on-policy ones at millions
+    # plain numbers at 1, 2 and 5 of each decade on the log axis, none on its minor ticks (within one
+    # decade matplotlib labels those too, in scientific notation, and they overlap)
+    axes[0].xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+    axes[0].xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x:g}"))
+    axes[0].xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     for ax, xl in ((axes[0], "env steps (millions, log scale)"), (axes[1], "wall time (s, 2 cores)")):
         ax.set_xlabel(xl)
         ax.set_ylabel("validation gap to the optimum (%)")
