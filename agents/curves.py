@@ -115,6 +115,14 @@ def curve_groups(curves: list[dict[str, Any]], short: bool = False) -> list[str]
     return distinct_labels([(curve_group(c, short=short), str(c.get("recipe", ""))) for c in curves])
 
 
+def group_curves(curves: list[dict[str, Any]], short: bool = False) -> dict[str, list[dict[str, Any]]]:
+    """The curves pooled by group (:func:`curve_groups`): name -> its runs' curves, in their order."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for c, name in zip(curves, curve_groups(curves, short=short), strict=True):
+        groups.setdefault(name, []).append(c)
+    return groups
+
+
 def time_to_solution(curve: dict[str, Any], targets: tuple[float, ...] = TARGETS) -> dict[str, Any]:
     """Env steps and wall seconds until the validation gap first falls below each target
     (``None``: never within the run)."""
@@ -133,9 +141,7 @@ def plot_learning_curves(curves: list[dict[str, Any]], out_png: str | Path) -> N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for c, name in zip(curves, curve_groups(curves, short=True), strict=True):
-        groups.setdefault(name, []).append(c)
+    groups = group_curves(curves, short=True)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     colours = plt.get_cmap("tab20")
     for i, (label, runs) in enumerate(sorted(groups.items())):

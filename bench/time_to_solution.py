@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 import cvtgym  # noqa: F401
-from cvtgym.agents.curves import TARGETS, curve_groups, learning_curve, plot_learning_curves, time_to_solution
+from cvtgym.agents.curves import TARGETS, group_curves, learning_curve, plot_learning_curves, time_to_solution
 from cvtgym.agents.io import atomic_write_text
 
 
@@ -37,17 +37,15 @@ def main() -> None:
     runs = [Path(r) for r in args.runs] or sorted(Path("runs/agents").glob("*_v1_s*"))
     print(f"machine: {os.cpu_count()} cores; {len(runs)} runs")
     curves = [learning_curve(r) for r in runs if (r / "checkpoints").is_dir()]
-    groups: dict[str, list[dict[str, object]]] = {}
-    for c, name in zip(curves, curve_groups(curves), strict=True):
-        groups.setdefault(name, []).append(c)
+    groups = group_curves(curves)
     head = " | ".join(f"gap < {g:.0%}" for g in TARGETS)
     print(f"| group | validation cycles | final gap (mean of seeds) | {head} |")
     print("|---|---|---|" + "---|" * len(TARGETS))
     for label, cs in sorted(groups.items()):
         tts = [time_to_solution(c) for c in cs]
-        final = sum(c["points"][-1]["gap"] for c in cs) / len(cs)  # type: ignore[index]
+        final = sum(c["points"][-1]["gap"] for c in cs) / len(cs)
         cells = " | ".join(_fmt([t[f"{g:.0%}"] for t in tts]) for g in TARGETS)
-        print(f"| {label} | {', '.join(cs[0]['cycles'])} | {100 * final:+.2f} % | {cells} |")  # type: ignore[arg-type]
+        print(f"| {label} | {', '.join(cs[0]['cycles'])} | {100 * final:+.2f} % | {cells} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     plot_learning_curves(curves, out / "learning_curves.png")
