@@ -266,6 +266,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
     if args.resume is not None and args.force:
         raise ValueError("--force replaces a run and --resume continues it: give one")
+    if args.resume is not None and args.init is not None:
+        raise ValueError("--init starts a run from a policy; a resumed run goes on from its own checkpoint (its config "
+                         "keeps the init): leave --init out")
     if args.resume is None:
         writable_dir(args.out, "--out")
     elif Path(args.resume).is_dir():
@@ -273,7 +276,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed,
                 total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
                 progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
-                torch_threads=args.torch_threads, force=args.force)
+                torch_threads=args.torch_threads, force=args.force, init=args.init)
     print(json.dumps(jsonable(res), indent=2))
     return 0
 
@@ -285,7 +288,8 @@ def _train_rllib(args: argparse.Namespace) -> int:
         raise ValueError("train --engine rllib needs --algo ppo, --env and --out (or --resume DIR)")
     if args.algo not in (None, "ppo"):
         raise ValueError(f"--algo {args.algo} with --engine rllib: valid: ppo")
-    for flag, value in (("--torch-threads", args.torch_threads), ("--force", args.force or None)):
+    sb3_only = (("--torch-threads", args.torch_threads), ("--force", args.force or None), ("--init", args.init))
+    for flag, value in sb3_only:
         if value is not None:
             raise ValueError(f"{flag} is an SB3 setting; with --engine rllib leave it out")
     if args.ray_address is not None and not args.ray_address.strip():
@@ -529,6 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", help="run directory")
     p.add_argument("--resume", default=None, metavar="DIR", help="resume the run in DIR")
     p.add_argument("--force", action="store_true", help="replace the run already in --out (deleted first)")
+    p.add_argument("--init", default=None, metavar="SPEC", help="PPO: fine-tune from a saved policy (agent:NAME or a "
+                   "model.zip, e.g. a distilled one; config configs/agents/ppo_finetune.yaml)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--torch-threads", type=int, default=None, metavar="N",
                    help="torch threads (default: min(2, cores); use 1 per run when running two runs at once)")
@@ -540,6 +546,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
                    help="rllib: join this Ray cluster (started with `ray start --head`); default a local Ray")
     p.set_defaults(func=cmd_train)
+
+    from .distill import add_parser as add_distill_parser
+
+    add_distill_parser(sub, EPILOG, ENV_HELP)
 
     p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",
                        epilog=EPILOG)

@@ -332,7 +332,9 @@ class SavedAgent:
         self.meta_file = meta_path
         meta = read_meta(meta_path)
         self.meta: dict[str, Any] = meta or {}
-        algo = str(self.meta.get("algo", "ppo")).lower()
+        # the SB3 class: ``sb3_class`` where the method is not an SB3 algorithm (a distilled agent is a
+        # PPO policy network, agents/distill.py), else the training algorithm
+        algo = str(self.meta.get("sb3_class", self.meta.get("algo", "ppo"))).lower()
         if meta is not None:  # before torch loads (seconds): a model of another env is refused at once
             self._check_env_settings(path, env)
         require_sb3("loading a saved agent")
@@ -340,7 +342,7 @@ class SavedAgent:
 
         classes: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
         if algo not in classes:
-            raise ValueError(f"{meta_path}: algo = {algo!r}; valid: {', '.join(classes)}")
+            raise ValueError(f"{meta_path}: sb3_class/algo = {algo!r}; valid: {', '.join(classes)}")
         try:
             self.model = classes[algo].load(str(path), device="cpu")
         except Exception as exc:  # SB3 raises many types on a broken archive

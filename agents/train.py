@@ -43,7 +43,7 @@ from .io import atomic_target, atomic_write_text
 
 ALGOS = ("ppo", "sac", "td3")
 EXTRA_KEYS = ("n_envs", "total_timesteps", "normalize", "env", "checkpoint_every", "eval_every",
-              "validation_cycles")
+              "validation_cycles", "init", "anchor_coef", "critic_warmup_steps")  # the last three: finetune.py
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 SCHEDULE_KEYS = ("learning_rate", "clip_range")  # a number, or {schedule: linear|constant, initial: NUMBER}
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
@@ -102,12 +102,17 @@ _RANGES: dict[str, tuple[type, float, float, bool]] = {
 }
 
 
+# mappings that replace the one below them as a whole: a schedule, and a distillation's episodes (a
+# list of what to drive, agents/distill.py)
+_REPLACED = ("learning_rate", "episodes")
+
+
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     """``over`` on top of ``base``; mappings (``env``, ``normalize``, ``policy_kwargs``) merge key
-    by key, a ``learning_rate`` schedule and every other value replace."""
+    by key, the mappings of ``_REPLACED`` and every other value replace."""
     out = dict(base)
     for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "learning_rate":
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in _REPLACED:
             out[k] = {**out[k], **v}
         else:
             out[k] = v
@@ -248,6 +253,9 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
         _validation_cycles(cfg, env_cfg)
     except ValueError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    from .finetune import check_finetune_keys
+
+    check_finetune_keys(algo, cfg, where)
 
 
 def _float_or_none(text: str) -> float | None:
@@ -380,7 +388,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
           config: str | Path | None = None, resume: bool = False, progress_bar: bool = True,
           command: str = "", torch_threads: int | None = None, force: bool = False,
           on_evaluate: Callable[[int, dict[str, Any]], None] | None = None,
-          allow_files: tuple[str, ...] = ()) -> dict[str, Any]:
+          allow_files: tuple[str, ...] = (), init: str | None = None) -> dict[str, Any]:
     """Train (or resume) one agent; returns a summary with the final step count and paths.
 
     A new run refuses an ``out`` that already holds a run unless ``force`` (which deletes it
@@ -429,6 +437,11 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         cfg = load_agent_config(algo, env_id, config)
         if total_timesteps is not None:
             cfg["total_timesteps"] = int(total_timesteps)
+        if init is not None:
+            cfg["init"] = init
+        from .finetune import check_finetune_keys
+
+        check_finetune_keys(algo, cfg, "--init" if init is not None else str(config or f"{algo}.yaml"), resolved=True)
         if run_dir.exists() and not run_dir.is_dir():
             raise ValueError(f"--out {str(run_dir)!r}: is a file, not a directory")
         if run_dir.is_dir() and any(p.name not in allow_files for p in run_dir.iterdir()):
@@ -464,6 +477,11 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
         atomic_write_text(run_dir / "versions.json", json.dumps(
             {"algo": algo, "env_id": env_id, "seed": seed, "env_config_hash": env_cfg.digest(),
              "env_config": dataclasses.asdict(env_cfg), **_versions()}, indent=2, default=str))
+    fine = None
+    if cfg.get("init"):
+        from .finetune import FineTune
+
+        fine = FineTune(model, venv_n, env_id, env_over, cfg, loaded=ckpt is not None)
     session = len(list((run_dir / "tb").glob("session_*"))) if (run_dir / "tb").is_dir() else 0
     logger = configure(str(run_dir / "tb" / f"session_{session}"), ["csv", "tensorboard"])
     model.set_logger(logger)
@@ -482,7 +500,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
                 "command": (run_dir / "command.txt").read_text().strip(),
                 "env_kwargs": {k: v for k, v in env_over.items() if k != "randomize"},
                 "session_wall_time_s": round(time.perf_counter() - t_start, 1),
-                "resumed_from": ckpt[2] if ckpt else None, "metrics": metrics or {}}
+                "resumed_from": ckpt[2] if ckpt else None, "metrics": metrics or {}, **(fine.meta() if fine else {})}
         atomic_write_text(folder / "meta.json", json.dumps(meta, indent=2))
 
     class RunCallback(BaseCallback):
@@ -491,6 +509,10 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
             self.best = float(np.inf) if best_before is None else best_before
             self.next_ckpt = (model.num_timesteps // every_ckpt + 1) * every_ckpt
             self.next_eval = (model.num_timesteps // every_eval + 1) * every_eval
+
+        def _on_rollout_start(self) -> None:
+            if fine is not None:
+                fine.on_rollout_start()
 
         def _on_step(self) -> bool:
             t = self.model.num_timesteps

@@ -50,7 +50,7 @@ def _stack_infos(dicts: list[dict[str, Any]], mask: NDArray[np.bool_]) -> dict[s
         present = np.array([d is not None and k in d for d in per_slot])
         sample = next(d[k] for d in present_rows if k in d)
         if isinstance(sample, dict):
-            sub = [d[k] if (d is not None and k in d) else {} for d in per_slot]
+            sub: list[dict[str, Any]] = [d[k] if (d is not None and k in d) else {} for d in per_slot]
             out[k] = _stack_infos([s for s, p in zip(sub, present, strict=True) if p], present)
         else:
             arr = np.zeros(n, dtype=object if isinstance(sample, str) else type(sample))
