@@ -48,11 +48,38 @@ from .progress import Progress
 
 FULL_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC", "FTP-75", "HWFET", "US06")
 QUICK_CYCLES = ("ECE", "EUDC")
+# the full board's generalisation columns: trips no agent trains on (README "Generalisation"): the
+# Artemis urban, rural and 150 km/h motorway cycles, US06, HWFET and the generated graded trips
+GENERALISATION_CYCLES = ("ARTEMIS-URBAN", "ARTEMIS-RURAL", "ARTEMIS-MOTORWAY-150", "US06", "HWFET", "TRIP-URBAN",
+                         "TRIP-SUBURBAN", "TRIP-MIXED")
 # ool-economy commanding its speed target through the speed servo of action_mode "engine_speed" /
 # "ool_residual", the servo the shipped agents act through: the like-for-like reference for them
 SERVO_LABEL = "ool-economy (speed servo)"
 LOCKUP_ID = "cvtgym/CVT-TC-LockUp-v2"
 MPC_HORIZONS_S = (2, 5, 10)  # the MPC rows (baselines/mpc.py; the reference known over the env's 5 s preview)
+
+
+# the board's groups of rows, in order: the thesis' controllers, model-predictive control, agents
+# distilled from it, agents fine-tuned by RL (from a distilled one), agents trained by RL from scratch,
+# and the optimum (meta.json "kind" names an agent's; none: from scratch)
+KINDS = ("rule-based", "mpc", "distilled", "fine-tuned", "from scratch", "optimum")
+AGENT_KINDS = ("distilled", "fine-tuned", "from scratch")
+
+
+def agent_info(model: str | Path) -> dict[str, Any]:
+    """What the board says of a saved agent: its kind (``AGENT_KINDS``) and the cycles it trained on
+    (a distilled agent's episodes, a fine-tuned one's with its init's, an RL run's env
+    ``train_cycles``, else the env's default ones)."""
+    from cvtgym.envs.env_config import env_config_for
+
+    meta = json.loads((Path(model).parent / "meta.json").read_text())
+    kind = str(meta.get("kind") or "from scratch")
+    if kind not in AGENT_KINDS:
+        raise ValueError(f"{Path(model).parent / 'meta.json'}: kind = {kind!r}; valid: {', '.join(AGENT_KINDS)}")
+    env_kwargs = {k: v for k, v in (meta.get("env_kwargs") or {}).items() if k != "randomize"}
+    own = meta.get("train_cycles") or list(env_config_for(str(meta["env_id"]), env_kwargs).train_cycles)
+    cycles = list(dict.fromkeys([*own, *(meta.get("init_train_cycles") or [])]))
+    return {"kind": kind, "train_cycles": cycles}
 
 
 def find_agents(root: Path = PRETRAINED_DIR) -> list[tuple[str, str, Path]]:
@@ -81,13 +108,15 @@ def driveline_label(env_id: str) -> str:
     return base.pt.transmission + (" lock-up" if base.cfg.lockup == "agent" else "")
 
 
-def _policies(env_id: str, agents: list[tuple[str, str]]) -> list[tuple[str, str]]:
-    """(spec, row label) of every row the board scores on ``env_id``."""
-    policies = [(f"baseline:{n}", n) for n in baselines_for(env_id)]
+def _policies(env_id: str, agents: list[tuple[str, str]]) -> list[tuple[str, str, str]]:
+    """(spec, row label, kind) of every row the board scores on ``env_id``, grouped by ``KINDS``."""
+    policies = [(f"baseline:{n}", n, "rule-based") for n in baselines_for(env_id)]
     if env_id != LOCKUP_ID:  # there the open-converter rows would repeat the CVT-TC's
-        policies.append(("baseline:ool-economy", SERVO_LABEL))
-    mpc = [(f"baseline:mpc@{h}", f"mpc H={h} s") for h in MPC_HORIZONS_S]
-    return policies + [(path, name) for name, path in agents] + mpc + [("baseline:optimum", "optimum")]
+        policies.append(("baseline:ool-economy", SERVO_LABEL, "rule-based"))
+    policies += [(f"baseline:mpc@{h}", f"mpc H={h} s", "mpc") for h in MPC_HORIZONS_S]
+    kinds = {name: agent_info(path)["kind"] for name, path in agents}
+    policies += sorted(((path, name, kinds[name]) for name, path in agents), key=lambda p: AGENT_KINDS.index(p[2]))
+    return policies + [("baseline:optimum", "optimum", "optimum")]
 
 
 def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]) -> list[dict[str, Any]]:
@@ -103,20 +132,23 @@ def _driveline_job(args: tuple[str, tuple[str, ...], list[tuple[str, str]], str]
     policies = _policies(env_id, agents)
     servo_env = gym.make(env_id, action_mode="engine_speed")
     built: dict[str, Any] = {}  # policies reused across cycles (see cycle_specific)
+    trained = {name: agent_info(path)["train_cycles"] for name, path in agents}
     for cycle in cycles:
         opt = optimum_solution(env_id, cycle)
-        for spec, label in policies:
+        for spec, label, kind in policies:
             rec: list[tuple[float, float]] = []
             penv = (make_policy_env(env_id, spec) if label.startswith("agent:")
                     else servo_env if label == SERVO_LABEL else env)
             if label not in built or cycle_specific(spec):
                 built[label] = make_policy(spec, penv, env_id, cycle)
             m = run_episode(penv, built[label], cycle, record=rec)
-            if label in ("ool-economy", "optimum") or label.startswith("agent:"):
+            plotted = cycle in FULL_CYCLES  # (not the generalisation trips: the figures would triple)
+            if plotted and (label in ("ool-economy", "optimum") or label.startswith("agent:")):
                 hist = History({"engine_speed_radps": [r[0] for r in rec], "engine_torque_nm": [r[1] for r in rec]})
                 name = f"ops_{drv.replace(' ', '-')}_{label.replace(':', '_')}_{cycle}.png"
                 plot_operating_points(pt, hist, f"{label} on {env_id} / {cycle}", Path(out_dir) / name, stride=1)
-            row = {"driveline": drv, "env_id": env_id, "policy": label, "cycle": cycle, **m,
+            row = {"driveline": drv, "env_id": env_id, "policy": label, "kind": kind,
+                   "trained_on": trained.get(label), "cycle": cycle, **m,
                    "optimum_fuel_g": opt.fuel_g, "gap_to_optimum_frac": gap_to_optimum(m, opt.fuel_g)}
             if label == "optimum":
                 row["solve_time_s"] = opt.solve_time_s
@@ -135,20 +167,22 @@ def _reference_rows(cycles: tuple[str, ...], floor: dict[str, float]) -> list[di
     for cycle in cycles:
         c = load_cycle(cycle)
         m = simulate_cycle(pt, c, "shift-map").metrics
-        rows.append({"driveline": "automatic", "env_id": "(simulator)", "policy": "shift-map", "cycle": cycle,
+        rows.append({"driveline": "automatic", "env_id": "(simulator)", "policy": "shift-map", "kind": "rule-based",
+                     "cycle": cycle,
                      **{k: m[k] for k in ("fuel_l_per_100km", "fuel_g", "distance_m", "trace_rmse_kmh",
                                           "within_2kmh_frac")},
                      "optimum_fuel_g": floor[cycle], "gap_to_optimum_frac": _gap(m["fuel_g"], floor[cycle])})
         g = ideal_fuel_g(pt, c.time_s, c.speed_mps)
-        rows.append({"driveline": "ideal car", "env_id": "(reference)", "policy": "ideal", "cycle": cycle,
+        rows.append({"driveline": "ideal car", "env_id": "(reference)", "policy": "ideal", "kind": "reference",
+                     "cycle": cycle,
                      "fuel_l_per_100km": litres_per_100km(g, c.distance_m, pt.engine.fuel_density_gpl), "fuel_g": g,
                      "distance_m": c.distance_m, "trace_rmse_kmh": 0.0, "within_2kmh_frac": 1.0,
                      "optimum_fuel_g": floor[cycle], "gap_to_optimum_frac": _gap(g, floor[cycle])})
     return rows
 
 
-COLUMNS = ("driveline", "policy", "cycle", "fuel_l_per_100km", "fuel_g", "gap_to_optimum_frac", "within_2kmh_frac",
-           "trace_rmse_kmh", "distance_m")
+COLUMNS = ("driveline", "policy", "kind", "cycle", "fuel_l_per_100km", "fuel_g", "gap_to_optimum_frac",
+           "within_2kmh_frac", "trace_rmse_kmh", "distance_m")
 
 
 def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None = None) -> dict[str, Any]:
@@ -156,6 +190,7 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     cycles = QUICK_CYCLES if quick else FULL_CYCLES
+    general = () if quick else tuple(c for c in GENERALISATION_CYCLES if c not in cycles)
     agents = find_agents()
     if agents and not have_sb3():
         print(f"cvtgym: warning: stable-baselines3 is not installed: the {len(agents)} shipped agents' rows are left "
@@ -164,7 +199,7 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
     # one job per driveline and cycle (the bar counts policy runs: cycles x policies, then the
     # automatic and the ideal car on each cycle)
     jobs = [(env_id, (cycle,), [(n, str(p)) for n, e, p in agents if e == env_id], str(out))
-            for env_id in TRANSMISSION_OF for cycle in cycles]
+            for env_id in TRANSMISSION_OF for cycle in (*cycles, *general)]
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
     total = sum(len(_policies(j[0], j[2])) for j in jobs) + 2 * len(cycles)
@@ -179,7 +214,8 @@ def run_benchmark(out_dir: str | Path, quick: bool = False, workers: int | None 
         bar.set_note("automatic and ideal car")
         rows += _reference_rows(cycles, floor_tc)
         bar.update(2 * len(cycles))
-    result = {"cycles": list(cycles), "rows": rows, "agents": [a[0] for a in agents],
+    result = {"cycles": list(cycles), "generalisation_cycles": list(() if quick else GENERALISATION_CYCLES),
+              "rows": rows, "agents": [a[0] for a in agents],
               "wall_time_s": time.perf_counter() - t0}
     atomic_write_text(out / "results.json", json.dumps(jsonable(result), indent=2, allow_nan=False))
     atomic_write_text(out / "scoreboard.csv", _csv(rows))
@@ -209,10 +245,13 @@ def _markdown(result: dict[str, Any]) -> str:
              f"is the economy OOL through the same per-substep speed servo as theirs. `mpc H=h s`: model-predictive "
              f"control from the env's exact state, planning h s ahead with the optimum's DP on the env's own core, "
              f"knowing the reference only over the env's 5 s preview (beyond it the speed is assumed held): the gap "
-             f"between it and the optimum is what foresight of the whole cycle is worth. Agents found: "
+             f"between it and the optimum is what foresight of the whole cycle is worth. Kinds: rule-based "
+             f"(the thesis' controllers), mpc, distilled (an agent cloned from the MPC, `cvtgym distill`), "
+             f"fine-tuned (RL from a distilled agent, `cvtgym train --init`), from scratch (RL alone), the "
+             f"optimum; `trained on`: the cycles an agent learnt from (the others are unseen). Agents found: "
              f"{', '.join(result['agents']) or 'none'}. Wall time {result['wall_time_s']:.0f} s.",
-             "", "| driveline | policy | " + " | ".join(cycles) + " | min within 2 km/h |",
-             "|---|---|" + "---|" * (len(cycles) + 1)]
+             "", "| driveline | policy | kind | " + " | ".join(cycles) + " | min within 2 km/h | trained on |",
+             "|---|---|---|" + "---|" * (len(cycles) + 2)]
     keys: list[tuple[str, str, str]] = []
     for r in rows:
         k = (r["driveline"], r["env_id"], r["policy"])
@@ -230,11 +269,14 @@ def _markdown(result: dict[str, Any]) -> str:
                 cells.append(f"**{r['fuel_l_per_100km']:.2f}**")
             else:
                 gap = r["gap_to_optimum_frac"]
-                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.1f} %)" if math.isfinite(gap)
+                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.2f} %)" if math.isfinite(gap)
                              else f"{r['fuel_l_per_100km']:.2f} (trace lost: no gap)")
             within.append(r["within_2kmh_frac"])
-        lines.append(f"| {drv} | {pol} | " + " | ".join(cells) + f" | {min(within):.3f} |")
+            kind, trained = r.get("kind", ""), r.get("trained_on")
+        lines.append(f"| {drv} | {pol} | {kind} | " + " | ".join(cells) + f" | {min(within):.3f} | "
+                     f"{', '.join(trained) if trained else ''} |")
     lines += _headroom(rows, cycles)
+    lines += _generalisation(rows, result.get("generalisation_cycles") or [])
     lines += ["", "![scoreboard](scoreboard.png)", ""]
     return "\n".join(lines)
 
@@ -260,3 +302,43 @@ def _headroom(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
         return []
     return ["", "Headroom with lock-up as a control (`cvtgym/CVT-TC-LockUp-v2`): the scheduled lock-up baseline "
             "`ool-economy+lockup` above the optimum: " + "; ".join(cells) + "."]
+
+
+def reference_ool(env_id: str) -> str:
+    """The economy OOL an env's generalisation shares are measured from: the thesis controller, with
+    its lock-up schedule where the clutch is a control."""
+    return "ool-economy+lockup" if env_id == LOCKUP_ID else "ool-economy"
+
+
+def gap_share(fuel: float, ool: float, optimum: float) -> float:
+    """The share of the economy OOL's gap to the optimum that a run captures: 1 at the optimum, 0 at
+    the OOL, negative above it."""
+    return (ool - fuel) / (ool - optimum) if ool > optimum else math.nan
+
+
+def _generalisation(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
+    """The generalisation table: every policy's share of the economy OOL's gap captured on the trips no
+    agent trains on (:data:`GENERALISATION_CYCLES`), and its gap to the optimum."""
+    if not cycles:
+        return []
+    lines = ["", "## Generalisation", "",
+             "Trips no agent trains on (the Artemis urban, rural and 150 km/h motorway cycles, US06, HWFET and "
+             "three generated graded trips, envs/physics/trips.py). Each cell: the share of the economy OOL's gap "
+             "to the optimum the policy captures (100 % at the optimum, 0 at the OOL, negative above it; the "
+             "lock-up id's OOL with its schedule), then the gap to the optimum.", "",
+             "| driveline | policy | kind | " + " | ".join(cycles) + " |", "|---|---|---|" + "---|" * len(cycles)]
+    by = {(r["env_id"], r["policy"], r["cycle"]): r for r in rows}
+    keys = list(dict.fromkeys((r["driveline"], r["env_id"], r["policy"], r.get("kind", "")) for r in rows
+                              if r["cycle"] in cycles and r["policy"] not in ("optimum",)))
+    for drv, env_id, pol, kind in keys:
+        cells = []
+        for c in cycles:
+            r, ool, opt = by.get((env_id, pol, c)), by.get((env_id, reference_ool(env_id), c)), by.get(
+                (env_id, "optimum", c))
+            if r is None or ool is None or opt is None or not math.isfinite(r["gap_to_optimum_frac"]):
+                cells.append("")
+                continue
+            share = gap_share(r["fuel_g"], ool["fuel_g"], opt["fuel_g"])
+            cells.append(f"{100 * share:.0f} % ({100 * r['gap_to_optimum_frac']:+.2f} %)")
+        lines.append(f"| {drv} | {pol} | {kind} | " + " | ".join(cells) + " |")
+    return lines

@@ -134,7 +134,8 @@ def _default_config(env_id: str) -> Any:
 
 
 # the solver's settings (solve_optimum's defaults; part of the disk cache's key)
-OPTIMUM_GRID: dict[str, Any] = {"n_bins": 120, "n_actions": 17, "beam": 1, "band_penalty_g": 5.0, "lag_g_per_j": None}
+OPTIMUM_GRID: dict[str, Any] = {"n_bins": 120, "n_actions": 17, "beam": 1, "band_penalty_g": 5.0, "lag_g_per_j": None,
+                                "speed_cell_mps": 0.25, "polish_off_band": True}
 
 
 def _optimum_key(env_id: str, cycle: Any, settings: tuple[tuple[str, Any], ...]) -> str:

@@ -12,7 +12,8 @@ Method: forward dynamic programming with state aggregation. A *node* is one forw
 (the whole record: speeds, converter, driver integrator, ledger, metrics). Stage ``k`` holds at
 most ``beam`` nodes per *cell*: the overall transmission ratio on ``n_bins`` uniform bins over
 the unit's span, times the lock-up clutch's state where it can lock (open / locked, and closing
-while the agent commands it). Every
+while the agent commands it), and, on cycles the car cannot follow everywhere, times the car's speed
+error to the trace (:data:`SPEED_CELL_MPS`). Every
 node is branched on ``n_actions`` constant actions for one control period (all branches of a
 stage in one batched call of the compiled period), each child falls in the cell of its new
 state, and each cell keeps the child of least selection cost:
@@ -48,6 +49,7 @@ policy can.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -63,6 +65,23 @@ from cvtgym.envs.physics.units import litres_per_100km
 from cvtgym.envs.task import TaskCore, draw_setup
 
 Array = NDArray[np.float64]
+
+
+# Where the car cannot follow the trace everywhere (the plain solve's share within 2 km/h is below 1:
+# US06, where the engine's power falls short for seconds), the cells are keyed on the car's speed error
+# to the trace too: a node a little behind and one on the trace have different futures (how much
+# catching up costs, which samples stay in the band), and merging them loses the better one. Measured
+# on CVPST US06 (120 bins, 17 levels): the plain solve 718.57 g at 0.9883 in band, beaten by the MPC
+# at H = 5 s by 0.27 % at the same share; with speed cells of 1.0 / 0.5 / 0.25 / 0.125 m/s over +-3 m/s
+# 716.05 / 716.30 / 714.24 / 713.74 g (-0.35 / -0.32 / -0.60 / -0.67 %), same share; keyed only at
+# stages where a child is off by more than 2 km/h, -0.47 %; with a dead zone of 0.5 m/s, -0.35 %.
+# On the cycles the car follows the key changes nothing (ECE, EUDC: 0.000-0.002 %) and costs 5-6x
+# the solve time, so it is used only where the plain solve leaves the band.
+SPEED_CELL_MPS = 0.25
+SPEED_CELL_SPAN_MPS = 3.0
+# How far below the optimum the MPC, a fresh local search or a shipped policy may land on a board cycle
+# at the same or a better share within 2 km/h (tests/test_optimum.py checks every id and board cycle)
+FLOOR_TOLERANCE = 0.0005
 
 
 class OptimumInfeasible(RuntimeError):
@@ -85,6 +104,8 @@ class OptimumResult:
     n_actions: int
     solve_time_s: float
     ratio: Array = field(default_factory=lambda: np.zeros(0))  # overall ratio after each step
+    out_of_band_samples: int = 0  # 1 Hz samples outside 2 km/h (what the band penalty charges)
+    speed_cell_mps: float = 0.0  # the speed-error cells of the solve kept (0: ratio cells alone)
 
     @property
     def steps(self) -> int:
@@ -126,13 +147,16 @@ class DpGrid:
     env's current state over its horizon."""
 
     def __init__(self, pt: Any, cfg: Any, n_bins: int, beam: int, band_penalty_g: float, lag_g_per_j: float | None,
-                 levels: Array, lost_cost_g: float = np.inf) -> None:
+                 levels: Array, lost_cost_g: float = np.inf, speed_cell_mps: float = 0.0) -> None:
         """``lag_g_per_j``: None for the engine's least BSFC. ``lost_cost_g``: what a child that
         lost the trace (more than the env's ``max_tracking_error_kmh`` off it) costs on top;
         ``inf`` drops it (the optimum), a finite value keeps it as a last resort (the MPC, whose
-        car may be lost already)."""
+        car may be lost already). ``speed_cell_mps`` > 0: the cells are keyed on the car's speed
+        error to the trace too, in bins of that width over +-``SPEED_CELL_SPAN_MPS`` (module doc)."""
         if lag_g_per_j is None:
             lag_g_per_j = pt.engine.least_bsfc_g_per_kwh() / 3.6e6
+        self.speed_cell_mps = float(speed_cell_mps)
+        self.speed_bins = self.speed_bins_of(self.speed_cell_mps)
         self.pt, self.n_bins, self.beam, self.levels = pt, n_bins, beam, levels
         self.band_penalty_g, self.lag_g_per_j, self.lost_cost_g = band_penalty_g, lag_g_per_j, lost_cost_g
         self.lockable = pt.lockup_mode != "never"  # the lock state is part of the cell wherever it can change
@@ -141,12 +165,19 @@ class DpGrid:
         self.dead_at = 0  # the stage at which every branch ended (run returned None)
 
     @staticmethod
-    def slots_needed(pt: Any, cfg: Any, n_bins: int, beam: int, n_act: int) -> int:
+    def speed_bins_of(speed_cell_mps: float) -> int:
+        """Speed-error bins of a cell of ``speed_cell_mps`` (1: the speed error is not a key)."""
+        if speed_cell_mps <= 0.0:
+            return 1
+        return 2 * round(SPEED_CELL_SPAN_MPS / speed_cell_mps) + 1
+
+    @staticmethod
+    def slots_needed(pt: Any, cfg: Any, n_bins: int, beam: int, n_act: int, speed_cell_mps: float = 0.0) -> int:
         """Slots of the widest stage: every cell's nodes, each branched on every action. Lock states
         of a cell: open, locked, and (the agent commanding it) closing: a clutch that is still
         slipping is not the open converter's state."""
         n_lock = (3 if cfg.lockup == "agent" else 2) if pt.lockup_mode != "never" else 1
-        return n_bins * n_lock * beam * n_act
+        return n_bins * n_lock * DpGrid.speed_bins_of(speed_cell_mps) * beam * n_act
 
     def plain_cost(self, slots: NDArray[np.void]) -> Array:
         """Fuel so far plus the out-of-band samples' penalty (what the optimum minimises)."""
@@ -196,11 +227,17 @@ class DpGrid:
             cost = self.selection_cost(core, active, res)
             r = pt.unit.overall_ratio(st["variator_ratio"], st["gear"])
             cell = np.clip(((r - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
+            n_keys = n_bins
             if self.lockable:
                 lock_state = st["locked"].astype(np.int64)
                 if self.agent_lock:
                     lock_state = np.where(st["locked"], 1, np.where(sl["lock_cmd"], 2, 0))
                 cell += n_bins * lock_state
+                n_keys *= 3
+            if self.speed_bins > 1:  # the speed error to the trace, in bins (every slot drives the same trace)
+                err = st["v_mps"] - float(core.ref_speed(core.state.t_s[:1])[0])
+                half = self.speed_bins // 2
+                cell += n_keys * (np.clip(np.round(err / self.speed_cell_mps).astype(np.int64), -half, half) + half)
             order = np.lexsort((cost, cell))
             sorted_cell = cell[order]
             group_start = np.flatnonzero(np.r_[True, sorted_cell[1:] != sorted_cell[:-1]])
@@ -234,31 +271,51 @@ class DpGrid:
 
 def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 17, beam: int = 1,
                   band_penalty_g: float = 5.0, lag_g_per_j: float | None = None,
-                  progress: Callable[[int, int], None] | None = None, **env_kwargs: Any) -> OptimumResult:
+                  progress: Callable[[int, int], None] | None = None, speed_cell_mps: float = SPEED_CELL_MPS,
+                  polish_off_band: bool = True, **env_kwargs: Any) -> OptimumResult:
     """The least-fuel action sequence of ``env_id`` on ``cycle`` (module doc), for the env
     ``gym.make(env_id, action_mode="ratio_rate", **env_kwargs)``. ``beam``: nodes kept per cell
-    (the cheapest ``beam`` children). ``progress(stage, stages)`` is called after every stage."""
+    (the cheapest ``beam`` children). ``speed_cell_mps``: where the plain solve leaves the 2 km/h
+    band, it is solved again with cells keyed on the speed error in bins of this width and the
+    result of the lower DP cost (fuel plus the band penalty) is kept (0: never; :data:`SPEED_CELL_MPS`'s
+    comment). ``polish_off_band``: a result with samples outside the band is then improved by
+    :func:`polish` (the local search run to convergence, keeping its share in the band).
+    ``progress(stage, stages)`` is called after every stage (of each solve)."""
     check_grid(n_bins, {"n_actions": n_actions}, beam, band_penalty_g, lag_g_per_j)
+    if not (np.isfinite(speed_cell_mps) and 0.0 <= speed_cell_mps <= SPEED_CELL_SPAN_MPS):
+        raise ValueError(f"speed_cell_mps = {speed_cell_mps}: need 0 (off) to {SPEED_CELL_SPAN_MPS:g} m/s")
     t0 = time.perf_counter()
     kwargs = {**env_kwargs, "action_mode": "ratio_rate"}
     base: Any = gym.make(env_id, **kwargs).unwrapped
-    pt, cfg = base.pt, base.cfg
     if base.task != "cycle":
         raise ValueError(f"{env_id} is a launch task: the optimum is solved on drive cycles")
+    grid = (n_bins, n_actions, beam, band_penalty_g, lag_g_per_j)
+    res = _solve(env_id, cycle, base.pt, base.cfg, kwargs, grid, 0.0, progress)
+    if speed_cell_mps > 0.0 and res.within_2kmh_frac < 1.0:
+        keyed = _solve(env_id, cycle, base.pt, base.cfg, kwargs, grid, speed_cell_mps, progress)
+        res = min((res, keyed), key=lambda r: r.fuel_g + band_penalty_g * r.out_of_band_samples)
+    if polish_off_band and res.out_of_band_samples > 0:
+        res = polish(res)
+    return dataclasses.replace(res, solve_time_s=time.perf_counter() - t0)
+
+
+def _solve(env_id: str, cycle: Any, pt: Any, cfg: Any, kwargs: dict[str, Any], grid: tuple[Any, ...],
+           speed_cell_mps: float, progress: Callable[[int, int], None] | None) -> OptimumResult:
+    """One forward DP over the whole cycle from the reset state (:func:`solve_optimum`)."""
+    n_bins, n_actions, beam, band_penalty_g, lag_g_per_j = grid
     levels = action_levels(n_actions, cfg.lockup == "agent")
-    n = DpGrid.slots_needed(pt, cfg, n_bins, beam, levels.shape[0])
+    n = DpGrid.slots_needed(pt, cfg, n_bins, beam, levels.shape[0], speed_cell_mps)
     core = TaskCore(pt, cfg, "cycle", n)
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
     core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
     k_sub = core.tk.substeps  # the episode's control steps, in whole substeps as the env counts them
     steps = -(-int(core.slots["horizon_substeps"][0]) // k_sub)
-    dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, levels)
+    dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, levels, speed_cell_mps=speed_cell_mps)
     path = dp.run(core, steps, progress)
     if path is None:
         raise OptimumInfeasible(f"optimum on {load_cycle(cycle).name}: every branch ended at step {dp.dead_at} (the "
                                 "trace is lost or the engine stalls whatever the ratio does)")
     seq_idx, ratios, win = path
-    steps = seq_idx.size
     fuel = float(core.slots["fuel_g"][win])
     dist = float(core.slots["distance_m"][win])
     met = core.metrics()
@@ -266,7 +323,9 @@ def solve_optimum(env_id: str, cycle: Any, n_bins: int = 120, n_actions: int = 1
         env_id=env_id, cycle=load_cycle(cycle).name, env_kwargs=kwargs, actions=levels[seq_idx], fuel_g=fuel,
         distance_m=dist, fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
         within_2kmh_frac=float(met["within_2kmh_frac"][win]), trace_rmse_kmh=float(met["trace_rmse_kmh"][win]),
-        n_bins=n_bins, n_actions=n_actions, solve_time_s=time.perf_counter() - t0, ratio=ratios)
+        n_bins=n_bins, n_actions=n_actions, solve_time_s=0.0, ratio=ratios,
+        out_of_band_samples=int(core.slots["samples"][win] - core.slots["within_band_samples"][win]),
+        speed_cell_mps=speed_cell_mps)
 
 
 class OptimumReplayPolicy:
@@ -324,3 +383,46 @@ def local_search(result: OptimumResult, population: int = 64, iterations: int = 
         if cost[i] < best_fuel:
             best_fuel, best = float(cost[i]), cand[i].copy()
     return best_fuel, best
+
+
+def polish(result: OptimumResult, patience: int = 3, min_gain: float = 5e-5, max_rounds: int = 40,
+           seed: int = 0) -> OptimumResult:
+    """``result`` improved by rounds of :func:`local_search` (each with its own seed) until
+    ``patience`` rounds in a row gain less than ``min_gain`` of the fuel (or ``max_rounds``), then
+    replayed on the env's core for its metrics and ratios. The optimum does this where the car
+    cannot follow the trace everywhere (module doc: the aggregation is loosest there): on US06 the
+    CVT-TC's solve gains 0.3 % this way (104 s to convergence; 40 rounds), after which a fresh search
+    finds under 0.001 %."""
+    fuel, actions, quiet = result.fuel_g, result.actions, 0
+    for k in range(max_rounds):
+        f, a = local_search(dataclasses.replace(result, actions=actions, fuel_g=fuel), seed=seed + k)
+        quiet = quiet + 1 if f > fuel * (1.0 - min_gain) else 0
+        if f < fuel:
+            fuel, actions = f, a
+        if quiet >= patience:
+            break
+    return replay_result(result, actions) if fuel < result.fuel_g else result
+
+
+def replay_result(result: OptimumResult, actions: Array) -> OptimumResult:
+    """``result`` with ``actions`` replaced and its fuel, distance, tracking and ratios those the
+    env's core books for them (one nominal car on the result's cycle and settings)."""
+    base: Any = gym.make(result.env_id, **result.env_kwargs).unwrapped
+    pt, cfg = base.pt, base.cfg
+    core = TaskCore(pt, cfg, "cycle", 1)
+    setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": result.cycle, "randomize": False})
+    core.reset_slots(np.ones(1, dtype=bool), [setup])
+    ratios = np.empty(actions.shape[0])
+    for k in range(actions.shape[0]):
+        _, res = core.step_raw(actions[k:k + 1].astype(np.float64))
+        ratios[k] = float(pt.unit.overall_ratio(core.state.variator_ratio, core.state.gear)[0])
+        if bool(res["truncated"][0] or res["terminated"][0]):
+            if k != actions.shape[0] - 1 or bool(res["terminated"][0]):
+                raise RuntimeError(f"replay of {result.cycle}: the episode ended at step {k + 1} of {actions.shape[0]}")
+    sl, met = core.slots, core.metrics()
+    fuel, dist = float(sl["fuel_g"][0]), float(sl["distance_m"][0])
+    return dataclasses.replace(
+        result, actions=actions, fuel_g=fuel, distance_m=dist,
+        fuel_l_per_100km=litres_per_100km(fuel, dist, pt.engine.fuel_density_gpl),
+        within_2kmh_frac=float(met["within_2kmh_frac"][0]), trace_rmse_kmh=float(met["trace_rmse_kmh"][0]),
+        ratio=ratios, out_of_band_samples=int(sl["samples"][0] - sl["within_band_samples"][0]))

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from cvtgym.agents.benchmark import MPC_HORIZONS_S, baselines_for, find_agents
+from cvtgym.agents.benchmark import KINDS, MPC_HORIZONS_S, baselines_for, find_agents
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import PRETRAINED_DIR, TRANSMISSION_OF
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
@@ -221,12 +221,13 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
             others = [r for r in mine if r["policy"] != "optimum"]
             servo = int(env_id != "cvtgym/CVT-TC-LockUp-v2")  # ool-economy through the agents' servo
             assert len(others) == len(baselines_for(env_id)) + servo + n_agents[env_id] + len(MPC_HORIZONS_S)
-            # the MPC rows, on the trace, after the agents and before the optimum
+            # the MPC rows, on the trace; the rows grouped by kind in the board's order
             mpc = [r for r in mine if r["policy"].startswith("mpc H=")]
             assert [r["policy"] for r in mpc] == [f"mpc H={h} s" for h in MPC_HORIZONS_S]
             assert all(r["within_2kmh_frac"] >= 0.99 for r in mpc)
-            assert mine.index(mpc[0]) > max(mine.index(r) for r in mine if r["policy"].startswith("agent:")) \
-                if n_agents[env_id] else True
+            order = [KINDS.index(r["kind"]) for r in mine]
+            assert order == sorted(order) and {r["kind"] for r in mine} >= {"rule-based", "mpc", "optimum"}
+            assert all(r["trained_on"] for r in mine if r["policy"].startswith("agent:"))
             # no row of the board below the optimum beyond its tolerance
             assert all(r["fuel_g"] >= opt[0]["fuel_g"] * (1 - OPTIMUM_TOLERANCE) for r in others), \
                 [(r["policy"], r["gap_to_optimum_frac"]) for r in others]
@@ -234,7 +235,7 @@ def test_benchmark_quick_writes_the_scoreboard(tmp_path, capsys):
     md = (tmp_path / "scoreboard.md").read_text()
     assert "| cvt-tc | ool-economy |" in md and "| cvpst | optimum |" in md
     assert "| cvt-tc lock-up | ool-economy+lockup |" in md
-    assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,cycle,fuel_l_per_100km")
+    assert (tmp_path / "scoreboard.csv").read_text().startswith("driveline,policy,kind,cycle,fuel_l_per_100km")
     assert (tmp_path / "scoreboard.png").stat().st_size > 10_000
     # operating points of ool-economy, the optimum and every agent, per env and cycle
     assert len(list(tmp_path.glob("ops_*.png"))) == 2 * (2 * len(TRANSMISSION_OF) + sum(n_agents.values()))

@@ -16,7 +16,15 @@ from cvtgym.agents.benchmark import find_agents
 from cvtgym.agents.evaluation import make_policy, make_policy_env, optimum_solution, run_episode
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
 from cvtgym.baselines.dp import DpReplayPolicy, solve_dp
-from cvtgym.baselines.optimum import OptimumReplayPolicy, action_levels, local_search, solve_optimum
+from cvtgym.baselines.mpc import MpcPolicy
+from cvtgym.baselines.optimum import (
+    FLOOR_TOLERANCE,
+    OptimumReplayPolicy,
+    action_levels,
+    local_search,
+    polish,
+    solve_optimum,
+)
 from cvtgym.baselines.rule_based import baseline_names, make_baseline
 from cvtgym.envs.physics import load_cycle
 
@@ -150,3 +158,52 @@ def test_a_raised_result_is_caught_by_its_own_replay():
     fake = dataclasses.replace(res, fuel_g=0.9 * res.fuel_g)
     m = run_episode(gym.make("cvtgym/CVPST-v2"), OptimumReplayPolicy(fake), "ECE")
     assert m["fuel_g"] != pytest.approx(fake.fuel_g, rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ENVS)
+def test_the_optimum_is_a_floor_on_every_board_cycle(env_id):
+    """Issue 34 item 0: on every cycle of the full board neither the MPC (H = 5 s, the board's best
+    horizon), nor a fresh local search from the optimum, nor a rule-based baseline or a shipped agent
+    lands more than FLOOR_TOLERANCE (0.05 %) below it at the same or a better share within 2 km/h. On
+    CVPST US06 the MPC did (-0.27 %) until the cells kept the speed error where the car falls out of
+    the band, and the local search did on CVT-TC US06 (-0.21 % in 30 iterations) until the solve
+    polished such results."""
+    from cvtgym.agents.benchmark import FULL_CYCLES, baselines_for
+
+    env = gym.make(env_id)
+    for cycle in FULL_CYCLES:
+        opt = optimum_solution(env_id, cycle)
+        rivals = {"mpc@5": run_episode(env, MpcPolicy(env, horizon_s=5.0), cycle)}
+        fuel, _ = local_search(opt, seed=12345)
+        rivals["local search"] = {"fuel_g": fuel, "within_2kmh_frac": opt.within_2kmh_frac, "terminated": False}
+        for name in baselines_for(env_id):
+            rivals[name] = run_episode(env, make_baseline(name, env), cycle)
+        for name, e, model in find_agents():
+            if e == env_id:
+                penv = make_policy_env(env_id, str(model))
+                rivals[name] = run_episode(penv, make_policy(str(model), penv, env_id, cycle), cycle)
+        for name, m in rivals.items():
+            if m["within_2kmh_frac"] >= opt.within_2kmh_frac - 1e-9 and not m["terminated"]:
+                assert m["fuel_g"] >= opt.fuel_g * (1.0 - FLOOR_TOLERANCE), (cycle, name, m["fuel_g"] / opt.fuel_g - 1)
+
+
+def test_polishing_improves_a_result_and_books_what_its_replay_books():
+    """polish (the optimum's refinement where the car leaves the band) on a coarse solve: less fuel,
+    at least the share in the band, and its figures are its own replay's."""
+    coarse = solve_optimum("cvtgym/CVPST-v2", "ECE", n_bins=20, n_actions=5)
+    better = polish(coarse, patience=1, max_rounds=3)
+    assert better.fuel_g < coarse.fuel_g and better.within_2kmh_frac >= coarse.within_2kmh_frac
+    m = run_episode(gym.make("cvtgym/CVPST-v2"), OptimumReplayPolicy(better), "ECE")
+    assert m["fuel_g"] == pytest.approx(better.fuel_g, rel=1e-12)
+    assert m["within_2kmh_frac"] == pytest.approx(better.within_2kmh_frac)
+    assert better.ratio.shape == (195,) and np.array_equal(better.actions, better.actions.astype(np.float32))
+
+
+def test_speed_cells_are_kept_only_where_the_car_leaves_the_band():
+    """On a cycle the car follows the plain solve stands (no second solve); the speed-cell DP is its own
+    valid solve elsewhere (tested on US06 in the floor test)."""
+    plain = solve_optimum("cvtgym/CVT-TC-v2", "ECE", n_bins=40, n_actions=9)
+    assert plain.speed_cell_mps == 0.0 and plain.out_of_band_samples == 0
+    with pytest.raises(ValueError, match="speed_cell_mps = -1"):
+        solve_optimum("cvtgym/CVT-TC-v2", "ECE", speed_cell_mps=-1.0)

@@ -73,3 +73,30 @@ def test_the_braking_move_probe_forks_the_agents_own_episode_and_finds_ece_s_cut
     gains = {round(kmh): g for _, kmh, g in probe.onset_gains(env, model, "cvtgym/CVT-TC-v2", "ECE", 0, 0.55)}
     assert sorted(gains) == [15, 32, 35, 50]
     assert gains[32] > 0.03 and gains[35] > 0.05 and gains[50] < -0.05
+
+
+def test_the_board_names_each_agents_kind_and_training_cycles():
+    from cvtgym.agents.benchmark import AGENT_KINDS, agent_info
+
+    for name, _, model in AGENTS:
+        info = agent_info(model)
+        assert info["kind"] in AGENT_KINDS, name
+        assert info["train_cycles"] and "ECE" in info["train_cycles"], name
+        meta = json.loads((model.parent / "meta.json").read_text())
+        assert (info["kind"] == "from scratch") == ("kind" not in meta), name
+
+
+def test_the_generalisation_table_gives_the_share_of_the_ools_gap_captured():
+    from cvtgym.agents.benchmark import _generalisation, gap_share
+
+    assert gap_share(101.0, 110.0, 100.0) == pytest.approx(0.9)
+    assert gap_share(112.0, 110.0, 100.0) == pytest.approx(-0.2)
+
+    def row(policy, fuel, kind="rule-based"):
+        return {"driveline": "cvt-tc", "env_id": "cvtgym/CVT-TC-v2", "policy": policy, "kind": kind, "cycle": "US06",
+                "fuel_g": fuel, "gap_to_optimum_frac": fuel / 100.0 - 1.0}
+
+    lines = _generalisation([row("ool-economy", 110.0), row("agent:x", 103.0, "distilled"), row("optimum", 100.0)],
+                            ["US06"])
+    assert "| cvt-tc | agent:x | distilled | 70 % (+3.00 %) |" in lines
+    assert not any("| optimum |" in line for line in lines)

@@ -1,10 +1,15 @@
 # Distillation from a teacher (cvtgym distill; agents/distill.py documents every key). Keyed by env
-# id like the other agent configs: default, then each id's entry merged over it.
+# id like the other agent configs: default, then each id's entry merged over it (`episodes` replaces
+# as a whole). The recipe of the shipped distilled agents (README "Distilled agents"): the MPC over the
+# agent's 5 s preview on a finer grid than the board's (17 levels: rates down to 1/128 of the limit,
+# 60 ratio cells; the CVT-TC's EUDC gap +0.06 % against +0.17 % on the board's grid), ten rounds, ECE
+# drawn eight times a round (the nominal car and seven randomised ones).
 default:
   teacher: baseline:mpc@5          # the MPC over the agent's 5 s preview (plans from the env's exact state)
-  rounds: 5                        # round 0: the teacher drives; then the student drives, the teacher labels
+  teacher_kwargs: {n_actions: 17, n_bins: 60}
+  rounds: 10                       # round 0: the teacher drives; then the student drives, the teacher labels
   episodes:                        # per round: cycle -> episodes (the first of a named cycle: the nominal car)
-    ECE: 3
+    ECE: 8
     EUDC: 2
     ARTEMIS-MOTORWAY-130: 1
     synthetic: 12
@@ -16,4 +21,7 @@ default:
   workers: 2
 cvtgym/CVT-TC-v2: {}
 cvtgym/CVPST-v2: {}
-cvtgym/CVT-TC-LockUp-v2: {}
+# with the clutch as a control the MPC branches on both clutch commands and three lock states: 13
+# levels on the board's 30 cells (ECE +0.16 %, EUDC +0.05 % at about 27 ms a step; 17 levels on 60
+# cells: 120 ms)
+cvtgym/CVT-TC-LockUp-v2: {teacher_kwargs: {n_actions: 13, n_bins: 30}}

@@ -53,6 +53,10 @@ CYCLE_FILES: dict[str, str] = {
     "ARTEMIS-MOTORWAY-130": "cycle_artemis_motorway_130.csv",
     "ARTEMIS-MOTORWAY-150": "cycle_artemis_motorway_150.csv",
     "JAPAN-10-15": "cycle_japan_10_15_advisor.csv",
+    # generated real-world-like trips on graded roads (envs/physics/trips.py, bench/make_trips.py)
+    "TRIP-URBAN": "cycle_trip_urban.csv",
+    "TRIP-SUBURBAN": "cycle_trip_suburban.csv",
+    "TRIP-MIXED": "cycle_trip_mixed.csv",
 }
 MAX_SPEED_KMH = 250.0
 REGISTRY_LABELS = ("phase", "segment")  # descriptive columns of the shipped files (the cycle's named parts)
