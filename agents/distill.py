@@ -42,6 +42,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -224,124 +225,145 @@ def completed_rounds(run_dir: Path) -> int:
     return k
 
 
-def distill(env_id: str, out: str | Path, *, seed: int = 0, config: str | Path | None = None, resume: bool = False,
-            rounds: int | None = None, workers: int | None = None, force: bool = False, command: str = "",
-            torch_threads: int | None = None) -> dict[str, Any]:
-    """Run (or resume) a DAgger distillation (module doc); a summary with the rounds' validation fuel
-    and the wall times of labelling and fitting."""
-    from .evaluation import check_env_id, require_sb3
+@dataclass
+class _Run:
+    """A distillation run's settings, resolved once (new or resumed)."""
 
-    require_sb3("distill")
-    import torch
+    run_dir: Path
+    env_id: str
+    seed: int
+    cfg: dict[str, Any]
 
-    from .train import _atomic_save_model, _atomic_save_pickle, _validation_cycles, _validation_fuel, _versions
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.cfg.get("env") or {})
 
-    run_dir = Path(out)
-    torch.set_num_threads(torch_threads or max(1, min(2, os.cpu_count() or 1)))
+
+def _open_run(env_id: str, run_dir: Path, seed: int, config: str | Path | None, resume: bool, rounds: int | None,
+              force: bool, command: str) -> _Run:
+    """The run in ``run_dir``: a resumed one's saved config (``rounds`` extending it), or a new one's
+    resolved and checked config written with its command and versions."""
+    from cvtgym.envs.env_config import env_config_for
+
+    from .evaluation import check_env_id
+    from .train import _versions
+
     if resume:
         if not (run_dir / "config.yaml").is_file():
             raise ValueError(f"--resume {str(run_dir)!r}: no config.yaml there (not a cvtgym distill run)")
         cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
         meta = json.loads((run_dir / "versions.json").read_text())
-        env_id, seed = meta["env_id"], int(meta["seed"])
         if rounds is not None:
             cfg["rounds"] = int(rounds)
             atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
-    else:
-        check_env_id(env_id, "distillation")
-        cfg = load_distill_config(env_id, config)
-        if rounds is not None:
-            cfg["rounds"] = int(rounds)
-        if workers is not None:
-            cfg["workers"] = int(workers)
-        check_distill_config(env_id, cfg, "distill")
-        if run_dir.is_dir() and any(run_dir.iterdir()):
-            if not force:
-                raise ValueError(f"--out {str(run_dir)!r} is not empty (a run is there): continue it with --resume "
-                                 f"{str(run_dir)!r}, or replace it with --force")
-            import shutil
+        return _Run(run_dir, str(meta["env_id"]), int(meta["seed"]), cfg)
+    check_env_id(env_id, "distillation")
+    cfg = load_distill_config(env_id, config)
+    if rounds is not None:
+        cfg["rounds"] = int(rounds)
+        check_distill_config(env_id, cfg, "--rounds")
+    if run_dir.is_dir() and any(run_dir.iterdir()):
+        if not force:
+            raise ValueError(f"--out {str(run_dir)!r} is not empty (a run is there): continue it with --resume "
+                             f"{str(run_dir)!r}, or replace it with --force")
+        import shutil
 
-            shutil.rmtree(run_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
-        atomic_write_text(run_dir / "command.txt", (command or " ".join(sys.argv)) + "\n")
-        from cvtgym.envs.env_config import env_config_for
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+    atomic_write_text(run_dir / "command.txt", (command or " ".join(sys.argv)) + "\n")
+    env_cfg = env_config_for(env_id, dict(cfg.get("env") or {}))
+    atomic_write_text(run_dir / "versions.json", json.dumps(
+        {"algo": "dagger", "env_id": env_id, "seed": seed, "env_config_hash": env_cfg.digest(),
+         "env_config": dataclasses.asdict(env_cfg), **_versions()}, indent=2, default=str))
+    return _Run(run_dir, env_id, seed, cfg)
 
-        env_cfg = env_config_for(env_id, dict(cfg.get("env") or {}))
-        atomic_write_text(run_dir / "versions.json", json.dumps(
-            {"algo": "dagger", "env_id": env_id, "seed": seed, "env_config_hash": env_cfg.digest(),
-             "env_config": dataclasses.asdict(env_cfg), **_versions()}, indent=2, default=str))
+
+def distill(env_id: str, out: str | Path, *, seed: int = 0, config: str | Path | None = None, resume: bool = False,
+            rounds: int | None = None, workers: int | None = None, force: bool = False, command: str = "",
+            torch_threads: int | None = None) -> dict[str, Any]:
+    """Run (or resume) a DAgger distillation (module doc); a summary with the rounds' validation fuel
+    and the wall times of labelling and fitting. ``workers``: label-collecting processes (default
+    the config's); Ctrl-C loses the round under way and names the ``--resume`` command."""
+    from .evaluation import require_sb3
+
+    require_sb3("distill")
+    import torch
+
+    torch.set_num_threads(torch_threads or max(1, min(2, os.cpu_count() or 1)))
+    run = _open_run(env_id, Path(out), seed, config, resume, rounds, force, command)
     if workers is not None:
-        cfg["workers"] = int(workers)
-    env_kwargs = dict(cfg.get("env") or {})
-    from cvtgym.envs.env_config import env_config_for
-
-    val_cycles = _validation_cycles(cfg, env_config_for(env_id, env_kwargs))
-    fit = dict(cfg.get("fit") or {})
-    policy_kwargs = dict(cfg.get("policy_kwargs") or {})
-    activation = str(policy_kwargs.get("activation_fn", "tanh"))
-    history_file = run_dir / "rounds.json"
-    history: list[dict[str, Any]] = json.loads(history_file.read_text()) if history_file.is_file() else []
-    done = completed_rounds(run_dir)
-    history = history[:done]
-    data = [_read_round_data(run_dir / "data" / f"round_{k}.npz") for k in range(done)]
-    model = vecnorm = student = None
+        run.cfg["workers"] = int(workers)
+    history_file = run.run_dir / "rounds.json"
+    done = completed_rounds(run.run_dir)
+    history: list[dict[str, Any]] = json.loads(history_file.read_text())[:done] if history_file.is_file() else []
+    data = [_read_round_data(run.run_dir / "data" / f"round_{k}.npz") for k in range(done)]
+    model = vecnorm = None
     if done:
-        model, vecnorm = _load_round(run_dir, env_id, env_kwargs, done - 1)
-        student = student_net(model, vecnorm, activation)
-    best = min((h["validation_fuel"] for h in history if h["validation_fuel"] is not None), default=math.inf)
+        model, vecnorm = _load_round(run.run_dir, run.env_id, run.env_kwargs, done - 1)
     t_run = time.perf_counter()
     k = done
     try:
-        for k in range(done, int(cfg["rounds"])):
-            t0 = time.perf_counter()
-            eps = round_episodes(cfg, seed, k)
-            who = "teacher" if student is None else "student"
-            part = collect_round(env_id, env_kwargs, str(cfg["teacher"]), dict(cfg.get("teacher_kwargs") or {}),
-                                 student, eps, int(cfg.get("workers", 2)),
-                                 f"distill round {k} ({who} drives, {cfg['teacher']} labels)")
-            t_label = time.perf_counter() - t0
-            _save_npz(run_dir / "data" / f"round_{k}.npz", obs=part["obs"], labels=part["labels"],
-                      actions=part["actions"], episodes=np.array(json.dumps(part["episodes"])))
-            data.append(part)
-            t1 = time.perf_counter()
-            obs = np.concatenate([d["obs"] for d in data])
-            labels = np.concatenate([d["labels"] for d in data])
-            if model is None:  # the statistics of the teacher's round, frozen from then on
-                model, vecnorm = student_model(env_id, env_kwargs, policy_kwargs, seed, part["obs"])
-            errors = fit_student(model, vecnorm, obs, labels, fit, seed + k)
-            t_fit = time.perf_counter() - t1
-            student = student_net(model, vecnorm, activation)
-            metrics = validate_student(env_id, env_kwargs, student, val_cycles)
-            fuel = _validation_fuel(metrics)
-            _atomic_save_model(model, run_dir / "checkpoints" / f"model_round_{k}.zip")
-            _atomic_save_pickle(vecnorm, run_dir / "checkpoints" / f"vecnormalize_round_{k}.pkl")
-            row = {"round": k, "driver": who, "samples": int(part["obs"].shape[0]), "total_samples": int(obs.shape[0]),
-                   "label_wall_time_s": round(t_label, 1), "fit_wall_time_s": round(t_fit, 1), **errors,
-                   "rollout_fuel_g": round(sum(e["fuel_g"] for e in part["episodes"]), 3),
-                   "validation_fuel": fuel, "validation": metrics}
-            history.append(row)
+        for k in range(done, int(run.cfg["rounds"])):
+            model, vecnorm = _round(run, k, data, history, model, vecnorm)
             atomic_write_text(history_file, json.dumps(history, indent=2))
-            bundle_meta = _meta(cfg, env_id, seed, run_dir, history, metrics, k)
-            if fuel is not None and fuel < best:
-                best = fuel
-                _save_bundle(run_dir / "best", model, vecnorm, bundle_meta)
-            print(f"distill: round {k}: {row['samples']:,} labels ({t_label:.0f} s), fit on {row['total_samples']:,} "
-                  f"({t_fit:.0f} s, MAE {errors['mae']:.4f}), validation "
-                  f"{'not tracked' if fuel is None else f'{fuel:.4f} L/100 km'}", file=sys.stderr)
     except KeyboardInterrupt as exc:
         raise type(exc)(f"round {k} not finished (rounds 0-{k - 1} are saved); go on with: cvtgym distill --resume "
-                        f"{run_dir}") from None
+                        f"{run.run_dir}") from None
     if model is None:
-        raise ValueError(f"{run_dir}: no round to finish (rounds = {cfg['rounds']})")
-    if completed_rounds(run_dir) > done or not (run_dir / "final" / "model.zip").is_file():
-        last = history[-1]
-        _save_bundle(run_dir / "final", model, vecnorm, _meta(cfg, env_id, seed, run_dir, history,
-                                                               last["validation"], last["round"]))
-    return {"run_dir": str(run_dir), "rounds": len(history), "wall_time_s": round(time.perf_counter() - t_run, 1),
+        raise ValueError(f"{run.run_dir}: no round to finish (rounds = {run.cfg['rounds']})")
+    if completed_rounds(run.run_dir) > done or not (run.run_dir / "final" / "model.zip").is_file():
+        _save_bundle(run.run_dir / "final", model, vecnorm, _meta(run, history, history[-1]["round"]))
+    return {"run_dir": str(run.run_dir), "rounds": len(history), "wall_time_s": round(time.perf_counter() - t_run, 1),
             "validation_fuel": [h["validation_fuel"] for h in history],
             "label_wall_time_s": round(sum(h["label_wall_time_s"] for h in history), 1),
             "fit_wall_time_s": round(sum(h["fit_wall_time_s"] for h in history), 1)}
+
+
+def _round(run: _Run, k: int, data: list[dict[str, Any]], history: list[dict[str, Any]], model: Any,
+           vecnorm: Any) -> tuple[Any, Any]:
+    """Round ``k``: collect (the student of round ``k - 1`` drives; the teacher in round 0), save the
+    data, fit on everything so far, validate, save the round (and ``best/`` at a new best); appends to
+    ``data`` and ``history``."""
+    from cvtgym.envs.env_config import env_config_for
+
+    from .train import _atomic_save_model, _atomic_save_pickle, _validation_cycles, _validation_fuel
+
+    cfg, run_dir = run.cfg, run.run_dir
+    activation = str((cfg.get("policy_kwargs") or {}).get("activation_fn", "tanh"))
+    student = None if model is None else student_net(model, vecnorm, activation)
+    t0 = time.perf_counter()
+    who = "teacher" if student is None else "student"
+    part = collect_round(run.env_id, run.env_kwargs, str(cfg["teacher"]), dict(cfg.get("teacher_kwargs") or {}),
+                         student, round_episodes(cfg, run.seed, k), int(cfg.get("workers", 2)),
+                         f"distill round {k} ({who} drives, {cfg['teacher']} labels)")
+    t_label = time.perf_counter() - t0
+    _save_npz(run_dir / "data" / f"round_{k}.npz", obs=part["obs"], labels=part["labels"], actions=part["actions"],
+              episodes=np.array(json.dumps(part["episodes"])))
+    data.append(part)
+    t1 = time.perf_counter()
+    obs, labels = np.concatenate([d["obs"] for d in data]), np.concatenate([d["labels"] for d in data])
+    if model is None:  # the statistics of the teacher's round, frozen from then on
+        model, vecnorm = student_model(run.env_id, run.env_kwargs, dict(cfg.get("policy_kwargs") or {}), run.seed,
+                                       part["obs"])
+    errors = fit_student(model, vecnorm, obs, labels, dict(cfg.get("fit") or {}), run.seed + k)
+    t_fit = time.perf_counter() - t1
+    val_cycles = _validation_cycles(cfg, env_config_for(run.env_id, run.env_kwargs))
+    metrics = validate_student(run.env_id, run.env_kwargs, student_net(model, vecnorm, activation), val_cycles)
+    fuel = _validation_fuel(metrics)
+    _atomic_save_model(model, run_dir / "checkpoints" / f"model_round_{k}.zip")
+    _atomic_save_pickle(vecnorm, run_dir / "checkpoints" / f"vecnormalize_round_{k}.pkl")
+    best = min((h["validation_fuel"] for h in history if h["validation_fuel"] is not None), default=math.inf)
+    history.append({"round": k, "driver": who, "samples": int(part["obs"].shape[0]), "total_samples": int(obs.shape[0]),
+                    "label_wall_time_s": round(t_label, 1), "fit_wall_time_s": round(t_fit, 1), **errors,
+                    "rollout_fuel_g": round(sum(e["fuel_g"] for e in part["episodes"]), 3),
+                    "validation_fuel": fuel, "validation": metrics})
+    if fuel is not None and fuel < best:
+        _save_bundle(run_dir / "best", model, vecnorm, _meta(run, history, k))
+    print(f"distill: round {k}: {part['obs'].shape[0]:,} labels ({t_label:.0f} s), fit on {obs.shape[0]:,} "
+          f"({t_fit:.0f} s, MAE {errors['mae']:.4f}), validation "
+          f"{'not tracked' if fuel is None else f'{fuel:.4f} L/100 km'}", file=sys.stderr)
+    return model, vecnorm
 
 
 def validate_student(env_id: str, env_kwargs: dict[str, Any], student: StudentNet,
@@ -355,12 +377,12 @@ def validate_student(env_id: str, env_kwargs: dict[str, Any], student: StudentNe
     return {c: run_episode(env, student, c) for c in cycles}
 
 
-def _meta(cfg: dict[str, Any], env_id: str, seed: int, run_dir: Path, history: list[dict[str, Any]],
-          metrics: dict[str, Any], k: int) -> dict[str, Any]:
-    """A bundle's ``meta.json``: what ``SavedAgent`` reads (env id, the SB3 class, env settings) and
-    what the distillation was (teacher, rounds, data, times)."""
+def _meta(run: _Run, history: list[dict[str, Any]], k: int) -> dict[str, Any]:
+    """The ``meta.json`` of round ``k``'s bundle: what ``SavedAgent`` reads (env id, the SB3 class, env
+    settings) and what the distillation was (teacher, rounds, data, times, validation)."""
     from .evaluation import mpc_horizon_s
 
+    cfg, env_id = run.cfg, run.env_id
     teacher = str(cfg["teacher"])
     name = teacher.split(":", 1)[1]
     horizon = None
@@ -372,8 +394,8 @@ def _meta(cfg: dict[str, Any], env_id: str, seed: int, run_dir: Path, history: l
             horizon = float(env_config_for(env_id, dict(cfg.get("env") or {})).preview_s)
     upto = history[: k + 1]
     cycles = sorted({str(c) for c in cfg["episodes"] if cfg["episodes"][c]})
-    return {"algo": "dagger", "kind": KIND, "sb3_class": "ppo", "env_id": env_id, "seed": seed,
-            "command": (run_dir / "command.txt").read_text().strip(),
+    return {"algo": "dagger", "kind": KIND, "sb3_class": "ppo", "env_id": env_id, "seed": run.seed,
+            "command": (run.run_dir / "command.txt").read_text().strip(),
             "env_kwargs": dict(cfg.get("env") or {}), "teacher": teacher, "teacher_horizon_s": horizon,
             "teacher_kwargs": dict(cfg.get("teacher_kwargs") or {}),
             "rounds": k + 1, "train_cycles": cycles,
@@ -382,7 +404,7 @@ def _meta(cfg: dict[str, Any], env_id: str, seed: int, run_dir: Path, history: l
             "label_wall_time_s": round(sum(h["label_wall_time_s"] for h in upto), 1),
             "fit_wall_time_s": round(sum(h["fit_wall_time_s"] for h in upto), 1),
             "policy_kwargs": dict(cfg.get("policy_kwargs") or {}), "fit": dict(cfg.get("fit") or {}),
-            "metrics": metrics}
+            "metrics": upto[-1]["validation"]}
 
 
 def _save_bundle(folder: Path, model: Any, vecnorm: Any, meta: dict[str, Any]) -> None:

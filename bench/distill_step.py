@@ -20,6 +20,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ from cvtgym.agents.dagger import make_teacher
 from cvtgym.agents.evaluation import SavedAgent, make_policy_env, resolve_policy
 
 
-def measure(spec: str, cycles: list[str], teacher: str | None) -> dict[str, float]:
+def measure(spec: str, cycles: list[str], teacher: str | None) -> dict[str, Any]:
     import torch
 
     model = resolve_policy(spec)
