@@ -60,7 +60,8 @@ Array = NDArray[np.float64]
 KIND = "distilled"
 FIT_KEYS = {"loss": str, "epochs": int, "batch_size": int, "learning_rate": float}
 LOSSES = ("l1", "l2")
-TEACHER_KWARGS = {"n_bins": int, "n_actions": int, "late_actions": int, "full_stages": int}  # MpcPolicy's grid
+TEACHER_KWARGS = {"n_bins": int, "n_actions": int, "late_actions": int, "full_stages": int,  # MpcPolicy's grid
+                  "prefer_hold": bool}
 CONFIG_KEYS = ("teacher", "teacher_kwargs", "rounds", "episodes", "randomize", "policy_kwargs", "fit", "env",
                "validation_cycles", "workers")
 
@@ -108,7 +109,10 @@ def check_distill_config(env_id: str, cfg: dict[str, Any], where: str) -> None:
         if k not in TEACHER_KWARGS:
             raise ConfigError(f"{where}: unknown key teacher_kwargs.{k}{suggest(k, list(TEACHER_KWARGS))}; valid: "
                               f"{', '.join(TEACHER_KWARGS)}")
-        if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 10000):
+        if TEACHER_KWARGS[k] is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{where}: teacher_kwargs.{k} = {v!r}; expected true or false")
+        elif not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 10000):
             raise ConfigError(f"{where}: teacher_kwargs.{k} = {v!r}; expected a whole number >= 1")
     rounds = cfg["rounds"]
     if not (isinstance(rounds, int) and not isinstance(rounds, bool) and 1 <= rounds <= 100):

@@ -116,6 +116,9 @@ class FineTune:
         if self.coef > 0.0:
             model.policy.optimizer.register_step_pre_hook(self._anchor_step)
         self._set_actor_trainable(int(model.num_timesteps) >= self.warmup)
+        # updates in which the actor learnt (a resumed run past its warm-up has had some); until then
+        # the policy is the init's and a validation of it is not the fine-tuned agent's (no best/)
+        self.actor_updates = int(self.actor_on and loaded)
 
     def _set_actor_trainable(self, on: bool) -> None:
         for m in _actor(self.model.policy):
@@ -124,8 +127,10 @@ class FineTune:
         self.actor_on = on
 
     def on_rollout_start(self) -> None:
-        """Called before each rollout: the actor learns in the updates on rollouts that start at or
-        after ``critic_warmup_steps``."""
+        """Called before each rollout (after the update on the one before): the actor learns in the
+        updates on rollouts that start at or after ``critic_warmup_steps``."""
+        if self.actor_on and int(self.model.num_timesteps) > 0:
+            self.actor_updates += 1
         if not self.actor_on and int(self.model.num_timesteps) >= self.warmup:
             self._set_actor_trainable(True)
 

@@ -530,7 +530,8 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
                 self.logger.record(f"eval/fuel_l_per_100km_{c}", m["fuel_l_per_100km"])
                 self.logger.record(f"eval/within_2kmh_frac_{c}", m["within_2kmh_frac"])
             fuel = _validation_fuel(metrics)
-            if fuel is not None and fuel < self.best:
+            learnt = fine is None or fine.actor_updates > 0  # (a warming critic leaves the init's actions)
+            if fuel is not None and fuel < self.best and learnt:
                 self.best = fuel
                 save_bundle(run_dir / "best", metrics)
             if on_evaluate is not None:

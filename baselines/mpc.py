@@ -62,6 +62,15 @@ Array = NDArray[np.float64]
 MPC_GRID: dict[str, Any] = {"n_bins": 30, "n_actions": 9, "late_actions": 3, "full_stages": 2}
 
 
+def _hold_first(levels: NDArray[np.float64], on: bool) -> NDArray[np.float64]:
+    """``levels`` ordered by the size of their rate (the DP keeps the first of exactly tied branches),
+    or as they are."""
+    if not on:
+        return levels
+    a = levels[:, 0]
+    return levels[np.lexsort((np.arange(a.size), a, np.abs(a)))]
+
+
 def _task_core(env: Any) -> TaskCore:
     if isinstance(env, TaskCore):
         return env
@@ -86,12 +95,16 @@ class MpcPolicy:
     (rounded up). ``known_s``: how far ahead the reference is known (default ``preview_s``;
     ``math.inf``: the whole trace). ``n_bins``, ``n_actions``: the DP's grid (ratio cells, levels
     per node); ``late_actions`` levels from stage ``full_stages`` on (move blocking; ``None``: the
-    ``n_actions`` levels at every stage, as the optimum)."""
+    ``n_actions`` levels at every stage, as the optimum). ``prefer_hold``: where branches tie exactly
+    (at the protection floor a rate of -1 and of 0 leave the same car: the protection holds the
+    ratio), take the smallest rate instead of the first level, -1: the same plans' cost, labels a
+    student can learn (a teacher's setting, :mod:`cvtgym.agents.distill`)."""
 
     def __init__(self, env: Any, horizon_s: float | None = None, known_s: float | None = None,
                  n_bins: int = MPC_GRID["n_bins"], n_actions: int = MPC_GRID["n_actions"],
                  late_actions: int | None = MPC_GRID["late_actions"], full_stages: int = MPC_GRID["full_stages"],
-                 beam: int = 1, band_penalty_g: float = 5.0, lag_g_per_j: float | None = None) -> None:
+                 beam: int = 1, band_penalty_g: float = 5.0, lag_g_per_j: float | None = None,
+                 prefer_hold: bool = False) -> None:
         self.src = _task_core(env)
         pt, cfg = self.src.pt, self.src.cfg
         if self.src.task != "cycle":
@@ -114,9 +127,10 @@ class MpcPolicy:
             raise ValueError(f"full_stages = {full_stages}: need at least 1 (the action applied is the first stage's)")
         self.horizon_s, self.known_s = float(horizon_s), float(known_s)
         self.stages = max(1, math.ceil(round(self.horizon_s / period, 9)))
-        self.levels = action_levels(n_actions, cfg.lockup == "agent")
+        self.levels = _hold_first(action_levels(n_actions, cfg.lockup == "agent"), prefer_hold)
         # move blocking: the full levels over the first stages, coarser ones after (None: the full ones)
-        self.late_levels = None if late_actions is None else action_levels(late_actions, cfg.lockup == "agent")
+        self.late_levels = None if late_actions is None else _hold_first(
+            action_levels(late_actions, cfg.lockup == "agent"), prefer_hold)
         self.full_stages = int(full_stages)
         self.dp = DpGrid(pt, cfg, n_bins, beam, band_penalty_g, lag_g_per_j, self.levels, lost_cost_g=1.0e9)
         # the widest stage: every cell's nodes, or all paths of the horizon when those are fewer

@@ -156,7 +156,7 @@ default:
   critic_warmup_steps: 64
   anchor_coef: 1.0
   checkpoint_every: 64
-  eval_every: 100000
+  eval_every: 64
   validation_cycles: [EUDC]
   env: {{randomize: true, action_mode: ratio_rate, train_cycles: [ECE]}}
 """
@@ -186,6 +186,7 @@ def test_fine_tuning_warms_the_critic_first_keeps_the_statistics_and_says_what_i
         torch.testing.assert_close(warm.policy.state_dict()[k], v)
     assert not torch.equal(warm.policy.value_net.weight, start.policy.value_net.weight)
     assert float(warm.policy.log_std.detach()[0]) == pytest.approx(-2.3)
+    assert not (tmp_path / "warm" / "best").exists()  # no best/ of a policy that is still the init's
     train("ppo", ENV, tmp_path / "on", config=_fine_config(tmp_path, 192), progress_bar=False, init=init)
     on = PPO.load(str(tmp_path / "on" / "final" / "model.zip"), device="cpu")
     assert any(not torch.equal(on.policy.state_dict()[k], v) for k, v in _actor_state(start).items())

@@ -22,6 +22,8 @@ default:
 cvtgym/CVT-TC-v2: {}
 cvtgym/CVPST-v2: {}
 # with the clutch as a control the MPC branches on both clutch commands and three lock states: 13
-# levels on the board's 30 cells (ECE +0.16 %, EUDC +0.05 % at about 27 ms a step; 17 levels on 60
-# cells: 120 ms)
-cvtgym/CVT-TC-LockUp-v2: {teacher_kwargs: {n_actions: 13, n_bins: 30}}
+# levels on the board's 30 cells (ECE +0.16 %, EUDC +0.05 % at about 7-27 ms a step; 17 levels on 60
+# cells: 120 ms), exact ties broken toward holding the ratio (prefer_hold: at the input-shaft floor -1
+# and 0 leave the same car; the MPC's fuel is the same to the last digit, its labels far easier to
+# fit), sixteen rounds (the validation still fell at twelve)
+cvtgym/CVT-TC-LockUp-v2: {teacher_kwargs: {n_actions: 13, n_bins: 30, prefer_hold: true}, rounds: 16}

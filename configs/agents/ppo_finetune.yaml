@@ -21,4 +21,8 @@ default:
         train_cycles: [ECE, EUDC, ARTEMIS-MOTORWAY-130, synthetic, synthetic-hilly]}
 cvtgym/CVT-TC-v2: {}
 cvtgym/CVPST-v2: {}
-cvtgym/CVT-TC-LockUp-v2: {}
+# with the lock-up clutch, ECE drawn four times as often (its 32 km/h cruise at the input-shaft floor,
+# where the clone's small negative rates open the clutch): ECE +0.41 % at the best validation against
+# +0.61 % with the default mix (README "Distilled and fine-tuned agents")
+cvtgym/CVT-TC-LockUp-v2:
+  env: {train_cycles: [ECE, ECE, ECE, ECE, EUDC, ARTEMIS-MOTORWAY-130, synthetic, synthetic-hilly]}
