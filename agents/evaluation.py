@@ -66,8 +66,11 @@ def resolve_policy(spec: str) -> str:
     name = spec.split(":", 1)[1]
     model = PRETRAINED_DIR / name / "model.zip"
     if not model.is_file():
+        from cvtgym.envs.config import suggest
+
         names = sorted(p.parent.name for p in PRETRAINED_DIR.glob("*/model.zip"))
-        raise ValueError(f"no shipped agent {name!r}; shipped: {', '.join(f'agent:{n}' for n in names) or 'none'}")
+        raise ValueError(f"no shipped agent {name!r}{suggest(name, names)}; shipped: "
+                         f"{', '.join(f'agent:{n}' for n in names) or 'none'}")
     return str(model)
 
 

@@ -258,16 +258,20 @@ def test_evaluate_on_a_trace_beyond_the_powertrain_scores_against_its_optimum(ca
 def test_scoreboard_markdown_bolds_the_optimum_and_splits_the_lockup_env():
     from cvtgym.agents.benchmark import _markdown
 
-    def row(env_id, drv, policy, cycle, fuel, gap):
-        return {"driveline": drv, "env_id": env_id, "policy": policy, "cycle": cycle, "fuel_l_per_100km": fuel,
-                "fuel_g": fuel * 100, "gap_to_optimum_frac": gap, "within_2kmh_frac": 0.98}
+    def row(env_id, drv, policy, kind, cycle, fuel, gap, trained=None):
+        return {"driveline": drv, "env_id": env_id, "policy": policy, "kind": kind, "trained_on": trained,
+                "cycle": cycle, "fuel_l_per_100km": fuel, "fuel_g": fuel * 100, "gap_to_optimum_frac": gap,
+                "within_2kmh_frac": 0.98}
 
-    rows = [row("cvtgym/CVPST-v2", "cvpst", "ool-economy", "ECE", 7.65, 0.053),
-            row("cvtgym/CVPST-v2", "cvpst", "optimum", "ECE", 7.26, 0.0),
-            row("cvtgym/CVT-TC-LockUp-v2", "cvt-tc lock-up", "optimum", "ECE", 8.21, 0.0)]
-    md = _markdown({"rows": rows, "cycles": ["ECE"], "agents": [], "wall_time_s": 1.0})
-    assert "| cvpst | ool-economy | 7.65 (+5.3 %) | 0.980 |" in md
-    assert "| cvpst | optimum | **7.26** | 0.980 |" in md and "| cvt-tc lock-up | optimum | **8.21** |" in md
+    rows = [row("cvtgym/CVPST-v2", "cvpst", "ool-economy", "rule-based", "ECE", 7.65, 0.053),
+            row("cvtgym/CVPST-v2", "cvpst", "agent:x", "distilled", "ECE", 7.28, 0.0028, ["ECE", "synthetic"]),
+            row("cvtgym/CVPST-v2", "cvpst", "optimum", "optimum", "ECE", 7.26, 0.0),
+            row("cvtgym/CVT-TC-LockUp-v2", "cvt-tc lock-up", "optimum", "optimum", "ECE", 8.21, 0.0)]
+    md = _markdown({"rows": rows, "cycles": ["ECE"], "agents": ["agent:x"], "wall_time_s": 1.0})
+    assert "| cvpst | ool-economy | rule-based | 7.65 (+5.30 %) | 0.980 |  |" in md
+    assert "| cvpst | agent:x | distilled | 7.28 (+0.28 %) | 0.980 | ECE, synthetic |" in md
+    assert "| cvpst | optimum | optimum | **7.26** | 0.980 |" in md
+    assert "| cvt-tc lock-up | optimum | optimum | **8.21** |" in md
 
 
 

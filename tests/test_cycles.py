@@ -68,3 +68,33 @@ def test_shipped_cycles_are_parsed_once_and_shared_read_only():
     assert a is b
     with pytest.raises(ValueError, match="read-only"):
         a.speed_mps[0] = 1.0
+
+
+def test_the_generated_trips_are_seeded_graded_end_at_rest_and_match_the_shipped_files():
+    """envs/physics/trips.py: the shipped TRIP-* files are what bench/make_trips.py writes from their
+    seeds (to the files' rounding), graded within their steepest grade (motorways within two thirds),
+    ending at rest, with stops on urban roads."""
+    import importlib.util
+    from pathlib import Path
+
+    from cvtgym.envs.physics.trips import realistic_trip
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "make_trips.py"
+    spec = importlib.util.spec_from_file_location("make_trips", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for name, (_, seed, sections, grade) in mod.TRIPS.items():
+        made = realistic_trip(np.random.default_rng(seed), 1500.0, grade, sections, name)
+        shipped = load_cycle(name)
+        assert shipped.has_grade and shipped.duration_s == 1500.0
+        np.testing.assert_allclose(shipped.speed_mps, made.speed_mps, atol=0.006 / 3.6)
+        np.testing.assert_allclose(shipped.grade_pct, made.grade_pct, atol=6e-4)
+        assert np.abs(shipped.grade_pct).max() <= grade + 1e-3 and shipped.speed_mps[-1] == 0.0
+    urban = load_cycle("TRIP-URBAN")
+    assert (urban.speed_mps < 0.1).mean() > 0.1 and urban.speed_mps.max() * 3.6 < 60.0
+    a = realistic_trip(np.random.default_rng(7), 600.0, 4.0, ("rural", "motorway"))
+    b = realistic_trip(np.random.default_rng(7), 600.0, 4.0, ("rural", "motorway"))
+    np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
+    with pytest.raises(ValueError, match="sections: 'city'"):
+        realistic_trip(np.random.default_rng(0), sections=("city",))

@@ -209,7 +209,7 @@ def test_shipped_agents_and_configs_by_name_from_any_directory(tmp_path, capsys,
     shipped = json.loads((ROOT / "agents/pretrained/ppo-cvpst/meta.json").read_text())["scored"]["ECE"]["fuel_g"]
     assert json.loads(out)["ECE"]["fuel_g"] == pytest.approx(shipped, rel=1e-6)
     code, _, err = run(capsys, "evaluate", "--policy", "agent:ppo-cvpts", "--env", "cvtgym/CVPST-v2", "--no-optimum")
-    one_line_error(code, err, "no shipped agent 'ppo-cvpts'; shipped: agent:ppo-cvpst")
+    one_line_error(code, err, "no shipped agent 'ppo-cvpts' (did you mean 'ppo-cvpst'?); shipped: agent:distilled")
     code, _, err = run(capsys, "export-zoo", "--algo", "ppo", "--config", "ppo_tuned", "--out", tmp_path / "z.yml")
     assert code == 0 and "ppo_tuned" in (tmp_path / "z.yml").read_text(), err
     code, _, err = run(capsys, "export-zoo", "--algo", "ppo", "--config", "ppo_tunde", "--out", tmp_path / "y.yml")
