@@ -193,3 +193,29 @@ def test_the_cli_refuses_a_bad_horizon_in_one_line(capsys, argv, message):
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
 
+
+
+def test_preferring_to_hold_on_exact_ties_changes_the_labels_not_the_fuel():
+    """A teacher's setting (agents/distill.py): the levels ordered by the size of their rate, so the DP
+    keeps the smallest of exactly tied branches (at the input-shaft floor -1 and 0 leave the same car).
+    The plans cost the same: the MPC books the same fuel on ECE's first minute with the lock-up clutch,
+    while at the floor it labels a hold where the default labels the first level, -1."""
+    env_id = "cvtgym/CVT-TC-LockUp-v2"
+    cycle = _head("ECE", 60)
+    class Spy:
+        def __init__(self, pol):
+            self.pol, self.labels = pol, []
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            a, s = self.pol.predict(obs, state, episode_start, deterministic)
+            self.labels.append(float(a[0]))
+            return a, s
+
+    runs = {}
+    for hold in (False, True):
+        env = gym.make(env_id)
+        spy = Spy(MpcPolicy(env, horizon_s=5.0, prefer_hold=hold))
+        runs[hold] = (run_episode(env, spy, cycle)["fuel_g"], spy.labels)
+    assert runs[True][0] == pytest.approx(runs[False][0], rel=1e-12)
+    assert MpcPolicy(gym.make(env_id), prefer_hold=True).levels[0, 0] == 0.0
+    assert sum(a == 0.0 for a in runs[True][1]) > sum(a == 0.0 for a in runs[False][1])
