@@ -422,10 +422,10 @@ def cmd_list(args: argparse.Namespace) -> int:
         for name in BASELINES:
             print(f"baseline:{name}")
     elif args.what == "agents":
-        from .benchmark import find_agents
+        from .benchmark import agent_info, find_agents
 
-        for name, env_id, _ in find_agents():
-            print(f"{name:<26} {env_id}")
+        for name, env_id, model in find_agents():
+            print(f"{name:<32} {env_id:<26} {agent_info(model)['kind']}")
     elif args.what == "configs":
         from cvtgym.envs.paths import configs_dir
 

@@ -6,7 +6,6 @@ fitting the student's actor to them.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,12 +103,19 @@ def make_teacher(spec: str, kwargs: dict[str, Any], env: Any, env_id: str) -> An
 
 def collect_episodes(job: CollectJob) -> dict[str, Any]:
     """Drive ``job``'s episodes with the student (the teacher where there is none), labelling every
-    state with the teacher's action; the arrays and one summary per episode."""
+    state with the teacher's action; the arrays and one summary per episode. Silent (the caller
+    draws the one progress line)."""
+    from .progress import silenced
+
+    with silenced():
+        return _collect_episodes(job)
+
+
+def _collect_episodes(job: CollectJob) -> dict[str, Any]:
     import gymnasium as gym
 
     import cvtgym  # noqa: F401  (registers the ids in a worker)
 
-    os.environ["CVTGYM_PROGRESS"] = "0"
     env = gym.make(job.env_id, **job.env_kwargs)
     teacher = make_teacher(job.teacher, job.teacher_kwargs, env, job.env_id)
     obs_l: list[NDArray[np.float32]] = []

@@ -36,6 +36,7 @@ last round. ``--resume DIR`` goes on after the last round whose data and model a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -456,10 +457,11 @@ def cmd_distill(args: Any) -> int:
         if value is not None and value < 1:
             raise ValueError(f"{flag} {value}: need at least 1")
     writable_dir(args.resume or args.out, "--resume" if args.resume else "--out")
-    if args.no_progress:
-        os.environ["CVTGYM_PROGRESS"] = "0"
-    res = distill(args.env or "", args.resume or args.out, seed=args.seed, config=args.config,
-                  resume=args.resume is not None, rounds=args.rounds, workers=args.workers, force=args.force,
-                  command="cvtgym " + " ".join(sys.argv[1:]), torch_threads=args.torch_threads)
+    from .progress import silenced
+
+    with silenced() if args.no_progress else contextlib.nullcontext():
+        res = distill(args.env or "", args.resume or args.out, seed=args.seed, config=args.config,
+                      resume=args.resume is not None, rounds=args.rounds, workers=args.workers, force=args.force,
+                      command="cvtgym " + " ".join(sys.argv[1:]), torch_threads=args.torch_threads)
     print(json.dumps(jsonable(res), indent=2))
     return 0

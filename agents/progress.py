@@ -9,11 +9,28 @@ on stderr: stdout stays the command's result. ``CVTGYM_PROGRESS=0`` silences it,
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
+from collections.abc import Iterator
 from types import TracebackType
 from typing import Any
+
+
+@contextlib.contextmanager
+def silenced() -> Iterator[None]:
+    """No progress lines inside the block (``CVTGYM_PROGRESS=0``), the setting restored after it:
+    work run in the caller's own process (one worker) must not silence the caller for good."""
+    old = os.environ.get("CVTGYM_PROGRESS")
+    os.environ["CVTGYM_PROGRESS"] = "0"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("CVTGYM_PROGRESS", None)
+        else:
+            os.environ["CVTGYM_PROGRESS"] = old
 
 
 class Progress:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import pickle
 
 import gymnasium as gym
@@ -38,7 +39,11 @@ def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("distill")
     cfg = root / "tiny.yaml"
     cfg.write_text(TINY)
+    before = os.environ.get("CVTGYM_PROGRESS")
     res = distill(ENV, root / "run", config=cfg, command="test")
+    # labels collected in this process (one worker) leave the caller's progress setting as it was
+    # (they once set CVTGYM_PROGRESS=0 for good, and every later progress line in the process vanished)
+    assert os.environ.get("CVTGYM_PROGRESS") == before
     return root, cfg, res
 
 
