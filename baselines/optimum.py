@@ -305,7 +305,7 @@ def _solve(env_id: str, cycle: Any, pt: Any, cfg: Any, kwargs: dict[str, Any], g
     n_bins, n_actions, beam, band_penalty_g, lag_g_per_j = grid
     levels = action_levels(n_actions, cfg.lockup == "agent")
     n = DpGrid.slots_needed(pt, cfg, n_bins, beam, levels.shape[0], speed_cell_mps)
-    core = TaskCore(pt, cfg, "cycle", n)
+    core = TaskCore(pt, cfg, "cycle", n, one_trace=True)
     setup = draw_setup(cfg, pt, "cycle", np.random.default_rng(0), {"cycle": cycle, "randomize": False})
     core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
     k_sub = core.tk.substeps  # the episode's control steps, in whole substeps as the env counts them

@@ -6,6 +6,8 @@ drives ECE and WLTC with the agent, and at each visited state times
 * the agent's forward pass (the policy network under ``torch.no_grad``, normalised observation in,
   mean action out: what a controller would run),
 * the agent's whole SB3 ``predict`` (normalisation, tensor conversion, clipping),
+* the same deterministic action in numpy (``cvtgym.agents.dagger.StudentNet``: normalisation, the
+  MLP, clipping; what an embedded controller would run, no torch),
 
 and prints the microseconds per step and each as a share of the teacher's (target: the forward pass
 at most 2 % of the MPC's). Torch runs on one thread (``torch.set_num_threads(1)``), as a controller
@@ -26,7 +28,7 @@ import numpy as np
 
 import cvtgym  # noqa: F401
 from cvtgym.agents.benchmark import agent_info, find_agents
-from cvtgym.agents.dagger import make_teacher
+from cvtgym.agents.dagger import make_teacher, student_net
 from cvtgym.agents.evaluation import SavedAgent, make_policy_env, resolve_policy
 
 
@@ -42,7 +44,9 @@ def measure(spec: str, cycles: list[str], teacher: str | None) -> dict[str, Any]
     agent = SavedAgent(model, env)
     mpc = make_teacher(teacher, tkw, env, env_id)
     policy = agent.model.policy
-    t_mpc = t_fwd = t_pred = 0.0
+    activation = str((meta.get("policy_kwargs") or {}).get("activation_fn", "tanh"))
+    numpy_net = student_net(agent.model, agent.vecnorm, activation)
+    t_mpc = t_fwd = t_pred = t_np = 0.0
     n = 0
     for cycle in cycles:
         obs, _ = env.reset(seed=0, options={"cycle": cycle})
@@ -57,12 +61,15 @@ def measure(spec: str, cycles: list[str], teacher: str | None) -> dict[str, Any]
             t3 = time.perf_counter()
             action, _ = agent.predict(obs)
             t4 = time.perf_counter()
+            numpy_net(obs)
+            t5 = time.perf_counter()
             t_mpc, t_fwd, t_pred, n = t_mpc + (t1 - t0), t_fwd + (t3 - t2), t_pred + (t4 - t3), n + 1
+            t_np += t5 - t4
             obs, _, te, tr, _ = env.step(action)
             if te or tr:
                 break
     return {"env_id": env_id, "teacher": teacher, "steps": n, "teacher_us": 1e6 * t_mpc / n,
-            "forward_us": 1e6 * t_fwd / n, "predict_us": 1e6 * t_pred / n}
+            "forward_us": 1e6 * t_fwd / n, "predict_us": 1e6 * t_pred / n, "numpy_us": 1e6 * t_np / n}
 
 
 def main() -> None:
@@ -77,13 +84,15 @@ def main() -> None:
     args = ap.parse_args()
     specs = args.agents.split(",") if args.agents else [
         name for name, _, model in find_agents() if agent_info(model)["kind"] in ("distilled", "fine-tuned")]
-    print("| agent | env | teacher | steps | teacher us/step | forward pass us | share | SB3 predict us | share |")
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| agent | env | teacher | steps | teacher us/step | forward pass us | share | SB3 predict us | share "
+          "| numpy us | share |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for spec in specs:
         r = measure(spec, args.cycles.split(","), args.teacher)
         print(f"| `{spec}` | `{r['env_id']}` | `{r['teacher']}` | {r['steps']} | {r['teacher_us']:.0f} | "
               f"{r['forward_us']:.1f} | {100 * r['forward_us'] / r['teacher_us']:.2f} % | {r['predict_us']:.1f} | "
-              f"{100 * r['predict_us'] / r['teacher_us']:.2f} % |", flush=True)
+              f"{100 * r['predict_us'] / r['teacher_us']:.2f} % | {r['numpy_us']:.1f} | "
+              f"{100 * r['numpy_us'] / r['teacher_us']:.2f} % |", flush=True)
 
 
 if __name__ == "__main__":

@@ -127,10 +127,16 @@ class TaskCore:
 
     The control period runs compiled (``period.py``); the records below are updated in place by
     it and belong to the core (faces copy what they hand out). ``driver`` and ``ratio_control``
-    are the driver model's and the OOL servo's parameters (defaults: the documented ones)."""
+    are the driver model's and the OOL servo's parameters (defaults: the documented ones).
+
+    ``one_trace``: every slot drives one cycle (a search over the env's own dynamics, the optimum's
+    DP): the reference trace and its grade are stored once and every slot reads that row (a
+    read-only broadcast view), instead of one copy per slot; the optimum's widest stage on a long
+    cycle has about 300,000 slots, whose copies of a 1,068 s trace took 5 GB and, with the lists
+    they were built from, 14 GB."""
 
     def __init__(self, pt: Powertrain, cfg: EnvConfig, task: str, n: int, *, driver: DriverParams | None = None,
-                 ratio_control: RatioControlParams | None = None) -> None:
+                 ratio_control: RatioControlParams | None = None, one_trace: bool = False) -> None:
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
         if pt.transmission == "automatic":
@@ -138,6 +144,7 @@ class TaskCore:
         if task == "cycle":
             check_fuel_map(pt.params.engine.map)
         self.pt, self.cfg, self.task, self.n = pt, cfg, task, n
+        self.one_trace = bool(one_trace)
         self.driver_params = driver or DriverParams()
         self.ratio_control = ratio_control or RatioControlParams()
         self.obs_low, self.obs_high = observation_bounds(cfg.preview_s)
@@ -204,22 +211,22 @@ class TaskCore:
         ref_len = self.slots["ref_len"][mask]
         hilly = np.zeros(idx.size, dtype=bool)
         if self.task == "cycle":
-            traces, grades, horizons = [], [], []
-            for s in setups:
-                assert s.cycle is not None
-                horizons.append(s.cycle.duration_s)  # the trace's last sample, in whole substeps (episode.py)
-                traces.append(to_1hz(s.cycle))
-                grades.append(grade_1hz(s.cycle) if s.cycle.has_grade else None)
-            width = max(int(self.ref.shape[1]), *(c.size for c in traces))
-            if width > self.ref.shape[1]:
-                self.ref = np.pad(self.ref, ((0, 0), (0, width - self.ref.shape[1])))
-                self.grade = np.pad(self.grade, ((0, 0), (0, width - self.grade.shape[1])))
-            for j, (i, c, g) in enumerate(zip(idx, traces, grades, strict=True)):
-                self.ref[i, :] = 0.0
-                self.ref[i, : c.size] = c
-                self.grade[i, :] = 0.0
+            traces, grades, horizons = self._traces(setups)
+            if self.one_trace:
+                self._one_trace(mask, traces, grades)
+            else:
+                width = max(int(self.ref.shape[1]), *(c.size for c in traces))
+                if width > self.ref.shape[1]:
+                    self.ref = np.pad(self.ref, ((0, 0), (0, width - self.ref.shape[1])))
+                    self.grade = np.pad(self.grade, ((0, 0), (0, width - self.grade.shape[1])))
+                for i, c, g in zip(idx, traces, grades, strict=True):
+                    self.ref[i, :] = 0.0
+                    self.ref[i, : c.size] = c
+                    self.grade[i, :] = 0.0
+                    if g is not None:
+                        self.grade[i, : g.size] = g
+            for j, (i, g) in enumerate(zip(idx, grades, strict=True)):
                 if g is not None:
-                    self.grade[i, : g.size] = g
                     hilly[j] = True
                     st.grade_pct[i] += g[0]  # the road at the start
             ref_len = np.array([c.size for c in traces], dtype=np.int64)
@@ -239,6 +246,31 @@ class TaskCore:
             horizon_s = np.full(idx.size, float(self.cfg.launch_duration_s))
         self.slots["horizon_substeps"][mask] = np.round(np.asarray(horizon_s, dtype=np.float64) / dt).astype(np.int64)
         self._last.data[mask] = np.zeros((), dtype=self._last.DTYPE)  # a fresh car has no history
+
+    @staticmethod
+    def _traces(setups: list[SlotSetup]) -> tuple[list[Array], list[Array | None], list[float]]:
+        """Each setup's 1 Hz trace, 1 Hz grade (None: flat) and duration; one array per distinct
+        setup (a search resets many slots with one)."""
+        seen: dict[int, tuple[Array, Array | None, float]] = {}
+        for s in setups:
+            if id(s) not in seen:
+                assert s.cycle is not None
+                # the trace's last sample, in whole substeps (episode.py)
+                seen[id(s)] = (to_1hz(s.cycle), grade_1hz(s.cycle) if s.cycle.has_grade else None, s.cycle.duration_s)
+        rows = [seen[id(s)] for s in setups]
+        return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
+
+    def _one_trace(self, mask: BoolArray, traces: list[Array], grades: list[Array | None]) -> None:
+        """Store the one trace every slot drives (``one_trace``) and let every slot see it."""
+        if not mask.all() or any(c is not traces[0] for c in traces) or any(g is not grades[0] for g in grades):
+            raise ValueError("reset_slots: a one_trace core resets every slot with one setup")
+        width = traces[0].size
+        ref, grade = np.zeros(width), np.zeros(width)
+        ref[:] = traces[0]
+        if grades[0] is not None:
+            grade[: grades[0].size] = grades[0]
+        self.ref = np.broadcast_to(ref, (self.n, width))
+        self.grade = np.broadcast_to(grade, (self.n, width))
 
     def _trace_prices(self, setup: SlotSetup) -> tuple[float, float]:
         """(the trace's distance, the reward's distance price) of a slot's cycle (reward.py), on the
@@ -270,6 +302,8 @@ class TaskCore:
         if source is not None:
             self._has_last = src._has_last
         if ref:
+            if self.one_trace:
+                raise ValueError("gather: a one_trace core keeps its one trace (ref=False)")
             self.ref[:m] = src.ref[idx]
             self.grade[:m] = src.grade[idx]
 

@@ -158,3 +158,30 @@ def test_the_tables_precomputed_slopes_are_the_quotients_of_their_curves(thesis)
             x = np.linspace(grid[0] - 1.0, grid[-1] + 1.0, 997)
             looked_up = np.array([interp_sloped(segment(v, grid), v, grid, curve, slope) for v in x])
             np.testing.assert_array_equal(looked_up, np.interp(x, grid, curve))
+
+
+def test_a_one_trace_core_steps_as_a_core_of_copies_and_stores_the_trace_once():
+    """The optimum's DP runs ``TaskCore(one_trace=True)``: every slot reads one stored row of the trace
+    and its grade (a broadcast view) instead of a copy each. On a long cycle the lock-up id's widest
+    speed-keyed stage (about 300,000 slots) once took 14 GB and the full board was OOM-killed. The
+    period's results are the same bits as a core of copies, and the one-trace core refuses what would
+    give a slot another trace."""
+    from cvtgym.envs.task import TaskCore, draw_setup
+
+    base = gym.make("cvtgym/CVT-TC-v2").unwrapped
+    n = 64
+    setup = draw_setup(base.cfg, base.pt, "cycle", np.random.default_rng(0), {"cycle": "EUDC", "randomize": False})
+    cores = [TaskCore(base.pt, base.cfg, "cycle", n, one_trace=one) for one in (False, True)]
+    for core in cores:
+        core.reset_slots(np.ones(n, dtype=bool), [setup] * n)
+    shared = cores[1]
+    assert shared.ref.strides[0] == 0 and shared.grade.strides[0] == 0 and shared.ref.shape == cores[0].ref.shape
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, (40, n, 1))
+    for a in actions:
+        out = [core.step_raw(a) for core in cores]
+        assert out[0][0].tobytes() == out[1][0].tobytes() and out[0][1].tobytes() == out[1][1].tobytes()
+    assert cores[0].state.data.tobytes() == shared.state.data.tobytes()
+    with pytest.raises(ValueError, match="one setup"):
+        shared.reset_slots(np.arange(n) < 2, [setup] * 2)
+    with pytest.raises(ValueError, match="ref=False"):
+        shared.gather(np.zeros(n, dtype=np.int64))
