@@ -31,12 +31,11 @@ from cvtgym.envs.physics.jit import process_pool
 from cvtgym.envs.physics.simulate import History, simulate_cycle
 from cvtgym.envs.physics.units import litres_per_100km
 
+from .checks import TRANSMISSION_OF, have_sb3
 from .evaluation import (
     PRETRAINED_DIR,
-    TRANSMISSION_OF,
     cycle_specific,
     gap_to_optimum,
-    have_sb3,
     make_policy,
     make_policy_env,
     optimum_solution,

@@ -12,7 +12,6 @@ import math
 import os
 import signal
 import sys
-import tempfile
 import threading
 import warnings
 from collections.abc import Sequence
@@ -22,10 +21,10 @@ from typing import Any
 from cvtgym.envs.physics.driveline import TRANSMISSIONS
 from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH, check_dt
 
-from .io import jsonable
+from .io import OutputError, jsonable, writable_dir, writable_file
 
 REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
-# what --help lists (evaluation.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
+# what --help lists (checks.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
 # tests/test_cli.py checks they are the same)
 SCORED_ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
 BASELINE_NAMES = ("ool-economy", "ool-economy-engine", "ool-performance", "speed-envelope", "off-the-beaten-track",
@@ -39,10 +38,6 @@ POLICY_HELP = (f"baseline:NAME ({', '.join(BASELINE_NAMES)}; ool-economy+lockup 
 EPILOG = "Units: SI inside; JSON keys carry their unit in the suffix (_s, _m, _kmh, _mps2, _g, _j)."
 
 
-class OutputError(ValueError):
-    """An output place that cannot be written (checked before the work starts)."""
-
-
 class Terminated(KeyboardInterrupt):
     """SIGTERM (what ``kill`` and batch schedulers send before SIGKILL), handled as Ctrl-C is:
     ``train`` and sweep workers save a checkpoint first; one line, exit code 143 (128 + 15)."""
@@ -50,35 +45,6 @@ class Terminated(KeyboardInterrupt):
 
 def _on_sigterm(signum: int, frame: Any) -> None:
     raise Terminated()
-
-
-def writable_dir(path: str | Path, flag: str) -> Path:
-    """``path`` as a directory the work can write into (created with its parents), checked by
-    writing a probe file before any work starts; one line naming the flag and the reason."""
-    if not str(path).strip():
-        raise OutputError(f"{flag} {str(path)!r}: empty; give a directory")
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise OutputError(f"{flag} {str(p)!r}: cannot write there (Not a directory: it is a file)")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=p, prefix=".cvtgym-probe.")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputError(f"{flag} {str(p)!r}: cannot write there ({exc.strerror or exc})") from None
-    return p
-
-
-def writable_file(path: str | Path, flag: str) -> Path:
-    """``path`` as a file the work can write (its directory checked by :func:`writable_dir`)."""
-    if not str(path).strip():
-        raise OutputError(f"{flag} {str(path)!r}: empty; give a file name")
-    p = Path(path)
-    if p.is_dir():
-        raise OutputError(f"{flag} {str(p)!r}: is a directory, not a file")
-    writable_dir(p.parent if str(p.parent) else ".", flag)
-    return p
 
 
 def check_figure_name(path: str | Path, flag: str) -> None:
@@ -391,7 +357,7 @@ def cmd_seed_table(args: argparse.Namespace) -> int:
 
 
 def cmd_export_zoo(args: argparse.Namespace) -> int:
-    from .evaluation import TRANSMISSION_OF
+    from .checks import TRANSMISSION_OF
     from .io import atomic_write_text
     from .zoo import export_zoo
 

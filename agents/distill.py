@@ -51,14 +51,13 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from cvtgym.envs.config import ConfigError, suggest
-from cvtgym.envs.paths import configs_dir
+from cvtgym.envs.config import ConfigError, is_finite_number, suggest
 
 from .dagger import StudentNet, collect_round, fit_student, round_episodes, student_model, student_net
 from .io import atomic_target, atomic_write_text
 
 Array = NDArray[np.float64]
-KIND = "distilled"
+DISTILLED_KIND = "distilled"
 FIT_KEYS = {"loss": str, "epochs": int, "batch_size": int, "learning_rate": float}
 LOSSES = ("l1", "l2")
 TEACHER_KWARGS = {"n_bins": int, "n_actions": int, "late_actions": int, "full_stages": int,  # MpcPolicy's grid
@@ -72,26 +71,15 @@ def load_distill_config(env_id: str, path: str | Path | None = None) -> dict[str
     """The shipped ``configs/agents/dagger.yaml`` (``default`` merged with the env's entry), a user
     file of the same layout merged over it, every key and value checked (one line for the first
     bad one) before any label is collected."""
-    from .train import _merge, _read_agent_yaml
+    from .agent_config import layered_config
 
-    shipped = configs_dir() / "agents" / "dagger.yaml"
-    cfg = _read_agent_yaml(shipped, env_id)
-    name = shipped.name
-    if path is not None:
-        from cvtgym.envs.config import config_file
-
-        file = config_file(path, "distill config", "agents")
-        over = _read_agent_yaml(file, env_id)
-        if not over:
-            raise ConfigError(f"{file.name}: sets nothing for {env_id} (empty, or no default:/{env_id}: entry)")
-        cfg = _merge(cfg, over)
-        name = file.name
+    cfg, name = layered_config("dagger", env_id, path, "distill config")
     check_distill_config(env_id, cfg, name)
     return cfg
 
 
 def check_distill_config(env_id: str, cfg: dict[str, Any], where: str) -> None:
-    from .train import _check_policy_kwargs, _is_number, _validation_cycles
+    from .train import _check_policy_kwargs, _validation_cycles
 
     for key in cfg:
         if key not in CONFIG_KEYS:
@@ -147,7 +135,7 @@ def check_distill_config(env_id: str, cfg: dict[str, Any], where: str) -> None:
             raise ConfigError(f"{where}: fit.loss = {v!r}; valid: {', '.join(LOSSES)}")
         if FIT_KEYS[k] is int and not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 10**7):
             raise ConfigError(f"{where}: fit.{k} = {v!r}; expected an integer >= 1")
-        if FIT_KEYS[k] is float and not (_is_number(v) and 0 < v <= 1):
+        if FIT_KEYS[k] is float and not (is_finite_number(v) and 0 < v <= 1):
             raise ConfigError(f"{where}: fit.{k} = {v!r}; expected a number in (0, 1]")
     workers = cfg.get("workers", 2)
     if not (isinstance(workers, int) and not isinstance(workers, bool) and 1 <= workers <= 256):
@@ -250,7 +238,7 @@ def _open_run(env_id: str, run_dir: Path, seed: int, config: str | Path | None, 
     resolved and checked config written with its command and versions."""
     from cvtgym.envs.env_config import env_config_for
 
-    from .evaluation import check_env_id
+    from .checks import check_env_id
     from .train import _versions
 
     if resume:
@@ -290,7 +278,7 @@ def distill(env_id: str, out: str | Path, *, seed: int = 0, config: str | Path |
     """Run (or resume) a DAgger distillation (module doc); a summary with the rounds' validation fuel
     and the wall times of labelling and fitting. ``workers``: label-collecting processes (default
     the config's); Ctrl-C loses the round under way and names the ``--resume`` command."""
-    from .evaluation import require_sb3
+    from .checks import require_sb3
 
     require_sb3("distill")
     import torch
@@ -399,7 +387,7 @@ def _meta(run: _Run, history: list[dict[str, Any]], k: int) -> dict[str, Any]:
             horizon = float(env_config_for(env_id, dict(cfg.get("env") or {})).preview_s)
     upto = history[: k + 1]
     cycles = sorted({str(c) for c in cfg["episodes"] if cfg["episodes"][c]})
-    return {"algo": "dagger", "kind": KIND, "sb3_class": "ppo", "env_id": env_id, "seed": run.seed,
+    return {"algo": "dagger", "kind": DISTILLED_KIND, "sb3_class": "ppo", "env_id": env_id, "seed": run.seed,
             "command": (run.run_dir / "command.txt").read_text().strip(),
             "env_kwargs": dict(cfg.get("env") or {}), "teacher": teacher, "teacher_horizon_s": horizon,
             "teacher_kwargs": dict(cfg.get("teacher_kwargs") or {}),
@@ -445,8 +433,7 @@ def add_parser(sub: Any, epilog: str, env_help: str) -> None:
 
 
 def cmd_distill(args: Any) -> int:
-    from .cli import writable_dir
-    from .io import jsonable
+    from .io import jsonable, writable_dir
 
     if args.resume is None and (args.env is None or args.out is None):
         raise ValueError("distill needs --env and --out (or --resume DIR)")

@@ -27,6 +27,8 @@ from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
 from cvtgym.envs.cvt_env import CvtRatioEnv
 from cvtgym.envs.physics import Cycle, load_cycle
 
+from .checks import check_env_id, read_meta, require_sb3
+
 BASELINES = (*RULE_BASED, "optimum", "mpc")
 
 
@@ -51,7 +53,6 @@ class NoOptimumWarning(UserWarning):
 # env settings that change what an observation or an action means (a saved agent must match them)
 ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
                "protection_low_speed_radps")
-TRANSMISSION_OF = {"cvtgym/CVT-TC-v2": "cvt-tc", "cvtgym/CVPST-v2": "cvpst", "cvtgym/CVT-TC-LockUp-v2": "cvt-tc"}
 
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"  # the shipped agents, NAME/model.zip + meta.json
@@ -91,38 +92,12 @@ def gap_to_optimum(m: dict[str, Any], optimum_fuel_g: float) -> float:
     return float("nan") if m["terminated"] else m.get("scored_fuel_g", m["fuel_g"]) / optimum_fuel_g - 1.0
 
 
-def have_sb3() -> bool:
-    """Whether the ``train`` extra (stable-baselines3, torch) is installed."""
-    import importlib.util
-
-    return importlib.util.find_spec("stable_baselines3") is not None
-
-
-def require_sb3(what: str) -> None:
-    """One line when ``what`` needs the ``train`` extra and it is not installed."""
-    if not have_sb3():
-        raise ValueError(f"{what} needs stable-baselines3 and torch, which `pip install cvtgym` leaves out: "
-                         "pip install 'cvtgym[train]'")
-
-
 def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
     """The cvtgym env under any wrappers (a clear error for foreign envs)."""
     base = env.unwrapped
     if not isinstance(base, CvtRatioEnv):
         raise ValueError(f"{type(base).__name__} is not a cvtgym ratio-control env")
     return base
-
-
-def check_env_id(env_id: str, purpose: str = "evaluation") -> str:
-    if env_id not in TRANSMISSION_OF:
-        import re
-
-        newer = re.sub(r"-v\d+$", "-v2", env_id)
-        if newer != env_id and newer in TRANSMISSION_OF:
-            raise ValueError(f"{env_id} is gone: env v2 changed its dynamics and reward; use {newer} (agents trained "
-                             "on older versions must be retrained)")
-        raise ValueError(f"unknown env {env_id!r} for {purpose}; valid: {', '.join(TRANSMISSION_OF)}")
-    return env_id
 
 
 # the env settings the optimum is solved for: everything that changes the physics or the task
@@ -252,19 +227,6 @@ def _held_coarse_optimum(env_id: str, cycle: Any, settings: tuple[tuple[str, Any
     one = _optimum_cached(env_id, cycle, coarse, progress)
     return dataclasses.replace(one, actions=np.repeat(one.actions, k, axis=0), ratio=np.repeat(one.ratio, k),
                                env_kwargs={**one.env_kwargs, "control_period_s": period})
-
-
-def read_meta(meta: Path) -> dict[str, Any] | None:
-    """A saved agent's parsed ``meta.json`` (``None`` when there is none)."""
-    if not meta.is_file():
-        return None
-    try:
-        data = json.loads(meta.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{meta}: corrupt JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{meta}: expected a JSON object, found {type(data).__name__}")
-    return data
 
 
 def agent_env_kwargs(spec: str, declared: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -32,17 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from cvtgym.envs.config import ConfigError
+from cvtgym.envs.config import ConfigError, is_finite_number
 
-KIND = "fine-tuned"
+FINE_TUNED_KIND = "fine-tuned"
 FINETUNE_KEYS = ("init", "anchor_coef", "critic_warmup_steps")
 
 
 def check_finetune_keys(algo: str, cfg: dict[str, Any], where: str, resolved: bool = False) -> None:
     """The fine-tuning keys of an agent config (PPO only); ``resolved``: the run's config, ``--init``
     applied, which must then name the init its other fine-tuning keys are for."""
-    from .train import _is_number
-
     present = [k for k in FINETUNE_KEYS if k in cfg]
     if not present:
         return
@@ -54,7 +52,7 @@ def check_finetune_keys(algo: str, cfg: dict[str, Any], where: str, resolved: bo
     if init is not None and not (isinstance(init, str) and init.strip()):
         raise ConfigError(f"{where}: init = {init!r}; expected agent:NAME or a model.zip path")
     coef = cfg.get("anchor_coef", 0.0)
-    if not (_is_number(coef) and 0.0 <= coef <= 1e6):
+    if not (is_finite_number(coef) and 0.0 <= coef <= 1e6):
         raise ConfigError(f"{where}: anchor_coef = {coef!r}; expected a number >= 0")
     warm = cfg.get("critic_warmup_steps", 0)
     if not (isinstance(warm, int) and not isinstance(warm, bool) and warm >= 0):
@@ -151,7 +149,8 @@ class FineTune:
 
     def meta(self) -> dict[str, Any]:
         """What a fine-tuned bundle's ``meta.json`` adds."""
-        out: dict[str, Any] = {"kind": KIND, "init": self.spec, "init_kind": self.init_meta.get("kind", "from-scratch"),
+        out: dict[str, Any] = {"kind": FINE_TUNED_KIND, "init": self.spec,
+                               "init_kind": self.init_meta.get("kind", "from-scratch"),
                                "anchor_coef": self.coef, "critic_warmup_steps": self.warmup}
         for key in ("teacher", "teacher_horizon_s", "teacher_kwargs", "rounds"):
             if key in self.init_meta:

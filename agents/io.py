@@ -92,3 +92,36 @@ def write_trace(hist: Any, path: str | Path) -> None:
     for row in zip(*(hist.fields[c] for c in cols), strict=True):
         w.writerow([f"{x:.9g}" for x in row])
     atomic_write_text(path, buf.getvalue())
+
+
+class OutputError(ValueError):
+    """An output place that cannot be written (checked before the work starts)."""
+
+
+def writable_dir(path: str | Path, flag: str) -> Path:
+    """``path`` as a directory the work can write into (created with its parents), checked by
+    writing a probe file before any work starts; one line naming the flag and the reason."""
+    if not str(path).strip():
+        raise OutputError(f"{flag} {str(path)!r}: empty; give a directory")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{flag} {str(p)!r}: cannot write there (Not a directory: it is a file)")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=p, prefix=".cvtgym-probe.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{flag} {str(p)!r}: cannot write there ({exc.strerror or exc})") from None
+    return p
+
+
+def writable_file(path: str | Path, flag: str) -> Path:
+    """``path`` as a file the work can write (its directory checked by :func:`writable_dir`)."""
+    if not str(path).strip():
+        raise OutputError(f"{flag} {str(path)!r}: empty; give a file name")
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"{flag} {str(p)!r}: is a directory, not a file")
+    writable_dir(p.parent if str(p.parent) else ".", flag)
+    return p

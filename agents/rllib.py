@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cvtgym.envs.config import ConfigError, config_file, suggest
+from cvtgym.envs.config import ConfigError, suggest
 
 from .io import atomic_write_text
 
@@ -40,7 +40,7 @@ RLLIB_PARAMS: dict[str, tuple[type, float, float]] = {  # key: (type, low, high)
     "vf_loss_coeff": (float, 0.0, 100.0), "grad_clip": (float, 0.0, 1e6),
 }
 MODEL_KEYS = ("fcnet_hiddens", "fcnet_activation")
-ACTIVATIONS = ("tanh", "relu", "linear")
+FCNET_ACTIVATIONS = ("tanh", "relu", "linear")
 
 
 def require_rllib(what: str) -> None:
@@ -55,17 +55,10 @@ def load_rllib_config(env_id: str, path: str | Path | None = None) -> dict[str, 
     """The shipped ``configs/agents/rllib_ppo.yaml`` for ``env_id`` with ``path`` merged over it,
     every key and value checked (one line for the first bad one)."""
     from cvtgym.envs.env_config import env_config_for
-    from cvtgym.envs.paths import configs_dir
 
-    from .train import _merge, _read_agent_yaml
+    from .agent_config import layered_config
 
-    shipped = configs_dir() / "agents" / "rllib_ppo.yaml"
-    cfg = _read_agent_yaml(shipped, env_id)
-    where = shipped.name
-    if path is not None:
-        file = config_file(path, "agent config", "agents")
-        cfg = _merge(cfg, _read_agent_yaml(file, env_id))
-        where = file.name
+    cfg, where = layered_config("rllib_ppo", env_id, path)
     valid = [*RLLIB_PARAMS, *MODEL_KEYS, "env"]
     for key, v in cfg.items():
         if key not in valid:
@@ -81,8 +74,9 @@ def load_rllib_config(env_id: str, path: str | Path | None = None) -> dict[str, 
     if not (isinstance(hidden, list) and hidden and all(isinstance(h, int) and not isinstance(h, bool)
                                                         and 1 <= h <= 4096 for h in hidden)):
         raise ConfigError(f"{where}: fcnet_hiddens = {hidden!r}; expected a list of layer widths (1-4096)")
-    if cfg.get("fcnet_activation", "tanh") not in ACTIVATIONS:
-        raise ConfigError(f"{where}: fcnet_activation = {cfg['fcnet_activation']!r}; valid: {', '.join(ACTIVATIONS)}")
+    if cfg.get("fcnet_activation", "tanh") not in FCNET_ACTIVATIONS:
+        raise ConfigError(f"{where}: fcnet_activation = {cfg['fcnet_activation']!r}; "
+                          f"valid: {', '.join(FCNET_ACTIVATIONS)}")
     if cfg["minibatch_size"] > cfg["train_batch_size_per_learner"]:
         raise ConfigError(f"{where}: minibatch_size {cfg['minibatch_size']} is above train_batch_size_per_learner "
                           f"{cfg['train_batch_size_per_learner']}")
@@ -129,7 +123,7 @@ def train_rllib(env_id: str, out: str | Path, *, seed: int = 0, total_timesteps:
                 config: str | Path | None = None, num_env_runners: int | None = None, ray_address: str | None = None,
                 resume: bool = False, command: str = "", progress: Any = None) -> dict[str, Any]:
     """Train RLlib PPO on ``env_id`` into ``out`` (see the module doc); returns the run's summary."""
-    from .evaluation import check_env_id
+    from .checks import check_env_id
 
     require_rllib("train --engine rllib")
     out = Path(out)
@@ -212,7 +206,7 @@ def _finite(x: Any) -> float | None:
 
 
 def _read_run_meta(run: Path) -> dict[str, Any]:
-    from .evaluation import read_meta
+    from .checks import read_meta
 
     meta = read_meta(run / "meta.json")
     if meta is None or meta.get("engine") != "rllib":

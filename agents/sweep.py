@@ -326,7 +326,8 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
               seed_objective_name: str = "mean") -> dict[str, Any]:
     """One worker of study ``study_name`` (module doc); returns what it ran and the study's counts."""
     optuna = _optuna()
-    from .evaluation import check_env_id, optimum_solution
+    from .checks import check_env_id
+    from .evaluation import optimum_solution
     from .train import _validation_cycles, best_metrics, load_agent_config, train
 
     check_env_id(env_id, "sweeps")

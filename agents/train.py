@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cvtgym.envs.config import ConfigError, config_file, suggest
-from cvtgym.envs.paths import configs_dir
+from cvtgym.envs.config import ConfigError, is_finite_number, suggest
 
+from .agent_config import layered_config
 from .io import atomic_target, atomic_write_text
 
 ALGOS = ("ppo", "sac", "td3")
@@ -50,7 +50,7 @@ ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
 def _algo_class(algo: str) -> Any:
-    from .evaluation import require_sb3
+    from .checks import require_sb3
 
     require_sb3(f"{algo} (training and its configs)")
     from stable_baselines3 import PPO, SAC, TD3
@@ -102,47 +102,6 @@ _RANGES: dict[str, tuple[type, float, float, bool]] = {
 }
 
 
-# mappings that replace the one below them as a whole: a schedule, and a distillation's episodes (a
-# list of what to drive, agents/distill.py)
-_REPLACED = ("learning_rate", "episodes")
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    """``over`` on top of ``base``; mappings (``env``, ``normalize``, ``policy_kwargs``) merge key
-    by key, the mappings of ``_REPLACED`` and every other value replace."""
-    out = dict(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in _REPLACED:
-            out[k] = {**out[k], **v}
-        else:
-            out[k] = v
-    return out
-
-
-def _read_agent_yaml(file: Path, env_id: str) -> dict[str, Any]:
-    from cvtgym.envs.physics.cycles import read_text_file
-
-    if not file.is_file():
-        raise ConfigError(f"agent config file {str(file)!r} does not exist")
-    try:
-        data = yaml.safe_load(read_text_file(file, "agent config file")) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{file.name}: is not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{file.name}: top level must be a mapping of env ids (default:, cvtgym/...-v2:)")
-    from cvtgym.envs import ENV_IDS
-
-    tops = ["default", *ENV_IDS]
-    for key in data:
-        if key not in tops:
-            raise ConfigError(f"{file.name}: unknown top-level key {key!r}{suggest(str(key), tops)}; valid: "
-                              f"{', '.join(tops)}")
-    for key in ("default", env_id):
-        if not isinstance(data.get(key) or {}, dict):
-            raise ConfigError(f"{file.name}: {key}: must be a mapping of hyperparameters, found {data[key]!r}")
-    return _merge(data.get("default") or {}, data.get(env_id) or {})  # an env entry's env: adds to default's
-
-
 def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
     """Hyperparameters for ``env_id``: the shipped ``configs/agents/ALGO.yaml`` (``default``
     merged with the env's own entry), with ``path`` (a user file of the same layout, or the name of
@@ -150,24 +109,14 @@ def load_agent_config(algo: str, env_id: str, path: str | Path | None = None) ->
     key and value validated (:func:`check_agent_config`) before any training starts."""
     if algo not in ALGOS:
         raise ConfigError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
-    shipped = configs_dir() / "agents" / f"{algo}.yaml"
-    cfg = _read_agent_yaml(shipped, env_id)
-    name = shipped.name
-    if path is not None:
-        file = config_file(path, "agent config", "agents")  # a shipped config by name (ppo_tuned), or a path
-        cfg = _merge(cfg, _read_agent_yaml(file, env_id))
-        name = file.name
+    cfg, name = layered_config(algo, env_id, path)
     check_agent_config(algo, env_id, cfg, name)
     return cfg
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
-
-
 def _check_range(key: str, v: Any, where: str) -> None:
     kind, lo, hi, lo_incl = _RANGES[key]
-    ok = _is_number(v) and (kind is float or float(v).is_integer())
+    ok = is_finite_number(v) and (kind is float or float(v).is_integer())
     ok = ok and (lo <= v if lo_incl else lo < v) and v <= hi
     if not ok:
         side = "[" if lo_incl else "("
@@ -194,7 +143,7 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
                           "(observations are vectors)")
     for key, v in cfg.items():
         if key == "ent_coef" and algo == "sac" and isinstance(v, str):
-            if not (v == "auto" or (v.startswith("auto_") and _is_number(_float_or_none(v[5:])))):
+            if not (v == "auto" or (v.startswith("auto_") and is_finite_number(_float_or_none(v[5:])))):
                 raise ConfigError(f"{where}: ent_coef = {v!r}; expected a number, 'auto' or 'auto_NUMBER'")
         elif key == "clip_range" and isinstance(v, dict):
             _check_schedule(key, v, where)
@@ -209,13 +158,13 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
     lr = cfg.get("learning_rate", 3e-4)
     if isinstance(lr, dict):
         _check_schedule("learning_rate", lr, where)
-    elif not (_is_number(lr) and 0 < lr <= 1):
+    elif not (is_finite_number(lr) and 0 < lr <= 1):
         raise ConfigError(f"{where}: learning_rate = {lr!r}; expected a number in (0, 1] or "
                           "{schedule: linear|constant, initial: NUMBER}")
     _check_policy_kwargs(cfg.get("policy_kwargs"), where)
     noise = cfg.get("action_noise")
     if noise is not None and not (isinstance(noise, dict) and noise.get("type") in NOISE_TYPES
-                                  and _is_number(noise.get("sigma")) and noise["sigma"] > 0 and len(noise) == 2):
+                                  and is_finite_number(noise.get("sigma")) and noise["sigma"] > 0 and len(noise) == 2):
         raise ConfigError(f"{where}: action_noise = {noise!r}; expected {{type: normal|ornstein-uhlenbeck, "
                           "sigma: NUMBER > 0}")
     norm = cfg.get("normalize") or {}
@@ -227,7 +176,7 @@ def check_agent_config(algo: str, env_id: str, cfg: dict[str, Any], where: str) 
                               f"{', '.join(NORMALIZE_KEYS)}")
         if NORMALIZE_KEYS[k] is bool and not isinstance(v, bool):
             raise ConfigError(f"{where}: normalize.{k} = {v!r}; expected true or false")
-        if NORMALIZE_KEYS[k] is float and not (_is_number(v) and v > 0):
+        if NORMALIZE_KEYS[k] is float and not (is_finite_number(v) and v > 0):
             raise ConfigError(f"{where}: normalize.{k} = {v!r}; expected a number > 0")
     env = cfg.get("env") or {}
     if not isinstance(env, dict):
@@ -266,7 +215,7 @@ def _float_or_none(text: str) -> float | None:
 
 
 def _check_schedule(key: str, v: dict[str, Any], where: str) -> None:
-    if not (v.get("schedule") in ("linear", "constant") and _is_number(v.get("initial")) and v["initial"] > 0
+    if not (v.get("schedule") in ("linear", "constant") and is_finite_number(v.get("initial")) and v["initial"] > 0
             and set(v) == {"schedule", "initial"}):
         raise ConfigError(f"{where}: {key} = {v!r}; expected a number or {{schedule: linear|constant, "
                           "initial: NUMBER > 0}")
@@ -292,7 +241,7 @@ def _check_policy_kwargs(pk: Any, where: str) -> None:
                                                   and all(layers(x) for x in arch.values()))):
         raise ConfigError(f"{where}: policy_kwargs.net_arch = {arch!r}; expected a list of layer sizes "
                           "(1-4096) or {pi: [...], vf: [...]} / {pi: [...], qf: [...]}")
-    if "log_std_init" in pk and not _is_number(pk["log_std_init"]):
+    if "log_std_init" in pk and not is_finite_number(pk["log_std_init"]):
         raise ConfigError(f"{where}: policy_kwargs.log_std_init = {pk['log_std_init']!r}; expected a number")
 
 
@@ -357,7 +306,7 @@ def best_metrics(run_dir: Path) -> dict[str, Any] | None:
     """The validation metrics recorded with a run's ``best/`` bundle (``None`` when it has none),
     so a resumed run (or a resumed sweep trial) measures its later evaluations against the best it
     already had instead of replacing it with the first one after the restart."""
-    from .evaluation import read_meta
+    from .checks import read_meta
 
     file = run_dir / "best" / "meta.json"
     meta = read_meta(file)
@@ -367,8 +316,8 @@ def best_metrics(run_dir: Path) -> dict[str, Any] | None:
     if not isinstance(metrics, dict) or not metrics:
         return None
     for cycle, m in metrics.items():
-        if not (isinstance(m, dict) and _is_number(m.get("fuel_l_per_100km"))
-                and _is_number(m.get("within_2kmh_frac")) and isinstance(m.get("terminated"), bool)):
+        if not (isinstance(m, dict) and is_finite_number(m.get("fuel_l_per_100km"))
+                and is_finite_number(m.get("within_2kmh_frac")) and isinstance(m.get("terminated"), bool)):
             raise ValueError(f"{file}: metrics[{cycle!r}] is malformed (expected fuel_l_per_100km, within_2kmh_frac "
                              f"and terminated); restore the file or delete {file.parent} to resume without it")
     return metrics
@@ -397,7 +346,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     ``on_evaluate(steps, metrics)`` is called after every validation (a sweep reports it to its
     pruner; an exception it raises ends the run); ``allow_files``: names a new run's directory may
     already hold (a sweep's trial marker)."""
-    from .evaluation import require_sb3
+    from .checks import require_sb3
 
     require_sb3("training")
     import torch
@@ -407,7 +356,7 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
 
     from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-    from .evaluation import check_env_id
+    from .checks import check_env_id
 
     run_dir = Path(out)
     t_start = time.perf_counter()

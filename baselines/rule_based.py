@@ -62,7 +62,7 @@ def baseline_names(lockup: str, action_mode: str = "ratio_rate") -> tuple[str, .
     ``ool-economy-engine`` only with ``ratio_rate`` actions."""
     return tuple(n for n in RULE_BASED if (n != "ool-economy+lockup" or lockup == "agent")
                  and (n != "ool-economy-engine" or action_mode == "ratio_rate"))
-ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
+DRIVEN_ACTION_MODES = ("ratio_rate", "engine_speed", "ool_residual")
 
 
 class RuleBasedPolicy:
@@ -76,8 +76,8 @@ class RuleBasedPolicy:
             raise ValueError(f"unknown baseline {name!r}; valid: {', '.join(RULE_BASED)}")
         if pt.transmission == "automatic":
             raise ValueError("rule-based ratio controllers need a CVT env (cvt-tc or cvpst)")
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"baseline {name!r} drives action_mode {' or '.join(map(repr, ACTION_MODES))}, "
+        if action_mode not in DRIVEN_ACTION_MODES:
+            raise ValueError(f"baseline {name!r} drives action_mode {' or '.join(map(repr, DRIVEN_ACTION_MODES))}, "
                              f"not {action_mode!r}")
         if name == "ool-economy-engine" and action_mode != "ratio_rate":
             raise ValueError("baseline 'ool-economy-engine' servoes the engine speed with its own rate; it drives "

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,16 @@ def suggest(key: str, valid: list[str]) -> str:
     """' (did you mean X?)' for the closest valid key, or ''."""
     close = difflib.get_close_matches(key, valid, n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def is_finite_number(v: Any) -> bool:
+    """A real, finite number (an int or a float, not a bool): what a numeric setting takes."""
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int too large for a float
+        return False
 
 
 def vehicle_names() -> list[str]:

@@ -7,8 +7,9 @@ import json
 import pytest
 
 from cvtgym.agents.benchmark import KINDS, MPC_HORIZONS_S, baselines_for, find_agents
+from cvtgym.agents.checks import TRANSMISSION_OF
 from cvtgym.agents.cli import main
-from cvtgym.agents.evaluation import PRETRAINED_DIR, TRANSMISSION_OF
+from cvtgym.agents.evaluation import PRETRAINED_DIR
 from cvtgym.agents.exploit import OPTIMUM_TOLERANCE
 
 EVENT_KEYS = {"energy_residual_frac", "shift_count", "downshift_count", "peak_accel_mps2"}

@@ -9,7 +9,8 @@ import gymnasium as gym
 import pytest
 
 from cvtgym.agents.benchmark import PRETRAINED_DIR, find_agents
-from cvtgym.agents.evaluation import TRANSMISSION_OF, evaluate, run_episode
+from cvtgym.agents.checks import TRANSMISSION_OF
+from cvtgym.agents.evaluation import evaluate, run_episode
 from cvtgym.baselines.rule_based import make_baseline
 
 AGENTS = find_agents()

@@ -228,7 +228,8 @@ def test_ship_never_writes_into_an_installed_package(tmp_path, capsys, monkeypat
 
 def test_every_help_lists_every_id_and_baseline(capsys):
     from cvtgym.agents import cli
-    from cvtgym.agents.evaluation import BASELINES, TRANSMISSION_OF
+    from cvtgym.agents.checks import TRANSMISSION_OF
+    from cvtgym.agents.evaluation import BASELINES
 
     assert cli.SCORED_ENV_IDS == tuple(TRANSMISSION_OF) and cli.BASELINE_NAMES == BASELINES
     for command in ("evaluate", "train", "sweep"):

@@ -21,6 +21,7 @@ import pytest
 
 import cvtgym  # noqa: F401
 from cvtgym.agents import evaluation
+from cvtgym.agents.checks import TRANSMISSION_OF
 from cvtgym.agents.cli import main
 from cvtgym.agents.train import load_agent_config
 from cvtgym.envs.config import ConfigError
@@ -305,6 +306,24 @@ def test_user_config_is_merged_over_the_shipped_defaults(tmp_path):
         {k: v for k, v in shipped.items() if k not in ("gamma", "normalize")}
 
 
+@pytest.mark.parametrize("body", ["", "# nothing yet\n", "cvtgym/CVPST-v2:\n  gamma: 0.95\n"])
+def test_a_user_config_that_sets_nothing_for_the_env_is_refused(tmp_path, capsys, body):
+    """An empty --config (or one with entries for other ids alone) once started the full 3M-step
+    default run without a word; now one line, for train (SB3 and RLlib) as for distill."""
+    user = _write(tmp_path / "mine.yaml", body)
+    with pytest.raises(ConfigError, match="mine.yaml: sets nothing for cvtgym/CVT-TC-v2"):
+        load_agent_config("ppo", "cvtgym/CVT-TC-v2", user)
+    from cvtgym.agents.rllib import load_rllib_config
+
+    with pytest.raises(ConfigError, match="sets nothing"):
+        load_rllib_config("cvtgym/CVT-TC-v2", user)
+    code = main(["train", "--algo", "ppo", "--env", "cvtgym/CVT-TC-v2", "--config", str(user),
+                 "--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code != 0 and "sets nothing" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
 @pytest.mark.parametrize("body,needle", [
     ("checkpoint_every: 0", "checkpoint_every = 0; expected an integer in [1,"),
     ("learning_rate: fast", "learning_rate = 'fast'"),
@@ -479,7 +498,7 @@ def test_export_zoo_writes_rl_zoo3_hyperparameters(capsys, tmp_path):
     out = tmp_path / "td3.yml"
     code, _, _ = run(capsys, "export-zoo", "--algo", "td3", "--out", out)
     data = yaml.safe_load(out.read_text())
-    assert code == 0 and set(data) == set(evaluation.TRANSMISSION_OF)
+    assert code == 0 and set(data) == set(TRANSMISSION_OF)
     hp = data["cvtgym/CVPST-v2"]
     assert hp["n_timesteps"] == 300000 and hp["noise_type"] == "normal" and hp["noise_std"] == 0.1
     assert hp["policy_kwargs"] == "dict(net_arch=[128, 128], activation_fn=nn.ReLU)"
