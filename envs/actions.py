@@ -57,17 +57,22 @@ def action_dim(lockup: str, control: str) -> int:
     return 1 + (lockup == "agent") + (control == "ratio+throttle")
 
 
-def check_actions(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Validate an action batch: right shape, finite. Raises one-line ``ValueError``."""
+def check_actions(action: Any, shape: tuple[int, ...], shown: tuple[int, ...] | None = None) -> NDArray[np.float64]:
+    """Validate an action batch: right shape, finite. Raises one-line ``ValueError`` naming the
+    shape the caller's action space has (``shown``; default ``shape``: a single env's ``(k,)`` is
+    checked as a batch of one)."""
+    shown = shape if shown is None else shown
+    if action is None:  # numpy reads None as NaN
+        raise ValueError(f"action is None; expected shape {shown} in [-1, 1]")
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"action {action!r} is not numeric; expected shape {shape} in [-1, 1]") from None
+        raise ValueError(f"action {action!r} is not numeric; expected shape {shown} in [-1, 1]") from None
     if a.shape != shape:
         if a.size == math.prod(shape) and a.ndim <= len(shape):
             a = a.reshape(shape)
         else:
-            raise ValueError(f"action has shape {a.shape}; expected {shape} in [-1, 1]")
+            raise ValueError(f"action has shape {a.shape}; expected {shown} in [-1, 1]")
     finite = all(map(math.isfinite, a.ravel().tolist())) if a.size <= 8 else bool(np.isfinite(a).all())
     if not finite:
         bad = a[~np.isfinite(a)].ravel()[0]

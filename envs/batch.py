@@ -50,6 +50,10 @@ class SlotRunner:
 
     def reset(self, mask: NDArray[np.bool_], options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
         """Draw a new episode for every slot in ``mask``; returns their reset infos."""
+        mask = np.asarray(mask)
+        if mask.shape != (self.n,) or mask.dtype != np.bool_:
+            raise ValueError(f"reset_mask: expected {self.n} booleans (one per env), got shape {mask.shape} of "
+                             f"{mask.dtype}")
         idx = np.flatnonzero(mask)
         setups = [draw_setup(self.cfg, self.pt, self.task, self.rngs[i], options) for i in idx]
         self.core.reset_slots(mask, setups)

@@ -183,6 +183,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.observation_names = observation_names(self.cfg.preview_s)
         self._history: list[tuple[float, float, float, float, float, float]] = []
         self._cycle_name = ""
+        self._needs_reset = True  # before the first reset and after an episode ends (gym.make's order rule)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray[np.float32], dict[str, Any]]:
@@ -191,16 +192,21 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._cycle_name = setup.cycle.name if setup.cycle is not None else "launch"
         self.core.reset_slots(np.ones(1, dtype=bool), [setup])
         self._history = []
+        self._needs_reset = False
         obs = self.core.observe()[0]
         return obs, {"cycle": self._cycle_name, "mass_kg": setup.mass_kg, "grade_pct": setup.grade_pct,
                      "wind_mps": setup.wind_mps, "drag_coeff": setup.drag_coeff}
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
-        a = check_actions(action, (1, self.core.action_dim))
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("step() before reset(): call reset() first" if not self._cycle_name else
+                                        "step() after the episode ended (terminated or truncated): call reset()")
+        a = check_actions(action, (1, self.core.action_dim), (self.core.action_dim,))
         obs, res = self.core.step_raw(a)
         values: tuple[Any, ...] = res.item(0)  # type: ignore[assignment]
         term: bool = values[TERMINATED_POS]
         trunc: bool = values[TRUNCATED_POS]
+        self._needs_reset = term or trunc
         out = slot_info(values, term or trunc, self._cycle_name)
         if self.render_mode is not None:
             s = self.core.state

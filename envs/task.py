@@ -94,6 +94,8 @@ def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generat
     ``"synthetic-hilly"`` draw a generated one); otherwise a training cycle is sampled uniformly from
     ``cfg.train_cycles``. ``{"randomize": bool}`` overrides ``cfg.randomize``.
     """
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"reset options = {options!r}: expected a dict, e.g. {{'cycle': 'ECE', 'randomize': False}}")
     options = dict(options or {})
     unknown = set(options) - {"cycle", "randomize"}
     if unknown:
@@ -112,7 +114,9 @@ def draw_setup(cfg: EnvConfig, pt: Powertrain, task: str, rng: np.random.Generat
     vp = pt.params.vehicle
     setup = SlotSetup(cycle=cycle, mass_kg=vp.mass_kg, grade_pct=vp.grade_pct, wind_mps=vp.wind_mps,
                       drag_coeff=vp.drag_coeff)
-    randomize = bool(options.get("randomize", cfg.randomize))
+    randomize = options.get("randomize", cfg.randomize)
+    if not isinstance(randomize, (bool, np.bool_)):  # bool("no") is True: the constructor's rule
+        raise ValueError(f"reset option randomize = {randomize!r}: expected True or False")
     if randomize:
         r = cfg.randomization
         setup.mass_kg = vp.mass_kg * float(rng.uniform(1 - r.mass_frac, 1 + r.mass_frac))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -95,6 +96,7 @@ class CvtRatioVectorEnv(VectorEnv):
         # slots whose episode ended at the last step and were not reset since: NEXT_STEP resets them in
         # the next step, DISABLED refuses to step them until the caller resets them (SAME_STEP has none)
         self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._was_reset = False  # stepping before the first reset is refused, as gym.make's env refuses it
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray[np.float32], dict[str, Any]]:
@@ -108,12 +110,15 @@ class CvtRatioVectorEnv(VectorEnv):
             mask = np.asarray(options["reset_mask"], dtype=bool)
             options = {k: v for k, v in options.items() if k != "reset_mask"}
         infos = self.runner.reset(mask, options)
+        self._was_reset = True
         self._ended &= ~mask
         return self.runner.observe(), _stack_infos(infos, mask)
 
     def step(self, actions: Any) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_],
                                           NDArray[np.bool_], dict[str, Any]]:
         runner = self.runner
+        if not self._was_reset:
+            raise gym.error.ResetNeeded("step() before reset(): call reset() first")
         if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
             raise ValueError(f"slot(s) {np.flatnonzero(self._ended).tolist()} ended and were not reset: with "
                              "autoreset_mode DISABLED, call reset(options={'reset_mask': mask}) first")

@@ -157,7 +157,7 @@ def test_single_env_observations_in_bounds_for_any_actions(actions, seed):
     [
         (np.array([np.nan], dtype=np.float32), "NaN or inf"),
         (np.array([np.inf], dtype=np.float32), "NaN or inf"),
-        (np.array([0.1, 0.2], dtype=np.float32), r"shape \(2,\); expected \(1, 1\)"),
+        (np.array([0.1, 0.2], dtype=np.float32), r"shape \(2,\); expected \(1,\) in"),
         ("fast", "not numeric"),
     ],
 )
