@@ -6,7 +6,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from cvtgym.envs.cvt_env import CvtRatioEnv
 
 TRANSMISSION_OF = {"cvtgym/CVT-TC-v2": "cvt-tc", "cvtgym/CVPST-v2": "cvpst", "cvtgym/CVT-TC-LockUp-v2": "cvt-tc"}
 
@@ -48,3 +53,13 @@ def read_meta(meta: Path) -> dict[str, Any] | None:
     if not isinstance(data, dict):
         raise ValueError(f"{meta}: expected a JSON object, found {type(data).__name__}")
     return data
+
+
+def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
+    """The cvtgym env under any wrappers (a clear error for foreign envs)."""
+    from cvtgym.envs.cvt_env import CvtRatioEnv
+
+    base = env.unwrapped
+    if not isinstance(base, CvtRatioEnv):
+        raise ValueError(f"{type(base).__name__} is not a cvtgym ratio-control env")
+    return base

@@ -190,8 +190,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError(f"--horizon-s {args.horizon_s:g}: need a number of seconds > 0 (or leave it out: the "
                              "env's preview_s)")
         policy = f"baseline:mpc@{args.horizon_s!r}"
+    if args.vecnormalize is not None and (policy.startswith(("baseline:", "rllib:"))):
+        raise ValueError(f"--vecnormalize {args.vecnormalize!r}: only a saved SB3 model has observation statistics; "
+                         f"the policy is {policy!r}")
     res = evaluate(policy, args.env, cycles, with_optimum=not args.no_optimum,
-                   env_kwargs=parse_env_kwargs(args.env_kwargs), phases=args.phases)
+                   env_kwargs=parse_env_kwargs(args.env_kwargs), phases=args.phases, stats_path=args.vecnormalize)
     for cycle, m in res.items():
         _warn_run(cycle, m)
     if args.json:
@@ -470,6 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", default=None, metavar="JSON",
                    help="env settings on top of the id's, e.g. '{\"action_mode\": \"ool_residual\"}'; required for a "
                    "model without meta.json ('{}' for the id's defaults)")
+    p.add_argument("--vecnormalize", default=None, metavar="PATH",
+                   help="a saved model's observation statistics (VecNormalize's .pkl) where they are not found beside "
+                   "it: vecnormalize.pkl, a checkpoint's vecnormalize_N.pkl, rl-zoo3's ENV_ID/vecnormalize.pkl")
     p.add_argument("--phases", action="store_true", help="also the fuel burnt standing, accelerating, cruising "
                    "and braking (the reference's change over a step beyond +-0.1 m/s2), beside the optimum's")
     p.add_argument("--json", action="store_true", help="print JSON")

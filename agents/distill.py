@@ -388,6 +388,7 @@ def _meta(run: _Run, history: list[dict[str, Any]], k: int) -> dict[str, Any]:
     upto = history[: k + 1]
     cycles = sorted({str(c) for c in cfg["episodes"] if cfg["episodes"][c]})
     return {"algo": "dagger", "kind": DISTILLED_KIND, "sb3_class": "ppo", "env_id": env_id, "seed": run.seed,
+            "normalized": True,
             "command": (run.run_dir / "command.txt").read_text().strip(),
             "env_kwargs": dict(cfg.get("env") or {}), "teacher": teacher, "teacher_horizon_s": horizon,
             "teacher_kwargs": dict(cfg.get("teacher_kwargs") or {}),

@@ -13,7 +13,6 @@ import json
 import math
 import os
 import warnings
-import zipfile
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -24,10 +23,10 @@ import numpy as np
 import cvtgym  # noqa: F401  (registers the ids)
 from cvtgym.baselines.optimum import OptimumInfeasible, OptimumReplayPolicy, OptimumResult, solve_optimum
 from cvtgym.baselines.rule_based import RULE_BASED, make_baseline
-from cvtgym.envs.cvt_env import CvtRatioEnv
 from cvtgym.envs.physics import Cycle, load_cycle
 
-from .checks import check_env_id, read_meta, require_sb3
+from .checks import check_env_id, unwrap_cvt_env
+from .saved_agent import SavedAgent, make_policy_env
 
 BASELINES = (*RULE_BASED, "optimum", "mpc")
 
@@ -51,10 +50,6 @@ def mpc_horizon_s(name: str) -> float | None:
 class NoOptimumWarning(UserWarning):
     """A run has no optimum to be measured against (its cycle or car is beyond the powertrain)."""
 # env settings that change what an observation or an action means (a saved agent must match them)
-ACTING_KEYS = ("vehicle", "control_period_s", "physics_dt_s", "preview_s", "action_mode", "lockup", "control",
-               "protection_low_speed_radps")
-
-
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"  # the shipped agents, NAME/model.zip + meta.json
 
 
@@ -90,14 +85,6 @@ def gap_to_optimum(m: dict[str, Any], optimum_fuel_g: float) -> float:
     distance price, envs/reward.py); NaN for one that ended early (``terminated``): its fuel covers
     only the part it drove."""
     return float("nan") if m["terminated"] else m.get("scored_fuel_g", m["fuel_g"]) / optimum_fuel_g - 1.0
-
-
-def unwrap_cvt_env(env: gym.Env) -> CvtRatioEnv:
-    """The cvtgym env under any wrappers (a clear error for foreign envs)."""
-    base = env.unwrapped
-    if not isinstance(base, CvtRatioEnv):
-        raise ValueError(f"{type(base).__name__} is not a cvtgym ratio-control env")
-    return base
 
 
 # the env settings the optimum is solved for: everything that changes the physics or the task
@@ -229,143 +216,16 @@ def _held_coarse_optimum(env_id: str, cycle: Any, settings: tuple[tuple[str, Any
                                env_kwargs={**one.env_kwargs, "control_period_s": period})
 
 
-def agent_env_kwargs(spec: str, declared: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Env settings a saved agent was trained with (``env_kwargs`` in the ``meta.json`` beside
-    the model; domain randomisation excluded), so it is scored in the env it learnt; ``{}`` for
-    baselines. A model without a meta file must have its settings ``declared`` (the CLI's
-    ``--env-kwargs``; ``{}`` for the id's defaults), or it is refused: scoring it in the default
-    env when it learnt another action mode gives a wrong number silently."""
-    if spec.startswith("baseline:"):
-        return dict(declared or {})
-    if spec.startswith("rllib:"):
-        from .rllib import _read_run_meta
-
-        run = Path(spec.split(":", 1)[1])
-        return {**_env_kwargs_of(_read_run_meta(run), run / "meta.json"), **(declared or {})}
-    check_model_file(Path(spec))
-    meta = read_meta(Path(spec).parent / "meta.json")
-    if meta is None:
-        if declared is None:
-            raise ValueError(f"model {spec!r} has no meta.json beside it, so the env it was trained in is unknown; "
-                             "state its settings with --env-kwargs JSON ('{}' for the id's defaults)")
-        return dict(declared)
-    return {**_env_kwargs_of(meta, Path(spec).parent / "meta.json"), **(declared or {})}
-
-
-def _env_kwargs_of(meta: dict[str, Any], where: Path) -> dict[str, Any]:
-    """The validated ``env_kwargs`` of a parsed ``meta.json`` (domain randomisation excluded)."""
-    kwargs = meta.get("env_kwargs") or {}
-    if not isinstance(kwargs, dict):
-        raise ValueError(f"{where}: env_kwargs = {kwargs!r}; expected a mapping of env settings")
-    return {k: v for k, v in kwargs.items() if k != "randomize"}
-
-
-def make_policy_env(env_id: str, spec: str, declared: dict[str, Any] | None = None) -> gym.Env:
-    """The env ``spec`` is scored in: the registered defaults plus a saved agent's settings."""
-    return gym.make(check_env_id(env_id), **agent_env_kwargs(spec, declared))
-
-
-def check_model_file(path: Path) -> None:
-    if not path.is_file():
-        raise ValueError(f"model file {str(path)!r} does not exist")
-    if not zipfile.is_zipfile(path):
-        raise ValueError(f"model file {str(path)!r} is not an SB3 .zip archive (corrupt or wrong file)")
-
-
-def _space_text(space: Any) -> str:
-    return f"{type(space).__name__}{getattr(space, 'shape', '')}"
-
-
-class SavedAgent:
-    """A saved SB3 model (``.zip``) with its optional ``vecnormalize.pkl`` beside it.
-
-    The model is refused (one line naming both sides) when its ``meta.json`` names another env
-    id, when its action or observation space differs from the env's, or when the env differs on
-    a setting that changes what an observation or an action means (``ACTING_KEYS``: vehicle,
-    periods, preview, action mode, lock-up, control, protection); training-only settings (cycles,
-    randomisation, reward weights) may differ. Without ``meta.json`` the caller vouches for the
-    env (:func:`agent_env_kwargs` asks the user to declare its settings).
-    """
-
-    def __init__(self, path: str | Path, env: gym.Env, stats_path: str | Path | None = None,
-                 meta_path: str | Path | None = None) -> None:
-        """``stats_path`` / ``meta_path``: the normalisation statistics and meta file (default:
-        ``vecnormalize.pkl`` and ``meta.json`` beside the model; a training checkpoint names its
-        statistics by step and has its run's meta elsewhere)."""
-        path = Path(path)
-        check_model_file(path)
-        meta_path = path.parent / "meta.json" if meta_path is None else Path(meta_path)
-        self.meta_file = meta_path
-        meta = read_meta(meta_path)
-        self.meta: dict[str, Any] = meta or {}
-        # the SB3 class: ``sb3_class`` where the method is not an SB3 algorithm (a distilled agent is a
-        # PPO policy network, agents/distill.py), else the training algorithm
-        algo = str(self.meta.get("sb3_class", self.meta.get("algo", "ppo"))).lower()
-        if meta is not None:  # before torch loads (seconds): a model of another env is refused at once
-            self._check_env_settings(path, env)
-        require_sb3("loading a saved agent")
-        from stable_baselines3 import PPO, SAC, TD3
-
-        classes: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
-        if algo not in classes:
-            raise ValueError(f"{meta_path}: sb3_class/algo = {algo!r}; valid: {', '.join(classes)}")
-        try:
-            self.model = classes[algo].load(str(path), device="cpu")
-        except Exception as exc:  # SB3 raises many types on a broken archive
-            raise ValueError(f"model file {str(path)!r} could not be loaded ({type(exc).__name__}: {exc})") from None
-        self.vecnorm: Any = None  # the training VecNormalize (statistics only, no venv)
-        self.obs_rms = None
-        stats = path.parent / "vecnormalize.pkl" if stats_path is None else Path(stats_path)
-        if stats.is_file():
-            import pickle
-
-            try:
-                with stats.open("rb") as fh:
-                    self.vecnorm = pickle.load(fh)
-                self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
-            except Exception as exc:
-                raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
-        for what, mine, theirs in (("actions", self.model.action_space, env.action_space),
-                                   ("observations", self.model.observation_space, env.observation_space)):
-            if type(mine) is not type(theirs) or getattr(mine, "shape", None) != getattr(theirs, "shape", None):
-                raise ValueError(f"model {str(path)!r} has {what} {_space_text(mine)}; the env's are "
-                                 f"{_space_text(theirs)}")
-        box, theirs_box = self.model.action_space, env.action_space
-        if isinstance(box, gym.spaces.Box) and isinstance(theirs_box, gym.spaces.Box) and not (
-                np.array_equal(box.low, theirs_box.low) and np.array_equal(box.high, theirs_box.high)):
-            raise ValueError(f"model {str(path)!r} acts in [{box.low.tolist()}, {box.high.tolist()}]; the env's "
-                             f"action bounds differ")
-
-    def _check_env_settings(self, path: Path, env: gym.Env) -> None:
-        from cvtgym.envs.env_config import env_config_for
-
-        env_id = str(self.meta.get("env_id", ""))
-        asked = env.spec.id if env.spec is not None else None
-        if env_id and asked is not None and env_id != asked:
-            raise ValueError(f"model {str(path)!r} was trained on {env_id}, not {asked} (meta.json env_id)")
-        kwargs = _env_kwargs_of(self.meta, Path(self.meta_file))
-        want = dataclasses.asdict(env_config_for(env_id, kwargs))
-        have = dataclasses.asdict(unwrap_cvt_env(env).cfg)
-        diff = [f"{k}={have[k]!r} (trained with {want[k]!r})" for k in ACTING_KEYS if want[k] != have[k]]
-        if diff:
-            raise ValueError(f"model {str(path)!r} was trained in a different env: {'; '.join(diff)}")
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float32)
-        if self.vecnorm is not None:  # SB3's own normalisation (honours norm_obs and clip_obs)
-            obs = np.asarray(self.vecnorm.normalize_obs(obs), dtype=np.float32)
-        return self.model.predict(obs, state, episode_start, deterministic)
-
-
 def cycle_specific(spec: str) -> bool:
     """Whether :func:`make_policy` builds a different policy per cycle (the optimum's replay
     does; a rule-based controller or a saved model is built once and reused)."""
     return spec == "baseline:optimum"
 
 
-def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
-    """``baseline:NAME``, ``rllib:RUN_DIR`` (:mod:`cvtgym.agents.rllib`) or a path to a saved model."""
+def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str, stats_path: str | Path | None = None) -> Any:
+    """``baseline:NAME``, ``rllib:RUN_DIR`` (:mod:`cvtgym.agents.rllib`) or a path to a saved model
+    (``stats_path``: its observation statistics, found beside it by default:
+    :func:`~cvtgym.agents.saved_agent.find_stats`)."""
     if spec.startswith("baseline:"):
         name = spec.split(":", 1)[1]
         if name == "optimum":
@@ -389,7 +249,7 @@ def make_policy(spec: str, env: gym.Env, env_id: str, cycle: str) -> Any:
 
         return RLlibPolicy(spec.split(":", 1)[1], env)
     if spec.endswith(".zip") or Path(spec).exists():
-        return SavedAgent(spec, env)
+        return SavedAgent(spec, env, stats_path=stats_path)
     raise ValueError(f"policy {spec!r}: expected baseline:NAME ({', '.join(BASELINES)}), agent:NAME (a shipped "
                      "agent), rllib:RUN_DIR (an RLlib run) or a model .zip path")
 
@@ -461,7 +321,7 @@ def run_episode(env: gym.Env, policy: Any, cycle: str, seed: int = 0,
 
 def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = True,
              env_kwargs: dict[str, Any] | None = None, progress: bool = True,
-             phases: bool = False) -> dict[str, dict[str, Any]]:
+             phases: bool = False, stats_path: str | Path | None = None) -> dict[str, dict[str, Any]]:
     """Per-cycle metrics (the ``simulate`` fuel/tracking keys, the return, the tracking term's charge
     ``tracking_g``, ``trace_lost``, ``engine_stalled``)
     plus ``optimum_fuel_g`` and ``gap_to_optimum_frac`` (the optimum of the env the policy is
@@ -470,7 +330,8 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
     settings on top of the id's (a model without ``meta.json`` needs them, see
     :func:`agent_env_kwargs`). ``phases``: also ``fuel_by_phase_g`` (:func:`run_episode`) and,
     with the optimum, ``optimum_fuel_by_phase_g``: the optimum's replay split the same way, so
-    the gap can be located (standing, accelerating, cruising or braking)."""
+    the gap can be located (standing, accelerating, cruising or braking). ``stats_path``: a saved
+    model's observation statistics where they are not beside it (:func:`~cvtgym.agents.saved_agent.find_stats`)."""
     check_env_id(env_id)
     spec = resolve_policy(spec)
     if (env_kwargs or {}).get("randomize"):
@@ -486,7 +347,7 @@ def evaluate(spec: str, env_id: str, cycles: list[str], with_optimum: bool = Tru
         for cycle, name in zip(cycles, names, strict=True):
             bar.set_note(name)
             if policy is None or cycle_specific(spec):
-                policy = make_policy(spec, env, env_id, cycle)
+                policy = make_policy(spec, env, env_id, cycle, stats_path)
             m = run_episode(env, policy, cycle, phases=phases)
             if with_optimum:
                 try:

@@ -21,9 +21,8 @@ from typing import Any
 import numpy as np
 
 from .benchmark import SERVO_LABEL, baselines_for
+from .checks import check_env_id
 from .evaluation import (
-    agent_env_kwargs,
-    check_env_id,
     evaluate,
     gap_to_optimum,
     make_policy,
@@ -32,6 +31,7 @@ from .evaluation import (
     run_episode,
 )
 from .io import atomic_write_text, check_folder_name
+from .saved_agent import agent_env_kwargs
 
 REPORT_CYCLES = ("ECE", "EUDC", "NEDC", "WLTC")
 BUNDLE_FILES = ("model.zip", "vecnormalize.pkl", "meta.json")

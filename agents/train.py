@@ -445,7 +445,9 @@ def train(algo: str, env_id: str, out: str | Path, *, seed: int = 0, total_times
     def save_bundle(folder: Path, metrics: dict[str, Any] | None = None) -> None:
         _atomic_save_model(model, folder / "model.zip")
         _atomic_save_pickle(venv_n, folder / "vecnormalize.pkl")
-        meta = {"algo": algo, "env_id": env_id, "seed": seed, "num_timesteps": int(model.num_timesteps),
+        # normalized: the model reads VecNormalize's observations, so vecnormalize.pkl must go with it
+        meta = {"algo": algo, "env_id": env_id, "seed": seed, "normalized": True,
+                "num_timesteps": int(model.num_timesteps),
                 "command": (run_dir / "command.txt").read_text().strip(),
                 "env_kwargs": {k: v for k, v in env_over.items() if k != "randomize"},
                 "session_wall_time_s": round(time.perf_counter() - t_start, 1),

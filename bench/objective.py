@@ -30,12 +30,12 @@ from cvtgym.agents.benchmark import SERVO_LABEL, baselines_for, find_agents
 from cvtgym.agents.evaluation import (
     OptimumReplayPolicy,
     SavedAgent,
-    agent_env_kwargs,
     finished_and_tracked,
     optimum_solution,
     run_episode,
 )
 from cvtgym.agents.exploit import PEDAL_OFFSETS_KMH, RANK_TOLERANCE_G, _pedal_riders, rank_violations
+from cvtgym.agents.saved_agent import agent_env_kwargs
 from cvtgym.baselines.rule_based import make_baseline
 from cvtgym.envs.batch import SequenceRunner
 from cvtgym.envs.physics.cycles import CYCLE_FILES
