@@ -79,3 +79,38 @@ def test_a_reset_mask_of_the_wrong_length_is_named(mask):
     with pytest.raises(ValueError, match=r"reset_mask: expected 3 booleans \(one per env\), got shape"):
         venv.reset(options={"reset_mask": mask})
     venv.close()
+
+
+def _csv(path, rows, header="time_s,speed_kmh"):
+    path.write_text(header + "\n" + "\n".join(f"{t},{v}" for t, v in rows) + "\n")
+    return path
+
+
+def test_speeds_in_m_s_under_a_km_h_header_are_named_and_real_cycles_are_not(tmp_path):
+    """m/s under ``speed_kmh`` were read as km/h without a hint (13.2 L/100 km over 154 m)."""
+    import warnings
+
+    from cvtgym.envs.physics import load_cycle
+    from cvtgym.envs.physics.cycles import CYCLE_FILES, CycleUnitWarning
+
+    ece = load_cycle("ECE")
+    rows = list(zip(ece.time_s.tolist(), (ece.speed_mps * 1.0).tolist(), strict=True))  # m/s written as km/h
+    with pytest.warns(CycleUnitWarning, match=r"never exceeds 13.9 km/h in 195 s; if the column is in m/s"):
+        load_cycle(_csv(tmp_path / "ece_mps.csv", rows))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in CYCLE_FILES:  # every shipped cycle peaks above 50 km/h
+            load_cycle(name)
+        load_cycle(_csv(tmp_path / "short.csv", [(0, 0), (10, 20), (20, 0)]))  # a short slow trace is fine
+
+
+def test_a_negative_start_time_and_a_directory_as_cycle_file_are_named(tmp_path):
+    from cvtgym.envs.physics import load_cycle
+
+    with pytest.raises(ValueError, match=r"row 2: time_s = -5.0 is negative"):
+        load_cycle(_csv(tmp_path / "neg.csv", [(-5, 0), (0, 10), (5, 0)]))
+    later = load_cycle(_csv(tmp_path / "late.csv", [(100, 0), (110, 20), (120, 0)]))
+    assert later.time_s.tolist() == [0.0, 10.0, 20.0]  # a later start is shifted to 0
+    (tmp_path / "trips.csv").mkdir()
+    with pytest.raises(ValueError, match=r"is a directory; give a CSV file"):
+        load_cycle(tmp_path / "trips.csv")

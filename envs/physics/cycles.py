@@ -11,7 +11,10 @@ the simulator at each integration step). The grade is a function of the cycle's 
 is (FASTSim's cycle grade): a car that falls behind its trace climbs the hill the trace is on. It
 adds to the vehicle's own ``grade_pct`` (0 by default, or the randomised draw). A column the loader
 does not read is named in an :class:`UnusedColumnWarning` (one line; the CLI prints it as
-``cvtgym: warning: ...``), never dropped silently.
+``cvtgym: warning: ...``), never dropped silently. Times start at 0 or later (a trace that starts
+later is shifted to start at 0; a negative time is refused). A trace longer than 2 min that never
+exceeds 36 km/h gets a :class:`CycleUnitWarning`: it is most likely m/s under the ``speed_kmh``
+header (every shipped cycle peaks above 50 km/h).
 UTF-8 with or without a byte-order mark (Excel's "CSV UTF-8") and CRLF or LF line ends are
 accepted; anything that does not decode as text is refused naming the file. A cycle may last at
 most :data:`MAX_CYCLE_DURATION_S` (6 h, four times the longest legislative cycle family's day
@@ -93,6 +96,16 @@ _BY_KEY = {_key(k): k for k in CYCLE_FILES}
 
 class UnusedColumnWarning(UserWarning):
     """A cycle file has columns the loader does not read (named in the message)."""
+
+
+class CycleUnitWarning(UserWarning):
+    """A cycle's speeds look like another unit than the header's km/h (m/s under ``speed_kmh``)."""
+
+
+# a trace longer than this whose peak stays under SLOW_PEAK_KMH is implausible in km/h: every shipped
+# cycle peaks above 50 km/h, and m/s read as km/h peak 3.6 times lower (ECE's 50 km/h as 13.9)
+SLOW_PEAK_KMH = 36.0
+SLOW_PEAK_MIN_DURATION_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -193,7 +206,14 @@ def parse_cycle_csv(text: str, name: str, labels: tuple[str, ...] = ()) -> Cycle
                         f"{MAX_CYCLE_DURATION_S:.0f} s (6 h)")
     if len(t) < 2:
         raise _fail(name, f"needs at least 2 rows, found {len(t)}")
-    time = np.asarray(t) - t[0]
+    if t[0] < 0.0:
+        raise _fail(name, f"row 2: time_s = {t[0]} is negative; times start at 0 or later (a later start is "
+                    "shifted to 0)")
+    peak = max(v)
+    if 0.0 < peak < SLOW_PEAK_KMH and t[-1] - t[0] > SLOW_PEAK_MIN_DURATION_S:
+        warnings.warn(f"{name}: the speed never exceeds {peak:.1f} km/h in {t[-1] - t[0]:g} s; if the column is in "
+                      "m/s, multiply it by 3.6 (the header says speed_kmh)", CycleUnitWarning, stacklevel=3)
+    time = np.asarray(t) - t[0]  # a trace starting later is shifted to start at 0
     grade = np.asarray(values[grade_cols[0]]) * GRADE_COLUMNS[grade_cols[0]] if grade_cols else None
     return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS, grade_pct=grade)
 
@@ -234,6 +254,8 @@ def load_cycle(name_or_path: str | Path | Cycle) -> Cycle:
         return _registry_cycle(_BY_KEY[key])
     path = Path(text)
     if path.suffix.lower() == ".csv" or path.exists():
+        if path.is_dir():
+            raise ValueError(f"cycle file {str(path)!r} is a directory; give a CSV file")
         if not path.is_file():
             raise ValueError(f"cycle file {str(path)!r} does not exist")
         return parse_cycle_csv(read_text_file(path, "cycle file"), path.name)
