@@ -234,8 +234,22 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+BELOW_MARK = "†"
+BELOW_NOTE = (f"{BELOW_MARK}: below the optimum's fuel at a lower share of samples within 2 km/h than the optimum's "
+              "(the optimum is the least fuel at the most samples within the band; a run that leaves the band more "
+              "often may burn less)")
+
+
+def _below_mark(r: dict[str, Any], opt: dict[str, Any] | None) -> str:
+    """:data:`BELOW_MARK` for a run below the optimum's fuel at a lower share within the band."""
+    if opt is None or not r["gap_to_optimum_frac"] < 0.0:
+        return ""
+    return BELOW_MARK if r["within_2kmh_frac"] < opt["within_2kmh_frac"] - 1e-9 else ""
+
+
 def _markdown(result: dict[str, Any]) -> str:
     rows, cycles = result["rows"], result["cycles"]
+    optima = {(r["env_id"], r["cycle"]): r for r in rows if r["policy"] == "optimum"}
     lines = ["# cvtgym scoreboard", "",
              f"Cycles: {', '.join(cycles)}. Fuel in L/100 km, with the gap to the optimum of the same env in "
              f"brackets (the automatic against the CVT-TC optimum). The optimum is solved on the env's own "
@@ -268,7 +282,8 @@ def _markdown(result: dict[str, Any]) -> str:
                 cells.append(f"**{r['fuel_l_per_100km']:.2f}**")
             else:
                 gap = r["gap_to_optimum_frac"]
-                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.2f} %)" if math.isfinite(gap)
+                mark = _below_mark(r, optima.get((env_id, c))) if math.isfinite(gap) else ""
+                cells.append(f"{r['fuel_l_per_100km']:.2f} ({100 * gap:+.2f} %{mark})" if math.isfinite(gap)
                              else f"{r['fuel_l_per_100km']:.2f} (trace lost: no gap)")
             within.append(r["within_2kmh_frac"])
             kind, trained = r.get("kind", ""), r.get("trained_on")
@@ -276,6 +291,8 @@ def _markdown(result: dict[str, Any]) -> str:
                      f"{', '.join(trained) if trained else ''} |")
     lines += _headroom(rows, cycles)
     lines += _generalisation(rows, result.get("generalisation_cycles") or [])
+    if any(BELOW_MARK in line for line in lines):
+        lines += ["", BELOW_NOTE + "."]
     lines += ["", "![scoreboard](scoreboard.png)", ""]
     return "\n".join(lines)
 
@@ -338,6 +355,6 @@ def _generalisation(rows: list[dict[str, Any]], cycles: list[str]) -> list[str]:
                 cells.append("")
                 continue
             share = gap_share(r["fuel_g"], ool["fuel_g"], opt["fuel_g"])
-            cells.append(f"{100 * share:.0f} % ({100 * r['gap_to_optimum_frac']:+.2f} %)")
+            cells.append(f"{100 * share:.0f} % ({100 * r['gap_to_optimum_frac']:+.2f} %{_below_mark(r, opt)})")
         lines.append(f"| {drv} | {pol} | {kind} | " + " | ".join(cells) + " |")
     return lines

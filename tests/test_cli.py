@@ -273,6 +273,13 @@ def test_scoreboard_markdown_bolds_the_optimum_and_splits_the_lockup_env():
     assert "| cvpst | agent:x | distilled | 7.28 (+0.28 %) | 0.980 | ECE, synthetic |" in md
     assert "| cvpst | optimum | optimum | **7.26** | 0.980 |" in md
     assert "| cvt-tc lock-up | optimum | optimum | **8.21** |" in md
+    assert "†" not in md
+    # below the optimum's fuel at a lower share within 2 km/h: marked and explained (the CVPST MPC at H = 5 s on
+    # TRIP-URBAN, -0.46 % at 0.9947 against the optimum's 0.9973); at the optimum's share it would be a floor bug
+    rows.append({**row("cvtgym/CVPST-v2", "cvpst", "mpc H=5 s", "mpc", "ECE", 7.22, -0.0055), "within_2kmh_frac": 0.97})
+    md = _markdown({"rows": rows, "cycles": ["ECE"], "agents": ["agent:x"], "wall_time_s": 1.0})
+    assert "| cvpst | mpc H=5 s | mpc | 7.22 (-0.55 %†) | 0.970 |" in md
+    assert md.count("†: below the optimum's fuel") == 1
 
 
 
