@@ -10,7 +10,7 @@ their own generators (:func:`draw_setup`) and passed in.
 One control period (:meth:`TaskCore.step_raw`, compiled in ``period.py``): per substep the
 driver works the pedals (or the agent's pedal entry does), the ratio action becomes a variator
 rate by ``action_mode`` (``actions.py``), the transmission controller's protection may override
-it (``physics/protection.py``), and the physics step runs; then the reward terms
+it (``physics/ratio_control.py``), and the physics step runs; then the reward terms
 (``reward.py``), the episode metrics, the end flags and the observation (``observation.py``).
 
 Episode end (``episode.py``): ``truncated`` at the end of the trace (launch:

@@ -2,7 +2,8 @@
 
 One room per component, each with its equations, parameters, table, kernels and numpy face:
 road.py, engine.py, torque_converter.py, launch_clutch.py, belt_cvt.py, power_split.py,
-automatic.py (behind transmissions.py), driver.py, ratio_control.py, protection.py; the driveline
+automatic.py (behind transmissions.py), driver.py, ratio_control.py (the OOL controllers, their
+servo and the protection layer); the driveline
 step with its records and energy audit in driveline.py. Batch-first: one record per car, every
 field an array of shape (n,).
 """
