@@ -132,35 +132,7 @@ class CvtRatioEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``s`` equals this env seeded ``s``.
 
     ## Version history
-    - v0: initial release (package 0.1.0, not yet published). Still inside v0, before any release:
-      the speed action modes (``engine_speed``, ``ool_residual``) were added and the driver model
-      learnt partial lift-off on overrun; agents trained before that must be retrained.
-      Package 0.2.0 (still v0): the import name is ``cvtgym`` (``import cvtgym``); spaces,
-      dynamics and rewards unchanged, bit for bit.
-    - v1 (package 0.3.0): leak-proof physics and reward. Closing a clutch (lock-up or launch) or
-      finishing a shift conserves energy (the clutch carries only the torque that synchronises,
-      the rest merges with angular momentum kept; every loss term >= 0 in every step), the
-      converter never gives more power than it takes, the fuel map is read where the engine's
-      power is booked; the ``terminal`` reward term; lock-up refused at low turbine speed; the
-      CVPST's launch clutch fully closed by 1000 rpm (a torque-limited launch); the rev limiter
-      fades above the map's top speed; the automatic shifts on turbine speed with a 0.4 s inertia
-      phase; the car's acceleration keeps each step's energy exactly; the physics step is 0.05 s
-      on cycles and 0.0125 s on launches (``physics_dt_s: null``, by measurement), at most 0.05 s.
-      v0 ids are gone (``gym.make`` names v1); agents trained on v0 must be retrained.
-      Later in v1 (same dynamics): ``cvtgym/CVT-TC-LockUp-v1``; the config's ``eval_cycles`` became
-      ``validation_cycles`` and ``test_cycles``, disjoint in content from ``train_cycles`` (training
-      samples ECE, EUDC, Artemis motorway 130 and synthetic cycles; UDDS and the Artemis urban and
-      rural cycles moved to the test set). Package 0.4.0 (still v1): road grade from a cycle's grade
-      column (flat cycles unchanged).
-    - v2 (package 0.5.0): one objective and the thesis' physics. The return is minus the fuel plus
-      terms zero on the trace (tracking beyond the band per second, the pedal task's distance); no
-      ratio-rate or protection charge; a lost trace is charged, not ended; only a stalled engine
-      terminates. The protection layer bounds the rate by servos (rev limiter onset, input-shaft
-      floor, kickdown) every substep. Time counts whole substeps (no extra step on long cycles).
-      Physics: the belt's losses extrapolate above its map's torque, the CVPST's efficiency fit
-      continues along its tangent, the V6's low-speed full load follows a measured curve's shape,
-      the automatic has the thesis' shift logic. v1 ids are gone (``gym.make`` names v2); agents
-      trained on v1 must be retrained.
+    v2 (the ids above; v0 and v1 ids are gone and name their successor): see ``CHANGELOG.md``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import Any
 
 from .config import ConfigError, UnknownArgumentError, read_yaml_config, suggest
-from .paths import configs_dir
 from .physics.cycles import CYCLE_FILES, SYNTHETIC, _key, cycle_content
 from .physics.driveline import MAX_DT_S, MIN_DT_S
 from .physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH
@@ -203,10 +202,6 @@ def env_config_from_mapping(data: dict[str, Any], origin: str = "<env config>") 
                                   "another counts as it: NEDC = ECE + EUDC, FTP-75 = UDDS + ...); the sets must be "
                                   "disjoint")
     return cfg
-
-
-def env_config_names() -> list[str]:
-    return sorted(p.stem for p in (configs_dir() / "envs").glob("*.yaml"))
 
 
 def reject_unknown_keywords(overrides: dict[str, Any], caller: str, own: Sequence[str]) -> None:

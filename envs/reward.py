@@ -1,7 +1,10 @@
 """The reward (env v2): one objective, the fuel, in grams, and terms that are zero for a run that
 follows its trace. Each term is named and reported in ``info["reward_terms"]``; the kernel
-:func:`write_reward` writes every term and their sum into the step's result record, so adding a
-term touches this room only.
+:func:`write_reward` writes every term and their sum into the step's result record. A new term
+is a name in :data:`REWARD_TERMS`, a weight in :class:`RewardWeights` and its line in
+:func:`write_reward`; the result record, ``info["reward_terms"]`` and the vector faces take every
+term by name, while a quantity the term needs that the control period does not yet measure is
+added in ``period.py``.
 
 Per control step (weights :class:`RewardWeights`, key ``reward`` of the env config):
 
@@ -32,7 +35,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 
 from .physics.jit import JIT, drop_stale_caches
 from .physics.tables import Record, table_from
@@ -103,11 +105,6 @@ def distance_price_g_per_m(ideal_fuel_g: float, distance_m: float) -> float:
     """The price of a metre short of (or beyond) the trace: :data:`DISTANCE_PRICE_FACTOR` times the
     ideal car's fuel per metre of the trace (0 for a trace that does not move)."""
     return DISTANCE_PRICE_FACTOR * ideal_fuel_g / distance_m if distance_m > 0.0 else 0.0
-
-
-def reward_terms_of(res: NDArray[np.void]) -> dict[str, NDArray[np.float64]]:
-    """The terms of result records by name (fresh arrays)."""
-    return {t: res[f"reward_{t}"].copy() for t in REWARD_TERMS}
 
 
 drop_stale_caches(globals())

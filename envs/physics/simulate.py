@@ -230,11 +230,6 @@ def acceleration_test(pt: Powertrain, *, dt: float = ACCEL_DT_S, t_end_s: float 
     return RunResult(hist, start, s, metrics)
 
 
-def _first_time(t: Array, cond: NDArray[np.bool_]) -> float:
-    idx = np.flatnonzero(cond)
-    return float(t[idx[0]]) if idx.size else float("nan")
-
-
 def _crossing(t: Array, y: Array, level: float, other: Array) -> float:
     """``other`` interpolated at the first upward crossing of ``y`` through ``level``."""
     idx = np.flatnonzero(y >= level)
