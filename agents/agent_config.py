@@ -1,7 +1,7 @@
 """Agent config files (``configs/agents/*.yaml`` and users' files of the same layout): a mapping of
 ``default:`` and env ids, each a mapping of settings; the env's entry is merged over ``default``,
 and a user's file over the shipped one. What the settings mean and how each is checked lives with
-the code that takes them (``train.py``, ``rllib.py``, ``distill.py``)."""
+the code that takes them (``sb3_config.py``, ``rllib.py``, ``distill.py``)."""
 
 from __future__ import annotations
 

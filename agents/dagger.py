@@ -219,7 +219,7 @@ def student_model(env_id: str, env_kwargs: dict[str, Any], policy_kwargs: dict[s
 
     from cvtgym.envs.sb3_vec import make_sb3_vec_env
 
-    from .train import _sb3_kwargs
+    from .sb3_config import _sb3_kwargs
 
     venv = make_sb3_vec_env(env_id, 1, seed=seed, **env_kwargs)
     vecnorm = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)

@@ -79,7 +79,7 @@ def load_distill_config(env_id: str, path: str | Path | None = None) -> dict[str
 
 
 def check_distill_config(env_id: str, cfg: dict[str, Any], where: str) -> None:
-    from .train import _check_policy_kwargs, _validation_cycles
+    from .sb3_config import _check_policy_kwargs, _validation_cycles
 
     for key in cfg:
         if key not in CONFIG_KEYS:
@@ -320,7 +320,8 @@ def _round(run: _Run, k: int, data: list[dict[str, Any]], history: list[dict[str
     ``data`` and ``history``."""
     from cvtgym.envs.env_config import env_config_for
 
-    from .train import _atomic_save_model, _atomic_save_pickle, _validation_cycles, _validation_fuel
+    from .sb3_config import _validation_cycles
+    from .train import _atomic_save_model, _atomic_save_pickle, _validation_fuel
 
     cfg, run_dir = run.cfg, run.run_dir
     activation = str((cfg.get("policy_kwargs") or {}).get("activation_fn", "tanh"))

@@ -56,7 +56,7 @@ from cvtgym.envs.paths import configs_dir
 
 from .exploit import OPTIMUM_TOLERANCE
 from .io import atomic_save_figure, atomic_write_text, check_folder_name
-from .train import SCHEDULE_KEYS
+from .sb3_config import SCHEDULE_KEYS
 
 SWEEPS_DIR = Path("runs") / "sweeps"
 PRUNERS = ("median", "halving", "none")
@@ -135,7 +135,7 @@ def load_space(algo: str, env_id: str, path: str | Path | None, base: dict[str, 
     one entry of a mapping, or ``learning_rate.initial`` / ``learning_rate.schedule`` for the
     learning-rate schedule's fields (:func:`apply_params`). Every bound and every choice is
     checked against the agent config's own validation before any trial starts."""
-    from .train import check_agent_config
+    from .sb3_config import check_agent_config
 
     file = config_file(path, "search space", "sweeps") if path else configs_dir() / "sweeps" / f"{algo}.yaml"
     try:
@@ -328,7 +328,8 @@ def run_sweep(algo: str, env_id: str, study_name: str, *, storage_url: str | Non
     optuna = _optuna()
     from .checks import check_env_id
     from .evaluation import optimum_solution
-    from .train import _validation_cycles, best_metrics, load_agent_config, train
+    from .sb3_config import _validation_cycles, load_agent_config
+    from .train import best_metrics, train
 
     check_env_id(env_id, "sweeps")
     if pruner not in PRUNERS:

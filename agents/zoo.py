@@ -25,7 +25,7 @@ from typing import Any
 
 import yaml
 
-from .train import load_agent_config
+from .sb3_config import load_agent_config
 
 ZOO_ACTIVATIONS = {"tanh": "nn.Tanh", "relu": "nn.ReLU", "elu": "nn.ELU", "leaky_relu": "nn.LeakyReLU"}
 DROPPED = ("checkpoint_every", "eval_every", "validation_cycles")

@@ -213,7 +213,7 @@ def test_sweep_report_of_a_search_writes_the_best_config_and_the_figures(tmp_pat
     os.chdir(tmp_path)
     try:
         assert main(["sweep-report", "--study", study, "--out", "rep"]) == 0
-        from cvtgym.agents.train import load_agent_config
+        from cvtgym.agents.sb3_config import load_agent_config
 
         cfg = load_agent_config("ppo", "cvtgym/CVT-TC-v2", "rep/best.yaml")
     finally:

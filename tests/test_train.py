@@ -17,7 +17,8 @@ import pytest
 import cvtgym  # noqa: F401
 from cvtgym.agents.cli import main
 from cvtgym.agents.evaluation import SavedAgent, evaluate
-from cvtgym.agents.train import load_agent_config, train
+from cvtgym.agents.sb3_config import load_agent_config
+from cvtgym.agents.train import train
 from cvtgym.envs.config import ConfigError
 
 SMOKE = """
@@ -249,13 +250,13 @@ def test_learning_curve_and_time_to_solution_from_checkpoints(tmp_path, monkeypa
 
 
 def test_the_config_checker_knows_sb3s_own_parameters():
-    """train.SB3_PARAMS lets configs be checked (and exported for rl-zoo3) without SB3 installed; it
+    """sb3_config.SB3_PARAMS lets configs be checked (and exported for rl-zoo3) without SB3 installed; it
     must be SB3's own constructor signature wherever SB3 is installed."""
     import inspect
 
     from stable_baselines3 import PPO, SAC, TD3
 
-    from cvtgym.agents.train import SB3_BOOL_PARAMS, SB3_PARAMS
+    from cvtgym.agents.sb3_config import SB3_BOOL_PARAMS, SB3_PARAMS
 
     for algo, cls in (("ppo", PPO), ("sac", SAC), ("td3", TD3)):
         params = {k: v for k, v in inspect.signature(cls.__init__).parameters.items() if k != "self"}
@@ -269,8 +270,8 @@ def test_a_search_space_can_decay_the_learning_rate(tmp_path):
     a space giving both the number and the schedule's fields is refused in one line."""
     optuna = pytest.importorskip("optuna", reason="the sweep extra is not installed")
 
+    from cvtgym.agents.sb3_config import ConfigError, _sb3_kwargs, check_agent_config, load_agent_config
     from cvtgym.agents.sweep import apply_params, load_space, sample
-    from cvtgym.agents.train import ConfigError, _sb3_kwargs, check_agent_config, load_agent_config
 
     for algo in ("ppo", "sac", "td3"):
         base = load_agent_config(algo, "cvtgym/CVT-TC-v2")

@@ -23,7 +23,7 @@ import cvtgym  # noqa: F401
 from cvtgym.agents import evaluation
 from cvtgym.agents.checks import TRANSMISSION_OF
 from cvtgym.agents.cli import main
-from cvtgym.agents.train import load_agent_config
+from cvtgym.agents.sb3_config import load_agent_config
 from cvtgym.envs.config import ConfigError
 from cvtgym.envs.physics import cycles as cycles_mod
 from cvtgym.envs.physics import load_cycle

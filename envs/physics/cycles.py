@@ -206,16 +206,21 @@ def parse_cycle_csv(text: str, name: str, labels: tuple[str, ...] = ()) -> Cycle
                         f"{MAX_CYCLE_DURATION_S:.0f} s (6 h)")
     if len(t) < 2:
         raise _fail(name, f"needs at least 2 rows, found {len(t)}")
+    _check_start_and_unit(name, t, v)
+    time = np.asarray(t) - t[0]  # a trace starting later is shifted to start at 0
+    grade = np.asarray(values[grade_cols[0]]) * GRADE_COLUMNS[grade_cols[0]] if grade_cols else None
+    return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS, grade_pct=grade)
+
+
+def _check_start_and_unit(name: str, t: list[float], v: list[float]) -> None:
+    """A negative start time is refused; a long trace that stays slow is warned about (module doc)."""
     if t[0] < 0.0:
         raise _fail(name, f"row 2: time_s = {t[0]} is negative; times start at 0 or later (a later start is "
                     "shifted to 0)")
     peak = max(v)
     if 0.0 < peak < SLOW_PEAK_KMH and t[-1] - t[0] > SLOW_PEAK_MIN_DURATION_S:
         warnings.warn(f"{name}: the speed never exceeds {peak:.1f} km/h in {t[-1] - t[0]:g} s; if the column is in "
-                      "m/s, multiply it by 3.6 (the header says speed_kmh)", CycleUnitWarning, stacklevel=3)
-    time = np.asarray(t) - t[0]  # a trace starting later is shifted to start at 0
-    grade = np.asarray(values[grade_cols[0]]) * GRADE_COLUMNS[grade_cols[0]] if grade_cols else None
-    return Cycle(name=name, time_s=time, speed_mps=np.asarray(v) * KMH_TO_MPS, grade_pct=grade)
+                      "m/s, multiply it by 3.6 (the header says speed_kmh)", CycleUnitWarning, stacklevel=4)
 
 
 @cache
