@@ -223,67 +223,6 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from .train import train
-
-    if args.engine == "rllib":
-        return _train_rllib(args)
-    for flag, value in (("--env-runners", args.env_runners), ("--ray-address", args.ray_address)):
-        if value is not None:
-            raise ValueError(f"{flag} is an RLlib setting: add --engine rllib (SB3 trains on the native VecEnv here)")
-    if args.resume is None and (args.algo is None or args.env is None or args.out is None):
-        raise ValueError("train needs --algo, --env and --out (or --resume DIR)")
-    if args.resume is not None and args.force:
-        raise ValueError("--force replaces a run and --resume continues it: give one")
-    if args.resume is not None and args.init is not None:
-        raise ValueError("--init starts a run from a policy; a resumed run goes on from its own checkpoint (its config "
-                         "keeps the init): leave --init out")
-    if args.resume is None:
-        writable_dir(args.out, "--out")
-    elif Path(args.resume).is_dir():
-        writable_dir(args.resume, "--resume")
-    res = train(args.algo or "", args.env or "", args.resume or args.out, seed=args.seed,
-                total_timesteps=args.total_timesteps, config=args.config, resume=args.resume is not None,
-                progress_bar=not args.no_progress, command="cvtgym " + " ".join(sys.argv[1:]),
-                torch_threads=args.torch_threads, force=args.force, init=args.init)
-    print(json.dumps(jsonable(res), indent=2))
-    return 0
-
-
-def _train_rllib(args: argparse.Namespace) -> int:
-    from .rllib import require_rllib, train_rllib
-
-    if args.resume is None and (args.algo is None or args.env is None or args.out is None):
-        raise ValueError("train --engine rllib needs --algo ppo, --env and --out (or --resume DIR)")
-    if args.algo not in (None, "ppo"):
-        raise ValueError(f"--algo {args.algo} with --engine rllib: valid: ppo")
-    sb3_only = (("--torch-threads", args.torch_threads), ("--force", args.force or None), ("--init", args.init))
-    for flag, value in sb3_only:
-        if value is not None:
-            raise ValueError(f"{flag} is an SB3 setting; with --engine rllib leave it out")
-    if args.ray_address is not None and not args.ray_address.strip():
-        raise ValueError("--ray-address '': empty; give HOST:PORT (or leave it out: a local Ray)")
-    require_rllib("train --engine rllib")
-    run = args.resume or args.out
-    if args.resume is None:
-        out = writable_dir(args.out, "--out")
-        if (out / "meta.json").exists():
-            raise ValueError(f"--out {args.out!r} holds a run already: --resume it or give another --out")
-    else:
-        writable_dir(args.resume, "--resume")
-
-    def progress(row: dict[str, Any]) -> None:
-        if not args.no_progress:
-            print(f"rllib: iteration {row['iteration']}, {row['env_steps']:,} env steps, "
-                  f"{row['wall_time_s']:.0f} s, episode return {row['episode_return_mean']}", file=sys.stderr)
-
-    res = train_rllib(args.env or "", run, seed=args.seed, total_timesteps=args.total_timesteps, config=args.config,
-                      num_env_runners=args.env_runners, ray_address=args.ray_address, resume=args.resume is not None,
-                      command="cvtgym " + " ".join(sys.argv[1:]), progress=progress)
-    print(json.dumps(jsonable(res), indent=2))
-    return 0
-
-
 def cmd_ship(args: argparse.Namespace) -> int:
     from .evaluation import PRETRAINED_DIR
     from .io import check_folder_name
@@ -491,33 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("train", help="train an SB3 agent (PPO, SAC, TD3) on the native batched env, or RLlib PPO",
-                       description="Train on the native batched VecEnv with VecNormalize saved beside every "
-                       "checkpoint and every new best, validation-cycle evaluation and TensorBoard logs. "
-                       "--resume DIR continues a killed run from its newest checkpoint.", epilog=EPILOG)
-    p.add_argument("--algo", choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--env", help=ENV_HELP)
-    p.add_argument("--config", default=None,
-                   help="hyperparameter YAML keyed by env id, or the name of a shipped one (ppo_tuned, ppo_scratch), "
-                   "merged over configs/agents/ALGO.yaml")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    p.add_argument("--total-timesteps", type=int, default=None, help="override the config's total_timesteps")
-    p.add_argument("--out", default=None, metavar="DIR", help="run directory")
-    p.add_argument("--resume", default=None, metavar="DIR", help="resume the run in DIR")
-    p.add_argument("--force", action="store_true", help="replace the run already in --out (deleted first)")
-    p.add_argument("--init", default=None, metavar="SPEC", help="PPO: fine-tune from a saved policy (agent:NAME or a "
-                   "model.zip, e.g. a distilled one; config configs/agents/ppo_finetune.yaml)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--torch-threads", type=int, default=None, metavar="N",
-                   help="torch threads (default: min(2, cores); use 1 per run when running two runs at once)")
-    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3",
-                   help="sb3 (default) or rllib: Ray RLlib PPO with EnvRunner processes (the [rllib] extra; "
-                   "config configs/agents/rllib_ppo.yaml)")
-    p.add_argument("--env-runners", type=int, default=None, metavar="N",
-                   help="rllib: EnvRunner processes sampling the env (default 2; 0 samples in the driver)")
-    p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
-                   help="rllib: join this Ray cluster (started with `ray start --head`); default a local Ray")
-    p.set_defaults(func=cmd_train)
+    from .train import add_parser as add_train_parser
+
+    add_train_parser(sub, EPILOG, ENV_HELP)
 
     from .distill import add_parser as add_distill_parser
 
