@@ -23,7 +23,6 @@ from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KM
 
 from .io import OutputError, jsonable, writable_dir, writable_file
 
-REPORT_CYCLES_DEFAULT = ("ECE", "EUDC", "NEDC", "WLTC")  # results.REPORT_CYCLES (not imported: a light --help)
 # what --help lists (checks.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
 # tests/test_cli.py checks they are the same)
 SCORED_ENV_IDS = ("cvtgym/CVT-TC-v2", "cvtgym/CVPST-v2", "cvtgym/CVT-TC-LockUp-v2")
@@ -254,62 +253,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_sweep_report(args: argparse.Namespace) -> int:
-    from .sweep import sweep_report
-
-    writable_dir(args.out, "--out")
-    res = sweep_report(args.study, args.storage, args.out)
-    print(json.dumps(jsonable(res), indent=2, default=str))
-    return 0
-
-
-def cmd_seed_table(args: argparse.Namespace) -> int:
-    from .io import atomic_write_text
-    from .results import seed_table, seed_table_markdown
-
-    if args.study:
-        from .sweep import study_run_dirs
-
-        args.runs = [*args.runs, *study_run_dirs(args.study, args.storage)]
-    if not args.runs:
-        raise ValueError("seed-table needs RUN_DIR arguments or --study NAME (with its COMPLETE trials)")
-    cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
-    if not cycles:
-        raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
-    if args.out:
-        writable_file(args.out, "--out")
-    table = seed_table(args.runs, cycles)
-    md = seed_table_markdown(table)
-    if args.out:
-        out = Path(args.out)
-        atomic_write_text(out, md)
-        atomic_write_text(out.with_suffix(".json"), json.dumps(jsonable(table), indent=2))
-        from .results import plot_agent_operating_points, scored_model_dir
-
-        # the first run of each env and agent group, on the table's first cycle, beside the OOL and the optimum
-        firsts: dict[tuple[str, str], str] = {}
-        for r in args.runs:
-            meta = json.loads((Path(r) / scored_model_dir(r) / "meta.json").read_text())
-            firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"))), r)
-        for (env_id, mode), r in firsts.items():
-            name = f"{out.stem}_ops_{env_id.split('/')[-1]}_{mode}_{cycles[0]}.png"
-            plot_agent_operating_points(r, cycles[0], out.parent / name)
-    print(md)
-    return 0
-
-
-def cmd_export_zoo(args: argparse.Namespace) -> int:
-    from .checks import TRANSMISSION_OF
-    from .io import atomic_write_text
-    from .zoo import export_zoo
-
-    writable_file(args.out, "--out")
-    atomic_write_text(args.out, export_zoo(args.algo, list(TRANSMISSION_OF), args.config))
-    print(f"rl-zoo3 hyperparameters written to {args.out}; train with: python -m rl_zoo3.train --algo {args.algo} "
-          f"--env cvtgym/CVT-TC-v2 --gym-packages cvtgym --conf-file {args.out}")
-    return 0
-
-
 LISTABLE = ("cycles", "baselines", "agents", "envs", "vehicles", "configs")
 
 
@@ -446,14 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an agent of the same name")
     p.set_defaults(func=cmd_ship)
 
-    p = sub.add_parser("export-zoo", help="write an agent config as an rl-zoo3 hyperparameter file",
-                       description="Resolve configs/agents/ALGO.yaml (with --config merged over it) for every cycle "
-                       "id and write it in rl-zoo3's format, for `python -m rl_zoo3.train --conf-file`.", epilog=EPILOG)
-    p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
-    p.add_argument("--config", default=None,
-                   help="an agent config (a YAML path or a shipped name) merged over the shipped one (as for train)")
-    p.add_argument("--out", required=True, metavar="FILE.yml", help="output file")
-    p.set_defaults(func=cmd_export_zoo)
+    from .zoo import add_parser as add_zoo_parser
+
+    add_zoo_parser(sub, EPILOG)
 
     p = sub.add_parser("sweep", help="hyperparameter sweep or many-seed run: one worker of an Optuna study",
                        description="Each trial is one `cvtgym train` run (runs/sweeps/STUDY/trial_N, resumable) with "
@@ -487,22 +425,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=int, default=None, metavar="N", help="as for train")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("sweep-report", help="a sweep's best config, trial table and Optuna figures", epilog=EPILOG)
-    p.add_argument("--study", required=True, help="study name")
-    p.add_argument("--storage", default=None, metavar="URL", help="as for sweep (default: its journal file)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.set_defaults(func=cmd_sweep_report)
+    from .sweep_report import add_parser as add_report_parser
 
-    p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
-                       description="Score each run's best model (grouped by env, algorithm and action mode; mean "
-                       "and std over the seeds) beside every baseline of the env and the optimum.", epilog=EPILOG)
-    p.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories (one per seed)")
-    p.add_argument("--study", default=None, help="also every COMPLETE trial of this sweep study (a seed sweep)")
-    p.add_argument("--storage", default=None, metavar="URL", help="the study's storage (default: its journal file)")
-    p.add_argument("--cycles", default=",".join(REPORT_CYCLES_DEFAULT),
-                   help=f"comma-separated cycles (default {','.join(REPORT_CYCLES_DEFAULT)})")
-    p.add_argument("--out", default=None, metavar="FILE.md", help="also write Markdown (and FILE.json)")
-    p.set_defaults(func=cmd_seed_table)
+    add_report_parser(sub, EPILOG)
+
+    from .results import add_parser as add_seed_table_parser
+
+    add_seed_table_parser(sub, EPILOG)
     return parser
 
 

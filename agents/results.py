@@ -298,3 +298,50 @@ def seed_table_markdown(table: dict[str, Any]) -> str:
                 within.append(x["within_2kmh_frac"][0] if is_agent else x["within_2kmh_frac"])
             lines.append(f"| {env_id} | {label} | " + " | ".join(cells) + f" | {min(within):.3f} |")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------ the command
+def add_parser(sub: Any, epilog: str) -> None:
+    """``cvtgym seed-table``'s arguments (the CLI's parser calls this)."""
+    p = sub.add_parser("seed-table", help="agents of several seeds beside the baselines and the optimum",
+                       description="Score each run's best model (grouped by env, algorithm and action mode; mean "
+                       "and std over the seeds) beside every baseline of the env and the optimum.", epilog=epilog)
+    p.add_argument("runs", nargs="*", metavar="RUN_DIR", help="training run directories (one per seed)")
+    p.add_argument("--study", default=None, help="also every COMPLETE trial of this sweep study (a seed sweep)")
+    p.add_argument("--storage", default=None, metavar="URL", help="the study's storage (default: its journal file)")
+    p.add_argument("--cycles", default=",".join(REPORT_CYCLES),
+                   help=f"comma-separated cycles (default {','.join(REPORT_CYCLES)})")
+    p.add_argument("--out", default=None, metavar="FILE.md", help="also write Markdown (and FILE.json)")
+    p.set_defaults(func=cmd_seed_table)
+
+
+def cmd_seed_table(args: Any) -> int:
+    from .io import jsonable, writable_file
+
+    if args.study:
+        from .sweep_report import study_run_dirs
+
+        args.runs = [*args.runs, *study_run_dirs(args.study, args.storage)]
+    if not args.runs:
+        raise ValueError("seed-table needs RUN_DIR arguments or --study NAME (with its COMPLETE trials)")
+    cycles = tuple(c.strip() for c in args.cycles.split(",") if c.strip())
+    if not cycles:
+        raise ValueError(f"--cycles {args.cycles!r}: give at least one cycle name")
+    if args.out:
+        writable_file(args.out, "--out")
+    table = seed_table(args.runs, cycles)
+    md = seed_table_markdown(table)
+    if args.out:
+        out = Path(args.out)
+        atomic_write_text(out, md)
+        atomic_write_text(out.with_suffix(".json"), json.dumps(jsonable(table), indent=2))
+        # the first run of each env and agent group, on the table's first cycle, beside the OOL and the optimum
+        firsts: dict[tuple[str, str], str] = {}
+        for r in args.runs:
+            meta = json.loads((Path(r) / scored_model_dir(r) / "meta.json").read_text())
+            firsts.setdefault((meta["env_id"], str((meta.get("env_kwargs") or {}).get("action_mode", "ratio_rate"))), r)
+        for (env_id, mode), r in firsts.items():
+            name = f"{out.stem}_ops_{env_id.split('/')[-1]}_{mode}_{cycles[0]}.png"
+            plot_agent_operating_points(r, cycles[0], out.parent / name)
+    print(md)
+    return 0

@@ -75,3 +75,27 @@ def export_zoo(algo: str, env_ids: list[str], config: str | None = None) -> str:
             + (f" and {config}" if config else "") + ".\n# Train: python -m rl_zoo3.train --algo "
             f"{algo} --env ENV_ID --gym-packages cvtgym --conf-file THIS_FILE\n")
     return head + yaml.safe_dump(data, sort_keys=False)
+
+
+# ------------------------------------------------------------------------------------------ the command
+def add_parser(sub: Any, epilog: str) -> None:
+    """``cvtgym export-zoo``'s arguments (the CLI's parser calls this)."""
+    p = sub.add_parser("export-zoo", help="write an agent config as an rl-zoo3 hyperparameter file",
+                       description="Resolve configs/agents/ALGO.yaml (with --config merged over it) for every cycle "
+                       "id and write it in rl-zoo3's format, for `python -m rl_zoo3.train --conf-file`.", epilog=epilog)
+    p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="algorithm")
+    p.add_argument("--config", default=None,
+                   help="an agent config (a YAML path or a shipped name) merged over the shipped one (as for train)")
+    p.add_argument("--out", required=True, metavar="FILE.yml", help="output file")
+    p.set_defaults(func=cmd_export_zoo)
+
+
+def cmd_export_zoo(args: Any) -> int:
+    from .checks import TRANSMISSION_OF
+    from .io import atomic_write_text, writable_file
+
+    writable_file(args.out, "--out")
+    atomic_write_text(args.out, export_zoo(args.algo, list(TRANSMISSION_OF), args.config))
+    print(f"rl-zoo3 hyperparameters written to {args.out}; train with: python -m rl_zoo3.train --algo {args.algo} "
+          f"--env cvtgym/CVT-TC-v2 --gym-packages cvtgym --conf-file {args.out}")
+    return 0
