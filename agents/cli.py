@@ -295,20 +295,14 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="cvtgym",
-        description="CVT ratio-control simulator, Gymnasium environments and benchmark.",
-        epilog=EPILOG,
-    )
-    parser.add_argument("--version", action="version", version=f"cvtgym {_version()}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
+def _add_list(sub: Any) -> None:
     p = sub.add_parser("list", help="list the cycles, baselines, shipped agents, env ids, vehicles or shipped configs",
                        epilog=EPILOG)
     p.add_argument("what", choices=LISTABLE, help="what to list")
     p.set_defaults(func=cmd_list)
 
+
+def _add_accel(sub: Any) -> None:
     p = sub.add_parser("accel", help="wide-open-throttle acceleration test from rest",
                        description="Wide-open throttle from rest (thesis test). CVTs follow the "
                        "performance OOL, the automatic its shift map. The default vehicle carries "
@@ -320,6 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace", default=None, metavar="FILE.csv", help="write the run sample by sample (CSV, SI units)")
     p.set_defaults(func=cmd_accel)
 
+
+def _add_simulate(sub: Any) -> None:
     p = sub.add_parser("simulate", help="follow a drive cycle with a rule-based controller",
                        description="Follow a drive cycle with the driver model and a rule-based "
                        "ratio controller; prints fuel, tracking and energy split.", epilog=EPILOG)
@@ -334,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace", default=None, metavar="FILE.csv", help="write the run sample by sample (CSV, SI units)")
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_thesis(sub: Any) -> None:
     p = sub.add_parser("thesis", help="reproduce the thesis comparison (report + figures)",
                        description="Acceleration and ECE/EUDC fuel for the three drivelines and the "
                        "ideal car; writes DIR/report.md, DIR/results.json and PNG figures.", epilog=EPILOG)
@@ -341,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_thesis)
 
+
+def _add_evaluate(sub: Any) -> None:
     p = sub.add_parser("evaluate", help="score a policy (baseline or saved agent) on cycles",
                        description="Run a policy deterministically in a cvtgym env on each cycle and print the "
                        "fuel and tracking metrics plus gap_to_optimum_frac (fuel / the optimum on the env's own "
@@ -363,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_benchmark(sub: Any) -> None:
     p = sub.add_parser("benchmark", help="the scoreboard: every baseline and agent against the optimum",
                        description="Score every baseline and every agent in agents/pretrained on both CVT "
                        "drivelines (and the automatic with its shift map) against the optimum; writes "
@@ -373,14 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=cmd_benchmark)
 
-    from .train import add_parser as add_train_parser
 
-    add_train_parser(sub, EPILOG, ENV_HELP)
-
-    from .distill import add_parser as add_distill_parser
-
-    add_distill_parser(sub, EPILOG, ENV_HELP)
-
+def _add_ship(sub: Any) -> None:
     p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",
                        epilog=EPILOG)
     p.add_argument("run", metavar="RUN_DIR", help="training run directory (its best/ bundle is shipped)")
@@ -389,10 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an agent of the same name")
     p.set_defaults(func=cmd_ship)
 
-    from .zoo import add_parser as add_zoo_parser
 
-    add_zoo_parser(sub, EPILOG)
-
+def _add_sweep(sub: Any) -> None:
     p = sub.add_parser("sweep", help="hyperparameter sweep or many-seed run: one worker of an Optuna study",
                        description="Each trial is one `cvtgym train` run (runs/sweeps/STUDY/trial_N, resumable) with "
                        "hyperparameters sampled from a YAML search space; the objective is the validation cycles' fuel "
@@ -425,12 +419,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=int, default=None, metavar="N", help="as for train")
     p.set_defaults(func=cmd_sweep)
 
-    from .sweep_report import add_parser as add_report_parser
 
-    add_report_parser(sub, EPILOG)
-
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cvtgym",
+        description="CVT ratio-control simulator, Gymnasium environments and benchmark.",
+        epilog=EPILOG,
+    )
+    parser.add_argument("--version", action="version", version=f"cvtgym {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    from .distill import add_parser as add_distill_parser
     from .results import add_parser as add_seed_table_parser
+    from .sweep_report import add_parser as add_report_parser
+    from .train import add_parser as add_train_parser
+    from .zoo import add_parser as add_zoo_parser
 
+    _add_list(sub)
+    _add_accel(sub)
+    _add_simulate(sub)
+    _add_thesis(sub)
+    _add_evaluate(sub)
+    _add_benchmark(sub)
+    add_train_parser(sub, EPILOG, ENV_HELP)
+    add_distill_parser(sub, EPILOG, ENV_HELP)
+    _add_ship(sub)
+    add_zoo_parser(sub, EPILOG)
+    _add_sweep(sub)
+    add_report_parser(sub, EPILOG)
     add_seed_table_parser(sub, EPILOG)
     return parser
 
