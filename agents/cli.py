@@ -458,6 +458,16 @@ def _one_line_warning(message: Warning | str, category: type[Warning], filename:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``cvtgym`` command; an interruption while the parser is built (it imports each
+    subcommand's module) is one line too."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("cvtgym: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     shown = warnings.showwarning

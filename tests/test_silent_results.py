@@ -114,3 +114,16 @@ def test_a_negative_start_time_and_a_directory_as_cycle_file_are_named(tmp_path)
     (tmp_path / "trips.csv").mkdir()
     with pytest.raises(ValueError, match=r"is a directory; give a CSV file"):
         load_cycle(tmp_path / "trips.csv")
+
+
+def test_an_interruption_while_the_cli_builds_its_parser_is_one_line(monkeypatch, capsys):
+    """Ctrl-C in the first moments of a command (the parser imports each subcommand's module) printed
+    a KeyboardInterrupt traceback; now the one line every later interruption prints."""
+    from cvtgym.agents import cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["list", "envs"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["cvtgym: interrupted"]
