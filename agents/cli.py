@@ -21,7 +21,7 @@ from typing import Any
 from cvtgym.envs.physics.driveline import TRANSMISSIONS
 from cvtgym.envs.physics.simulate import ACCEL_DT_S, DEFAULT_DT_S, TRACE_LOST_KMH, check_dt
 
-from .io import OutputError, jsonable, writable_dir, writable_file
+from .io import check_figure_name, jsonable, writable_dir, writable_file
 
 # what --help lists (checks.TRANSMISSION_OF and evaluation.BASELINES, not imported for a light --help;
 # tests/test_cli.py checks they are the same)
@@ -44,17 +44,6 @@ class Terminated(KeyboardInterrupt):
 
 def _on_sigterm(signum: int, frame: Any) -> None:
     raise Terminated()
-
-
-def check_figure_name(path: str | Path, flag: str) -> None:
-    """A figure's file name must end in a format matplotlib writes (checked before the work)."""
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    formats = sorted(FigureCanvasBase.get_supported_filetypes())
-    suffix = Path(path).suffix.lower().lstrip(".")
-    if suffix not in formats:
-        raise OutputError(f"{flag} {str(path)!r}: {('.' + suffix) if suffix else 'no'} file type; a figure is one of "
-                          f"{', '.join('.' + f for f in formats)}")
 
 
 def check_workers(workers: int | None) -> int | None:
@@ -222,22 +211,6 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_ship(args: argparse.Namespace) -> int:
-    from .evaluation import PRETRAINED_DIR
-    from .io import check_folder_name
-    from .results import ship_agent
-
-    if args.dest is None and not (PRETRAINED_DIR.parents[1] / "pyproject.toml").is_file():
-        raise ValueError(f"ship writes into a checkout's agents/pretrained; this cvtgym is an installed package "
-                         f"({PRETRAINED_DIR.parents[1]}), which ship does not change: give --dest DIR")
-    dest = Path(args.dest or PRETRAINED_DIR)
-    check_folder_name(args.name, "--name")
-    writable_dir(dest, "--dest")
-    meta = ship_agent(args.run, args.name, dest, force=args.force)
-    print(json.dumps(jsonable(meta["scored"]), indent=2))
-    return 0
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
@@ -376,16 +349,6 @@ def _add_benchmark(sub: Any) -> None:
     p.set_defaults(func=cmd_benchmark)
 
 
-def _add_ship(sub: Any) -> None:
-    p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",
-                       epilog=EPILOG)
-    p.add_argument("run", metavar="RUN_DIR", help="training run directory (its best/ bundle is shipped)")
-    p.add_argument("--name", required=True, help="folder name under agents/pretrained")
-    p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
-    p.add_argument("--force", action="store_true", help="replace an agent of the same name")
-    p.set_defaults(func=cmd_ship)
-
-
 def _add_sweep(sub: Any) -> None:
     p = sub.add_parser("sweep", help="hyperparameter sweep or many-seed run: one worker of an Optuna study",
                        description="Each trial is one `cvtgym train` run (runs/sweeps/STUDY/trial_N, resumable) with "
@@ -430,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     from .distill import add_parser as add_distill_parser
     from .results import add_parser as add_seed_table_parser
+    from .results import add_ship_parser
     from .sweep_report import add_parser as add_report_parser
     from .train import add_parser as add_train_parser
     from .zoo import add_parser as add_zoo_parser
@@ -442,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_benchmark(sub)
     add_train_parser(sub, EPILOG, ENV_HELP)
     add_distill_parser(sub, EPILOG, ENV_HELP)
-    _add_ship(sub)
+    add_ship_parser(sub, EPILOG)
     add_zoo_parser(sub, EPILOG)
     _add_sweep(sub)
     add_report_parser(sub, EPILOG)

@@ -125,3 +125,14 @@ def writable_file(path: str | Path, flag: str) -> Path:
         raise OutputError(f"{flag} {str(p)!r}: is a directory, not a file")
     writable_dir(p.parent if str(p.parent) else ".", flag)
     return p
+
+
+def check_figure_name(path: str | Path, flag: str) -> None:
+    """A figure's file name must end in a format matplotlib writes (checked before the work)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = sorted(FigureCanvasBase.get_supported_filetypes())
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in formats:
+        raise OutputError(f"{flag} {str(path)!r}: {('.' + suffix) if suffix else 'no'} file type; a figure is one of "
+                          f"{', '.join('.' + f for f in formats)}")

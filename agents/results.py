@@ -345,3 +345,29 @@ def cmd_seed_table(args: Any) -> int:
             plot_agent_operating_points(r, cycles[0], out.parent / name)
     print(md)
     return 0
+
+
+def add_ship_parser(sub: Any, epilog: str) -> None:
+    """``cvtgym ship``'s arguments (the CLI's parser calls this)."""
+    p = sub.add_parser("ship", help="copy a run's best agent into agents/pretrained with the metrics it scores",
+                       epilog=epilog)
+    p.add_argument("run", metavar="RUN_DIR", help="training run directory (its best/ bundle is shipped)")
+    p.add_argument("--name", required=True, help="folder name under agents/pretrained")
+    p.add_argument("--dest", default=None, metavar="DIR", help="destination root (default agents/pretrained)")
+    p.add_argument("--force", action="store_true", help="replace an agent of the same name")
+    p.set_defaults(func=cmd_ship)
+
+
+def cmd_ship(args: Any) -> int:
+    from .evaluation import PRETRAINED_DIR
+    from .io import jsonable, writable_dir
+
+    if args.dest is None and not (PRETRAINED_DIR.parents[1] / "pyproject.toml").is_file():
+        raise ValueError(f"ship writes into a checkout's agents/pretrained; this cvtgym is an installed package "
+                         f"({PRETRAINED_DIR.parents[1]}), which ship does not change: give --dest DIR")
+    dest = Path(args.dest or PRETRAINED_DIR)
+    check_folder_name(args.name, "--name")
+    writable_dir(dest, "--dest")
+    meta = ship_agent(args.run, args.name, dest, force=args.force)
+    print(json.dumps(jsonable(meta["scored"]), indent=2))
+    return 0
