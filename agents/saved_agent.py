@@ -8,7 +8,8 @@ a training checkpoint ``model_N.zip`` takes ``vecnormalize_N.pkl`` beside it (``
 ``ENV_ID/vecnormalize.pkl`` subfolder. A model whose ``meta.json`` says it was trained normalised
 (``"normalized": true``; every bundle cvtgym writes says which) is refused without them: scored on
 raw observations, the shipped PPO's ECE gap went from +1.4 % to +17.1 % without a word. A model
-without ``meta.json`` and without statistics is scored on raw observations with a warning."""
+whose statistics are not found and whose ``meta.json`` does not say ``"normalized": false`` (there
+is none, or it predates the key) is scored on raw observations with a warning."""
 
 from __future__ import annotations
 
@@ -112,18 +113,6 @@ class SavedAgent:
             self.model = classes[algo].load(str(path), device="cpu")
         except Exception as exc:  # SB3 raises many types on a broken archive
             raise ValueError(f"model file {str(path)!r} could not be loaded ({type(exc).__name__}: {exc})") from None
-        self.vecnorm: Any = None  # the training VecNormalize (statistics only, no venv)
-        self.obs_rms = None
-        stats = find_stats(path, self.meta, stats_path, meta is not None)
-        if stats is not None:
-            import pickle
-
-            try:
-                with stats.open("rb") as fh:
-                    self.vecnorm = pickle.load(fh)
-                self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
-            except Exception as exc:
-                raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
         for what, mine, theirs in (("actions", self.model.action_space, env.action_space),
                                    ("observations", self.model.observation_space, env.observation_space)):
             if type(mine) is not type(theirs) or getattr(mine, "shape", None) != getattr(theirs, "shape", None):
@@ -134,6 +123,18 @@ class SavedAgent:
                 np.array_equal(box.low, theirs_box.low) and np.array_equal(box.high, theirs_box.high)):
             raise ValueError(f"model {str(path)!r} acts in [{box.low.tolist()}, {box.high.tolist()}]; the env's "
                              f"action bounds differ")
+        self.vecnorm: Any = None  # the training VecNormalize (statistics only, no venv)
+        self.obs_rms = None
+        stats = find_stats(path, self.meta, stats_path)  # after the spaces: a mismatched model is refused first
+        if stats is not None:
+            import pickle
+
+            try:
+                with stats.open("rb") as fh:
+                    self.vecnorm = pickle.load(fh)
+                self.obs_rms, self.epsilon = self.vecnorm.obs_rms, self.vecnorm.epsilon
+            except Exception as exc:
+                raise ValueError(f"normalisation file {str(stats)!r} is corrupt ({type(exc).__name__})") from None
 
     def _check_env_settings(self, path: Path, env: gym.Env) -> None:
         from cvtgym.envs.env_config import env_config_for
@@ -175,7 +176,7 @@ def stats_candidates(model: Path) -> list[Path]:
     return out
 
 
-def find_stats(model: Path, meta: dict[str, Any], given: str | Path | None, has_meta: bool) -> Path | None:
+def find_stats(model: Path, meta: dict[str, Any], given: str | Path | None) -> Path | None:
     """The observation statistics of ``model`` (module doc); None when it was trained without
     normalisation. A normalised model without them is refused in one line."""
     if given is not None:
@@ -192,8 +193,8 @@ def find_stats(model: Path, meta: dict[str, Any], given: str | Path | None, has_
         raise ValueError(f"model {str(model)!r} was trained on normalised observations (meta.json) and its "
                          f"statistics are not found (looked for {', '.join(str(p) for p in looked[:3])}); "
                          "give them with --vecnormalize PATH")
-    if not has_meta:
-        warnings.warn(f"model {str(model)!r}: no meta.json and no vecnormalize.pkl found, so it is scored on raw "
-                      "observations; if it was trained with VecNormalize give --vecnormalize PATH",
-                      RawObservationsWarning, stacklevel=3)
+    if normalized is None:  # no meta.json, or one that does not say (written before it said)
+        warnings.warn(f"model {str(model)!r}: no vecnormalize.pkl found and no meta.json saying it was trained "
+                      "without one, so it is scored on raw observations; if it was trained with VecNormalize give "
+                      "--vecnormalize PATH", RawObservationsWarning, stacklevel=3)
     return None

@@ -81,3 +81,15 @@ def test_a_model_without_meta_or_statistics_is_scored_raw_with_a_warning(tmp_pat
     with pytest.warns(RawObservationsWarning, match="scored on raw observations"):
         agent = SavedAgent(tmp_path / "model.zip", env)
     assert agent.vecnorm is None
+
+
+def test_a_meta_that_predates_the_normalized_key_without_statistics_is_scored_raw_with_a_warning(tmp_path):
+    """A bundle written before meta.json said ``normalized`` (every cvtgym bundle was trained normalised)
+    and copied without its statistics is not scored raw in silence."""
+    env = make_policy_env(ENV, str(AGENT / "model.zip"))
+    shutil.copy(AGENT / "model.zip", tmp_path / "model.zip")
+    meta = json.loads((AGENT / "meta.json").read_text())
+    del meta["normalized"]
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    with pytest.warns(RawObservationsWarning, match="no meta.json saying it was trained without one"):
+        assert SavedAgent(tmp_path / "model.zip", env).vecnorm is None
